@@ -1,0 +1,109 @@
+"""The paper's metrics (Section IV-D) as pure functions of a trajectory and the network.
+
+Conventions (DESIGN.md): omega in rad/s; the metrics window is ``t in [0, T]``; the
+stability time counts from controller activation; DF counts the samples from activation to
+the end of the window.
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+
+from plant.network import Case
+
+INF = math.inf
+
+
+def rocof(omega: np.ndarray, dt: float) -> np.ndarray:
+    """Backward difference ``(omega(k) - omega(k-1)) / dt`` along axis 0 (rad/s^2); 0 at k=0."""
+    out = np.zeros_like(omega)
+    out[1:] = np.diff(omega, axis=0) / dt
+    return out
+
+
+def nadir(omega: np.ndarray) -> np.ndarray:
+    """``max_t |omega_i(t)|`` per generator (rad/s) over the samples given."""
+    return np.max(np.abs(omega), axis=0)
+
+
+def stability_time(t: np.ndarray, omega: np.ndarray, t_activation: float, band: float = 0.01) -> np.ndarray:
+    """Seconds from activation until |omega_i| <= band for good; inf if it is outside the band
+    at the last sample. 0 if it never leaves the band after activation."""
+    after = t >= t_activation - 1e-9
+    out = np.empty(omega.shape[1])
+    for i in range(omega.shape[1]):
+        outside = np.flatnonzero(after & (np.abs(omega[:, i]) > band))
+        if outside.size == 0:
+            out[i] = 0.0
+        elif outside[-1] == len(t) - 1:
+            out[i] = INF
+        else:
+            out[i] = t[outside[-1] + 1] - t_activation
+    return out
+
+
+def system_stability_time(per_gen: np.ndarray) -> float:
+    """Mean over the generators given; inf if any is inf."""
+    return INF if np.any(np.isinf(per_gen)) else float(np.mean(per_gen))
+
+
+def filtered_rocof(rocof_samples: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """First-order low-pass ``y(k) = (1 - a) y(k-1) + a x(k)``, ``a = dt / (tau + dt)``, y(-1) = 0."""
+    a = dt / (tau + dt)
+    y = np.empty_like(rocof_samples)
+    prev = np.zeros(rocof_samples.shape[1:])
+    for k in range(rocof_samples.shape[0]):
+        prev = (1.0 - a) * prev + a * rocof_samples[k]
+        y[k] = prev
+    return y
+
+
+def destabilizing_fraction(p_u: np.ndarray, rocof_samples: np.ndarray, dt: float, tau: float, start: int) -> np.ndarray:
+    """DF_i in percent: share of samples k >= start with sign(P_u,i(k)) = sign(filtered RoCoF_i(k)).
+
+    The filter runs over the whole record; the count starts at ``start`` (activation)."""
+    filt = filtered_rocof(rocof_samples, dt, tau)[start:]
+    same = np.sign(p_u[start:]) == np.sign(filt)
+    return 100.0 * np.mean(same, axis=0)
+
+
+def bus_graph(case: Case):
+    """Undirected graph of MATPOWER bus numbers, one edge per line or transformer in service."""
+    import networkx as nx
+
+    g = nx.Graph()
+    g.add_nodes_from(int(b) for b in case.bus_ids)
+    for f, t, on in zip(case.f_bus, case.t_bus, case.branch_on):
+        if on:
+            g.add_edge(int(case.bus_ids[f]), int(case.bus_ids[t]))
+    return g
+
+
+def hop_distances(case: Case, from_bus: int) -> dict[str, int]:
+    """BFS hop count from ``from_bus`` to each generator's bus on the intact network."""
+    import networkx as nx
+
+    dist = nx.single_source_shortest_path_length(bus_graph(case), from_bus)
+    return {g: dist[int(case.bus_ids[b])] for g, b in zip(case.gen_names, case.gen_bus)}
+
+
+def inertia_weights(inertia: dict[str, float]) -> dict[str, float]:
+    """IIWFedAvg weights ``w_i = H_i / sum_j H_j`` over the participants given."""
+    total = sum(inertia.values())
+    return {g: h / total for g, h in inertia.items()}
+
+
+def weight_zones(hops: dict[str, int], weights: dict[str, float]) -> dict[str, float]:
+    """Weight budget by distance to the fault: close <= 2 hops, mod 3-4, far >= 5."""
+    zones = {"W_close": 0.0, "W_mod": 0.0, "W_far": 0.0}
+    for g, w in weights.items():
+        h = hops[g]
+        zones["W_close" if h <= 2 else "W_mod" if h <= 4 else "W_far"] += w
+    return zones
+
+
+def angle_spread_from_coi(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """``max_i |delta_i - delta_COI|`` per sample (rad); COI weighted by inertia."""
+    coi = delta @ inertia / inertia.sum()
+    return np.max(np.abs(delta - coi[:, None]), axis=1)

@@ -1,0 +1,60 @@
+"""The plant: swing-equation state advanced one fixed step at a time.
+
+Per step k (time ``t_k = k dt``): the grid events scheduled at ``t_k`` switch the topology
+(events sit on step boundaries), the state at ``t_k`` is what the PMUs see, and ``step(p_u)``
+integrates to ``t_{k+1}`` with the ESS set-points ``p_u`` held (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant.dynamics import rk4_step
+from plant.faults import GridEvent
+from plant.model import GridModel
+from plant.reduction import Topology
+
+
+def step_index(t: float, dt: float) -> int:
+    """The step whose boundary is at time ``t`` (s)."""
+    return int(round(t / dt))
+
+
+class Plant:
+    """Rotor angles (rad) and speed deviations (rad/s) of the machines, and the topology."""
+
+    def __init__(self, model: GridModel, dt: float, damping: np.ndarray, events: list[GridEvent]):
+        self.model = model
+        self.dt = dt
+        self.damping = np.ascontiguousarray(damping, dtype=float)
+        self.inv_m = 1.0 / model.inertia_m
+        self.p_mech = model.machines.p_mech
+        self.delta = model.machines.delta0.copy()
+        self.omega = np.zeros(model.case.n_gen)
+        self.k = 0
+        self.topology = Topology()
+        self.c_mat, self.s_mat = model.coupling(self.topology)
+        self._events: dict[int, list[GridEvent]] = {}
+        for ev in events:
+            self._events.setdefault(step_index(ev.t, dt), []).append(ev)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def switch(self) -> list[GridEvent]:
+        """Apply the events scheduled at the current step; return them."""
+        events = self._events.get(self.k, [])
+        for ev in events:
+            self.topology = self.model.apply(self.topology, ev)
+        if events:
+            self.c_mat, self.s_mat = self.model.coupling(self.topology)
+        return events
+
+    def step(self, p_u: np.ndarray) -> None:
+        """Integrate from t_k to t_{k+1} with ``p_u`` (pu) held constant."""
+        self.delta, self.omega = rk4_step(
+            self.delta, self.omega, np.ascontiguousarray(p_u, dtype=float),
+            self.c_mat, self.s_mat, self.p_mech, self.damping, self.inv_m, self.dt,
+        )
+        self.k += 1

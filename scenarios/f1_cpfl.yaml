@@ -1,0 +1,12 @@
+# Fault F1 (bus 17, trip 17-18; on at 0.5 s, cleared at 0.75 s) under centralized PFL at every generator.
+name: f1_cpfl
+description: F1, CPFL at G1..G10 (full PMU observability)
+seed: 0
+plant:
+  dt: 0.01          # s
+  horizon: 300.0    # s
+grid:
+  fault: F1
+deployment:
+  default: cpfl     # G2..G10
+  G1: cpfl

@@ -1,0 +1,81 @@
+"""Run a scenario in one process: plant, control laws and recording in one loop.
+
+This is the reference closed loop of ``testbed run``: at step k the grid events switch the
+topology, the controllers read the state at t_k, and the plant integrates to t_{k+1} with
+their set-points held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant import control
+from plant.metrics import rocof
+from plant.model import GridModel
+from plant.simulator import Plant, step_index
+from testbed.scenario import GEN_NAMES, Scenario
+
+
+@dataclass
+class Trajectory:
+    """Samples k = 0..N at t_k = k dt. ``p_u[k]`` is the set-point held over [t_k, t_{k+1}]."""
+
+    t: np.ndarray  # s [N+1]
+    delta: np.ndarray  # rad [N+1, 10]
+    omega: np.ndarray  # rad/s [N+1, 10]
+    p_u: np.ndarray  # pu [N+1, 10]
+    gens: tuple[str, ...] = GEN_NAMES
+
+    @property
+    def rocof(self) -> np.ndarray:
+        """rad/s^2, backward difference of consecutive samples."""
+        return rocof(self.omega, float(self.t[1] - self.t[0]))
+
+    @classmethod
+    def empty(cls, n_steps: int, dt: float) -> "Trajectory":
+        n = n_steps + 1
+        return cls(np.arange(n) * dt, np.empty((n, 10)), np.empty((n, 10)), np.empty((n, 10)))
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    trajectory: Trajectory
+    events: list[dict] = field(default_factory=list)  # one record per happening, in time order
+
+
+MODE_CODES = {"none": control.NONE, "dpfl": control.DPFL, "cpfl": control.CPFL}
+
+
+def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
+    """Simulate ``scenario`` to its horizon with its deployment (cpfl / dpfl / none)."""
+    model = model or GridModel.ieee39()
+    ps = scenario.plant
+    plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
+    codes = np.array([MODE_CODES[scenario.deployment[g]] for g in GEN_NAMES])
+    k_act = step_index(scenario.activation_time, ps.dt)
+    delta_star = model.machines.delta0.copy()
+    traj = Trajectory.empty(ps.n_steps, ps.dt)
+    events: list[dict] = []
+    zeros = np.zeros(10)
+    for k in range(ps.n_steps + 1):
+        for ev in plant.switch():
+            events.append({"t": plant.t, "step": k, "kind": ev.kind, "what": ev.describe()})
+        if k == k_act:
+            if ps.setpoint == "activation":
+                delta_star = plant.delta.copy()
+            events.append({"t": plant.t, "step": k, "kind": "control_on", "what": "controllers active"})
+        if k >= k_act:
+            p_u = control.deployment_setpoints(codes, plant.delta, plant.omega, delta_star, plant.c_mat,
+                                               plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
+        else:
+            p_u = zeros
+        traj.delta[k] = plant.delta
+        traj.omega[k] = plant.omega
+        traj.p_u[k] = p_u
+        if k < ps.n_steps:
+            plant.step(p_u)
+    events.append({"t": plant.t, "step": ps.n_steps, "kind": "end", "what": "horizon reached"})
+    return RunResult(scenario, traj, events)

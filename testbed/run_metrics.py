@@ -1,0 +1,46 @@
+"""The metrics of one run (what ``metrics.json`` holds), from its trajectory and scenario."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from plant import metrics
+from plant.network import Case
+from plant.simulator import step_index
+from testbed.scenario import GEN_NAMES, Scenario
+
+CONTROLLED = GEN_NAMES[1:]  # G2..G10: the system figures average over these
+
+
+def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.ndarray,
+                scenario: Scenario, case: Case) -> dict:
+    """Per-generator nadir (rad/s), stability time (s), DF (%), hops to the fault, and the
+    system figures, over the window ``t in [0, min(metrics_window, horizon)]``."""
+    ps = scenario.plant
+    n = step_index(min(ps.metrics_window, ps.horizon), ps.dt) + 1
+    t, delta, omega, p_u = t[:n], delta[:n], omega[:n], p_u[:n]
+    t_act = scenario.activation_time
+    k_act = step_index(t_act, ps.dt)
+    nadir = metrics.nadir(omega)
+    st = metrics.stability_time(t, omega, t_act, ps.stability_band)
+    df = metrics.destabilizing_fraction(p_u, metrics.rocof(omega, ps.dt), ps.dt, ps.df_tau, k_act)
+    hops = metrics.hop_distances(case, scenario.fault.bus) if scenario.fault else {g: None for g in GEN_NAMES}
+    spread = metrics.angle_spread_from_coi(delta, case.inertia_s)
+    controlled = np.array([GEN_NAMES.index(g) for g in CONTROLLED])
+    avg = metrics.system_stability_time(st[controlled])
+    return {
+        "generators": {
+            g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g]}
+            for i, g in enumerate(GEN_NAMES)
+        },
+        "average_stability_time_s": avg,
+        "stabilized": bool(math.isfinite(avg)),
+        "max_angle_spread_rad": float(spread.max()),
+        "synchronous": bool(spread.max() < math.pi),
+        "activation_time_s": t_act,
+        "window_s": float(t[-1]),
+        "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
+                  "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|"},
+    }

@@ -1,0 +1,495 @@
+"""Scenario files: schema, validation with one line per problem, and the resolved scenario.
+
+A scenario is a YAML mapping; every key is listed in ``SCHEMA`` below with its unit and
+default (the README's scenario reference is this table). Validation collects every problem
+as ``path: expected ..., found ...`` and never stops at the first one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import networkx as nx
+import yaml
+
+from plant.control import MODES
+from plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
+from plant.network import Case, load_ieee39
+
+GEN_NAMES = tuple(f"G{i}" for i in range(1, 11))
+INVALID = object()  # returned by a parser when it recorded a problem
+
+
+@dataclass(frozen=True)
+class Problem:
+    path: str
+    expected: str
+    found: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: expected {self.expected}, found {self.found}"
+
+
+class ScenarioError(ValueError):
+    """The scenario has problems; ``problems`` lists them all."""
+
+    def __init__(self, problems: list[Problem], source: str = "scenario"):
+        self.problems = problems
+        self.source = source
+        super().__init__("\n".join(f"{source}: {p}" for p in problems))
+
+
+def describe(value: Any) -> str:
+    """How a found value reads in an error message."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (a boolean)"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return f"'{value}' (text)" if len(value) < 40 else f"'{value[:37]}...' (text)"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, dict):
+        return "a mapping"
+    return type(value).__name__
+
+
+# ---------------------------------------------------------------------------------------------
+# Value parsers: (value, path, problems) -> parsed value or INVALID.
+
+Parser = Callable[[Any, str, list], Any]
+
+
+def number(lo: float | None = None, lo_open: bool = False, hi: float | None = None, what: str = "a number") -> Parser:
+    def parse(v, path, problems):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            problems.append(Problem(path, what, describe(v)))
+            return INVALID
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            problems.append(Problem(path, what, describe(v)))
+            return INVALID
+        if hi is not None and v > hi:
+            problems.append(Problem(path, what, describe(v)))
+            return INVALID
+        return float(v)
+    return parse
+
+
+def integer(lo: int = 0, what: str = "a non-negative integer") -> Parser:
+    def parse(v, path, problems):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            problems.append(Problem(path, what, describe(v)))
+            return INVALID
+        return int(v)
+    return parse
+
+
+def text(v, path, problems):
+    if not isinstance(v, str) or not v.strip():
+        problems.append(Problem(path, "non-empty text", describe(v)))
+        return INVALID
+    return v
+
+
+def choice(*options: str) -> Parser:
+    def parse(v, path, problems):
+        if v not in options:
+            problems.append(Problem(path, "one of " + " | ".join(options), describe(v)))
+            return INVALID
+        return v
+    return parse
+
+
+def activation(v, path, problems):
+    if v == "clearing":
+        return v
+    return number(lo=0.0, what="'clearing' or a time >= 0 in seconds")(v, path, problems)
+
+
+def impedance(v, path, problems):
+    """Fault impedance as [r, x] in pu, or null for a bolted fault."""
+    if v is None:
+        return None
+    ok = (
+        isinstance(v, list) and len(v) == 2
+        and all(not isinstance(p, bool) and isinstance(p, (int, float)) and math.isfinite(p) for p in v)
+    )
+    if not ok or v[0] < 0 or (v[0] == 0 and v[1] == 0):
+        problems.append(Problem(path, "null (bolted) or [r, x] in pu with r >= 0, not both 0", describe(v)))
+        return INVALID
+    return complex(v[0], v[1])
+
+
+def bus_number(case: Case) -> Parser:
+    def parse(v, path, problems):
+        if isinstance(v, bool) or not isinstance(v, int) or v not in case.bus_index:
+            problems.append(Problem(path, f"a bus number of the case (1..{case.n_bus})", describe(v)))
+            return INVALID
+        return v
+    return parse
+
+
+def line_pair(case: Case) -> Parser:
+    def parse(v, path, problems):
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(b, int) and not isinstance(b, bool) for b in v)):
+            problems.append(Problem(path, "a line as [from_bus, to_bus]", describe(v)))
+            return INVALID
+        if frozenset(v) not in case.branch_index:
+            problems.append(Problem(path, "a line or transformer of the case", f"[{v[0]}, {v[1]}], which does not exist"))
+            return INVALID
+        return (v[0], v[1])
+    return parse
+
+
+def line_list(case: Case) -> Parser:
+    def parse(v, path, problems):
+        if not isinstance(v, list) or not v:
+            problems.append(Problem(path, "a non-empty list of lines [from_bus, to_bus]", describe(v)))
+            return INVALID
+        out = [line_pair(case)(item, f"{path}[{i}]", problems) for i, item in enumerate(v)]
+        return INVALID if INVALID in out else tuple(out)
+    return parse
+
+
+@dataclass(frozen=True)
+class Field:
+    parse: Parser
+    default: Any  # REQUIRED for required keys
+    unit: str
+    doc: str
+
+
+REQUIRED = object()
+
+
+def parse_mapping(raw: Any, path: str, fields: dict[str, Field], problems: list) -> dict | None:
+    """Check a mapping against ``fields``: unknown keys, missing keys, each value."""
+    if not isinstance(raw, dict):
+        problems.append(Problem(path or "(top level)", "a mapping", describe(raw)))
+        return None
+    out = {}
+    for key in raw:
+        if key not in fields:
+            problems.append(Problem(_join(path, key), "no such key (known: " + ", ".join(fields) + ")", "an unknown key"))
+    for key, f in fields.items():
+        if key in raw:
+            out[key] = f.parse(raw[key], _join(path, key), problems)
+        elif f.default is REQUIRED:
+            problems.append(Problem(_join(path, key), "a value (required)", "nothing"))
+            out[key] = INVALID
+        else:
+            out[key] = f.default
+    return out
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+# ---------------------------------------------------------------------------------------------
+# The schema.
+
+PLANT_FIELDS = {
+    "dt": Field(number(0.0, lo_open=True, hi=1.0, what="a step in seconds, 0 < dt <= 1"), 0.01, "s", "integration step and PMU sampling interval"),
+    "horizon": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 300.0, "s", "simulated duration"),
+    "damping": Field(number(0.0, what="a damping D >= 0"), 0.1, "pu power per rad/s", "D_i of every machine"),
+    "alpha": Field(number(0.0, what="a gain >= 0"), 0.5, "pu power per rad/s", "frequency gain of P_d"),
+    "beta": Field(number(0.0, what="a gain >= 0"), 0.005, "pu power per rad", "phase gain of P_d"),
+    "activation": Field(activation, "clearing", "s", "when control starts: 'clearing' (first fault clearing) or a time"),
+    "setpoint": Field(choice("activation", "pre_fault"), "activation", "", "delta*: the rotor angle at activation, or the pre-fault angle"),
+    "fault_impedance": Field(impedance, None, "pu", "default fault impedance [r, x]; null = bolted"),
+    "metrics_window": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 300.0, "s", "metrics use t in [0, min(window, horizon)]"),
+    "stability_band": Field(number(0.0, lo_open=True, what="a positive speed deviation in rad/s"), 0.01, "rad/s", "settled when |omega| stays within it"),
+    "df_tau": Field(number(0.0, lo_open=True, what="a positive time constant in seconds"), 0.5, "s", "low-pass time constant of the RoCoF used by DF"),
+}
+
+
+def fault_fields(case: Case) -> dict[str, Field]:
+    return {
+        "name": Field(choice(*FAULT_LIBRARY), None, "", "library fault F1..F5 (gives bus and trip)"),
+        "bus": Field(bus_number(case), None, "", "faulted bus (required without name)"),
+        "trip": Field(line_list(case), None, "", "lines tripped at clearing (required without name)"),
+        "t_fault": Field(number(0.0, what="a time >= 0 in seconds"), T_FAULT_S, "s", "fault inception"),
+        "t_clear": Field(number(0.0, what="a time >= 0 in seconds"), T_CLEAR_S, "s", "clearing by the trip"),
+        "impedance": Field(impedance, "plant", "pu", "[r, x]; default plant.fault_impedance"),
+    }
+
+
+EVENT_KINDS = ("fault", "clear", "trip")
+
+
+def event_fields(case: Case, kind: str) -> dict[str, Field]:
+    base = {
+        "t": Field(number(0.0, what="a time >= 0 in seconds"), REQUIRED, "s", "when"),
+        "kind": Field(choice(*EVENT_KINDS), REQUIRED, "", "fault | clear | trip"),
+    }
+    if kind == "fault":
+        base["bus"] = Field(bus_number(case), REQUIRED, "", "faulted bus")
+        base["impedance"] = Field(impedance, "plant", "pu", "[r, x]; default plant.fault_impedance")
+    elif kind == "clear":
+        base["bus"] = Field(bus_number(case), None, "", "which fault; null = all")
+    elif kind == "trip":
+        base["lines"] = Field(line_list(case), REQUIRED, "", "lines to open")
+    return base
+
+
+def deployment_fields() -> dict[str, Field]:
+    modes = choice("cpfl", "dpfl", "none")  # "nn" needs a learned model: see _parse_deployment
+    fields = {"default": Field(modes, "cpfl", "", "mode of G2..G10 not listed")}
+    fields["G1"] = Field(modes, "cpfl", "", "G1 keeps CPFL ('conventional') unless set")
+    for g in GEN_NAMES[1:]:
+        fields[g] = Field(modes, None, "", "default: deployment.default")
+    return fields
+
+
+TOP_FIELDS = ("name", "description", "seed", "plant", "grid", "deployment")
+
+
+# ---------------------------------------------------------------------------------------------
+# The resolved scenario.
+
+@dataclass(frozen=True)
+class PlantSettings:
+    dt: float = 0.01
+    horizon: float = 300.0
+    damping: float = 0.1
+    alpha: float = 0.5
+    beta: float = 0.005
+    activation: str | float = "clearing"
+    setpoint: str = "activation"
+    fault_impedance: complex | None = None
+    metrics_window: float = 300.0
+    stability_band: float = 0.01
+    df_tau: float = 0.5
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+
+@dataclass(frozen=True)
+class FaultRef:
+    """The scenario's main contingency (hop distances are measured to ``bus``)."""
+
+    name: str | None
+    bus: int
+    trip: tuple[tuple[int, int], ...]
+    t_fault: float
+    t_clear: float
+    impedance: complex | None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    seed: int
+    plant: PlantSettings
+    fault: FaultRef | None
+    events: tuple[GridEvent, ...]  # every grid event, sorted by time (the fault's included)
+    deployment: dict[str, str] = field(default_factory=dict)  # G1..G10 -> mode
+
+    @property
+    def activation_time(self) -> float:
+        """Seconds: the first fault clearing (or 0 without one), or the set time."""
+        if self.plant.activation != "clearing":
+            return float(self.plant.activation)
+        clears = [e.t for e in self.events if e.kind == "clear"]
+        return min(clears) if clears else 0.0
+
+    def to_dict(self) -> dict:
+        """The resolved scenario as plain YAML-able data (what ``scenario.yaml`` holds)."""
+        plant = asdict(self.plant)
+        plant["fault_impedance"] = _z_out(self.plant.fault_impedance)
+        grid: dict[str, Any] = {"fault": None, "events": []}
+        extra = list(self.events)
+        if self.fault is not None:
+            f = self.fault
+            grid["fault"] = {"name": f.name, "bus": f.bus, "trip": [list(p) for p in f.trip],
+                             "t_fault": f.t_fault, "t_clear": f.t_clear, "impedance": _z_out(f.impedance)}
+            for ev in contingency_events(FaultSpec(f.bus, f.trip), f.t_fault, f.t_clear, f.impedance):
+                extra.remove(ev)
+        grid["events"] = [_event_out(e) for e in extra]
+        return {"name": self.name, "description": self.description, "seed": self.seed, "plant": plant,
+                "grid": grid, "deployment": dict(self.deployment)}
+
+
+def _z_out(z: complex | None):
+    return None if z is None else [z.real, z.imag]
+
+
+def _event_out(e: GridEvent) -> dict:
+    out: dict[str, Any] = {"t": e.t, "kind": e.kind}
+    if e.kind == "fault":
+        out.update(bus=e.bus, impedance=_z_out(e.impedance))
+    elif e.kind == "clear":
+        out["bus"] = e.bus
+    else:
+        out["lines"] = [list(p) for p in e.lines]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Parsing.
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    pass
+
+
+def _mapping_no_duplicates(loader, node, deep=False):
+    keys = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in keys:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+        keys.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_no_duplicates)
+
+
+def load_scenario(path: str | Path, case: Case | None = None) -> Scenario:
+    """Read and validate a scenario file; raises ScenarioError listing every problem."""
+    path = Path(path)
+    try:
+        raw = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
+    except OSError as exc:
+        raise ScenarioError([Problem("(file)", "a readable scenario file", str(exc))], str(path)) from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError([Problem("(file)", "valid YAML", " ".join(str(exc).split()))], str(path)) from None
+    return parse_scenario(raw, case, source=str(path))
+
+
+def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario") -> Scenario:
+    """Validate already-loaded scenario data; raises ScenarioError listing every problem."""
+    case = case or load_ieee39()
+    problems: list[Problem] = []
+    top = parse_mapping(raw, "", {
+        "name": Field(text, REQUIRED, "", "scenario name, used in the run directory name"),
+        "description": Field(text, "", "", "free text"),
+        "seed": Field(integer(), 0, "", "seed of every random choice"),
+        "plant": Field(lambda v, p, pr: v, {}, "", "plant settings"),
+        "grid": Field(lambda v, p, pr: v, {}, "", "grid events"),
+        "deployment": Field(lambda v, p, pr: v, {}, "", "control mode per generator"),
+    }, problems)
+    if top is None:
+        raise ScenarioError(problems, source)
+    plant_raw = parse_mapping(top["plant"], "plant", PLANT_FIELDS, problems)
+    plant = _build_plant(plant_raw, problems)
+    fault, events = _parse_grid(top["grid"], case, plant, problems)
+    deployment = _parse_deployment(top["deployment"], problems)
+    if plant is not None and events is not None:
+        _check_timeline(plant, events, case, problems)
+    if problems:
+        raise ScenarioError(problems, source)
+    return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events), deployment)
+
+
+def _build_plant(values: dict | None, problems: list) -> PlantSettings | None:
+    if values is None or INVALID in values.values():
+        return None
+    plant = PlantSettings(**values)
+    steps = plant.horizon / plant.dt
+    if abs(steps - round(steps)) > 1e-6:
+        problems.append(Problem("plant.horizon", f"a whole number of steps of dt = {plant.dt:g} s", describe(plant.horizon)))
+        return None
+    if plant.activation != "clearing" and plant.activation >= plant.horizon:
+        problems.append(Problem("plant.activation", f"a time before the horizon ({plant.horizon:g} s)", describe(plant.activation)))
+    return plant
+
+
+def _parse_grid(raw: Any, case: Case, plant: PlantSettings | None, problems: list):
+    grid = parse_mapping(raw, "grid", {
+        "fault": Field(lambda v, p, pr: v, None, "", "the main contingency: a library name or a mapping"),
+        "events": Field(lambda v, p, pr: v, [], "", "further grid events"),
+    }, problems)
+    if grid is None:
+        return None, None
+    default_z = plant.fault_impedance if plant is not None else None
+    fault = None
+    events: list[tuple[GridEvent, str]] = []  # with the field path it came from
+    if grid["fault"] is not None:
+        f_raw = {"name": grid["fault"]} if isinstance(grid["fault"], str) else grid["fault"]
+        f = parse_mapping(f_raw, "grid.fault", fault_fields(case), problems)
+        if f is not None and INVALID not in f.values():
+            spec = FAULT_LIBRARY.get(f["name"])
+            bus = f["bus"] if f["bus"] is not None else (spec.bus if spec else None)
+            trip = f["trip"] if f["trip"] is not None else (spec.trip if spec else None)
+            if bus is None:
+                problems.append(Problem("grid.fault.bus", "a bus number (or a library name)", "nothing"))
+            if trip is None:
+                problems.append(Problem("grid.fault.trip", "the lines tripped at clearing (or a library name)", "nothing"))
+            z = default_z if f["impedance"] == "plant" else f["impedance"]
+            if f["t_clear"] <= f["t_fault"]:
+                problems.append(Problem("grid.fault.t_clear", f"a time after t_fault ({f['t_fault']:g} s)", describe(f["t_clear"])))
+            elif bus is not None and trip is not None:
+                fault = FaultRef(f["name"], bus, tuple(trip), f["t_fault"], f["t_clear"], z)
+                events += [(ev, "grid.fault") for ev in contingency_events(FaultSpec(bus, tuple(trip)), f["t_fault"], f["t_clear"], z)]
+    ev_raw = grid["events"]
+    if not isinstance(ev_raw, list):
+        problems.append(Problem("grid.events", "a list of events", describe(ev_raw)))
+        return fault, None
+    for i, item in enumerate(ev_raw):
+        path = f"grid.events[{i}]"
+        kind = item.get("kind") if isinstance(item, dict) else None
+        e = parse_mapping(item, path, event_fields(case, kind if kind in EVENT_KINDS else "none"), problems)
+        if e is None or INVALID in e.values():
+            continue
+        if e["kind"] == "fault":
+            z = default_z if e["impedance"] == "plant" else e["impedance"]
+            ev = GridEvent(e["t"], "fault", bus=e["bus"], impedance=z)
+        elif e["kind"] == "clear":
+            ev = GridEvent(e["t"], "clear", bus=e["bus"])
+        else:
+            ev = GridEvent(e["t"], "trip", lines=e["lines"])
+        events.append((ev, path))
+    return fault, sorted(events, key=lambda item: item[0].t)
+
+
+def _parse_deployment(raw: Any, problems: list) -> dict[str, str]:
+    if isinstance(raw, dict):
+        for key, value in raw.items():
+            if value == "nn":
+                problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' needs a trained model, which this version cannot make yet)", describe(value)))
+        raw = {k: v for k, v in raw.items() if v != "nn"}
+    d = parse_mapping(raw, "deployment", deployment_fields(), problems)
+    if d is None or INVALID in d.values():
+        return {}
+    return {g: d["G1"] if g == "G1" else (d[g] or d["default"]) for g in GEN_NAMES}
+
+
+def _check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], case: Case, problems: list) -> None:
+    """Event times on step boundaries and inside the horizon; clears after faults; trips of
+    closed lines; the network stays connected."""
+    graph = nx.Graph()
+    graph.add_nodes_from(int(b) for b in case.bus_ids)
+    graph.add_edges_from((int(case.bus_ids[f]), int(case.bus_ids[t])) for f, t in zip(case.f_bus, case.t_bus))
+    faulted: set[int] = set()
+    for ev, path in events:
+        steps = ev.t / plant.dt
+        if abs(steps - round(steps)) > 1e-6:
+            problems.append(Problem(path + ".t", f"a time on a step boundary (multiple of dt = {plant.dt:g} s)", describe(ev.t)))
+        if ev.t >= plant.horizon:
+            problems.append(Problem(path + ".t", f"a time before the horizon ({plant.horizon:g} s)", describe(ev.t)))
+        if ev.kind == "fault":
+            faulted.add(ev.bus)
+        elif ev.kind == "clear":
+            if (ev.bus is None and not faulted) or (ev.bus is not None and ev.bus not in faulted):
+                problems.append(Problem(path, "a clear after a fault at that bus", f"a clear at {ev.t:g} s with no fault before it"))
+            faulted = set() if ev.bus is None else faulted - {ev.bus}
+        else:
+            for a, b in ev.lines:
+                if not graph.has_edge(a, b):
+                    problems.append(Problem(path + ".lines", "lines that are still closed", f"[{a}, {b}] tripped twice"))
+                else:
+                    graph.remove_edge(a, b)
+            if not nx.is_connected(graph):
+                islands = sorted(min(c) for c in nx.connected_components(graph))
+                problems.append(Problem(path + ".lines", "a network that stays connected (islanding is not modelled)",
+                                        f"{len(islands)} islands after the trip"))

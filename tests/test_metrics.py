@@ -1,0 +1,48 @@
+"""The paper's metrics on small signals whose answers are known."""
+
+import math
+
+import numpy as np
+
+from plant import metrics
+
+
+def test_nadir_is_max_abs():
+    w = np.array([[0.0, 1.0], [-3.0, 0.5], [2.0, -0.2]])
+    assert np.allclose(metrics.nadir(w), [3.0, 1.0])
+
+
+def test_stability_time():
+    t = np.arange(0, 10.01, 1.0)
+    w = np.zeros((len(t), 3))
+    w[:5, 0] = 1.0  # outside until t=4, inside from t=5: settled 5 - 1 = 4 s after activation at 1 s
+    w[-1, 1] = 1.0  # outside at the end: inf
+    st = metrics.stability_time(t, w, 1.0, 0.01)
+    assert st[0] == 4.0 and math.isinf(st[1]) and st[2] == 0.0
+    assert math.isinf(metrics.system_stability_time(st))
+    assert metrics.system_stability_time(np.array([1.0, 2.0])) == 1.5
+
+
+def test_rocof_is_backward_difference():
+    w = np.array([[0.0], [0.1], [0.3]])
+    assert np.allclose(metrics.rocof(w, 0.1), [[0.0], [1.0], [2.0]])
+
+
+def test_low_pass_filter_formula():
+    x = np.ones((3, 1))
+    y = metrics.filtered_rocof(x, 0.5, 0.5)  # a = 0.5
+    assert np.allclose(y[:, 0], [0.5, 0.75, 0.875])
+
+
+def test_destabilizing_fraction():
+    rocof = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])
+    # with tau -> 0 the filter passes the signal through
+    p_u = np.array([[1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [1.0, -1.0]])
+    df = metrics.destabilizing_fraction(p_u, rocof, 1.0, 1e-12, 0)
+    assert np.allclose(df, [75.0, 0.0])
+    assert np.allclose(metrics.destabilizing_fraction(p_u, rocof, 1.0, 1e-12, 2), [50.0, 0.0])
+
+
+def test_angle_spread_from_coi():
+    d = np.array([[0.0, 0.0], [1.0, -1.0]])
+    assert np.allclose(metrics.angle_spread_from_coi(d, np.array([1.0, 1.0])), [0.0, 1.0])

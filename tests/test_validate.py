@@ -1,0 +1,123 @@
+"""``testbed validate``: every shipped scenario passes; wrong ones fail with the field path."""
+
+import copy
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from testbed.scenario import ScenarioError, load_scenario, parse_scenario
+
+from conftest import SCENARIOS, run_cli
+
+GOOD = {"name": "ok", "plant": {"dt": 0.01, "horizon": 10.0}, "grid": {"fault": "F2"},
+        "deployment": {"default": "dpfl"}}
+
+
+def mutate(path, value):
+    d = copy.deepcopy(GOOD)
+    node = d
+    for key in path[:-1]:
+        node = node.setdefault(key, {})
+    if value is DELETE:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return d
+
+
+DELETE = object()
+
+# (what is wrong, scenario, field path the message must name)
+BAD = [
+    ("wrong type", mutate(("plant", "dt"), "fast"), "plant.dt"),
+    ("negative dt", mutate(("plant", "dt"), -0.01), "plant.dt"),
+    ("unknown top-level key", {**GOOD, "plnat": {}}, "plnat"),
+    ("unknown nested key", mutate(("plant", "dampng"), 0.1), "plant.dampng"),
+    ("unknown bus", mutate(("grid", "fault"), {"bus": 99, "trip": [[10, 11]]}), "grid.fault.bus"),
+    ("line that does not exist", mutate(("grid", "fault"), {"bus": 11, "trip": [[11, 12], [3, 7]]}), "grid.fault.trip[1]"),
+    ("clear before fault", mutate(("grid", "fault"), {"name": "F2", "t_fault": 0.8, "t_clear": 0.6}), "grid.fault.t_clear"),
+    ("unknown fault name", mutate(("grid", "fault"), "F9"), "grid.fault.name"),
+    ("unknown control mode", mutate(("deployment", "G4"), "pid"), "deployment.G4"),
+    ("unknown generator", mutate(("deployment", "G11"), "cpfl"), "deployment.G11"),
+    ("missing name", {k: v for k, v in GOOD.items() if k != "name"}, "name"),
+    ("NaN gain", mutate(("plant", "alpha"), float("nan")), "plant.alpha"),
+    ("boolean where a number belongs", mutate(("plant", "beta"), True), "plant.beta"),
+    ("horizon not a whole number of steps", mutate(("plant", "horizon"), 10.005), "plant.horizon"),
+    ("event off the step grid", mutate(("grid", "events"), [{"t": 1.234, "kind": "trip", "lines": [[1, 2]]}]), "grid.events[0].t"),
+    ("event after the horizon", mutate(("grid", "events"), [{"t": 11.0, "kind": "trip", "lines": [[1, 2]]}]), "grid.events[0].t"),
+    ("clear without a fault", mutate(("grid", "events"), [{"t": 2.0, "kind": "clear", "bus": 5}]), "grid.events[0]"),
+    ("unknown event kind", mutate(("grid", "events"), [{"t": 2.0, "kind": "explode"}]), "grid.events[0].kind"),
+    ("trip of an open line", mutate(("grid", "events"), [{"t": 2.0, "kind": "trip", "lines": [[10, 11]]}]), "grid.events[0].lines"),
+    ("islanding trip", mutate(("grid", "events"), [{"t": 2.0, "kind": "trip", "lines": [[30, 2]]}]), "grid.events[0].lines"),
+    ("bad fault impedance", mutate(("plant", "fault_impedance"), [-1, 0]), "plant.fault_impedance"),
+    ("bad setpoint rule", mutate(("plant", "setpoint"), "later"), "plant.setpoint"),
+    ("not a mapping", ["a", "list"], "(top level)"),
+    ("nn without a model", mutate(("deployment", "default"), "nn"), "deployment.default"),
+]
+
+
+@pytest.mark.parametrize("what,raw,path", BAD, ids=[b[0] for b in BAD])
+def test_rejects_with_field_path(what, raw, path):
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(raw)
+    assert any(p.path == path for p in err.value.problems), [str(p) for p in err.value.problems]
+    for p in err.value.problems:
+        assert "expected" in str(p) and "found" in str(p)
+
+
+def test_cli_rejects_with_one_line_per_problem(tmp_path):
+    raw = mutate(("plant", "dt"), -1)
+    raw["plant"]["gamma"] = 3
+    raw["deployment"]["G3"] = "magic"
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(raw))
+    r = run_cli("validate", str(f))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 3, r.stderr
+    assert any("plant.dt: expected" in line and "found -1" in line for line in lines)
+    assert any("plant.gamma" in line for line in lines)
+    assert any("deployment.G3" in line and "'magic'" in line for line in lines)
+    assert all(line.startswith(str(f)) for line in lines)
+
+
+def test_cli_rejects_broken_yaml_and_duplicate_keys(tmp_path):
+    f = tmp_path / "broken.yaml"
+    f.write_text("name: x\nplant: {dt: [\n")
+    r = run_cli("validate", str(f))
+    assert r.returncode == 2 and "valid YAML" in r.stderr
+    f.write_text("name: x\nname: y\n")
+    r = run_cli("validate", str(f))
+    assert r.returncode == 2 and "duplicate key" in r.stderr
+
+
+def test_cli_accepts_every_shipped_scenario():
+    files = sorted(str(p) for p in SCENARIOS.glob("*.yaml"))
+    assert len(files) >= 11
+    r = run_cli("validate", *files)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(": ok") == len(files)
+
+
+def test_resolved_scenario_round_trips():
+    for path in SCENARIOS.glob("*.yaml"):
+        sc = load_scenario(path)
+        again = parse_scenario(yaml.safe_load(yaml.safe_dump(sc.to_dict())))
+        assert again == sc
+
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 50), st.floats(allow_nan=True), st.text(max_size=5))
+values = st.recursive(scalars, lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=8), c, max_size=3), max_leaves=8)
+keys = st.sampled_from(["name", "seed", "plant", "grid", "deployment", "dt", "horizon", "fault", "events", "t",
+                        "kind", "bus", "lines", "trip", "t_clear", "default", "G1", "G5", "alpha", "activation"])
+
+
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@given(st.dictionaries(keys, st.one_of(values, st.dictionaries(keys, values, max_size=4)), max_size=6))
+def test_any_input_gives_a_scenario_or_a_scenario_error(raw):
+    try:
+        parse_scenario(raw)
+    except ScenarioError as exc:
+        assert exc.problems
