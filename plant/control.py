@@ -15,7 +15,6 @@ from numba import njit
 
 from plant.dynamics import electrical_power
 
-MODES = ("cpfl", "dpfl", "nn", "none")
 NONE, DPFL, CPFL = 0, 1, 2  # mode codes of ``deployment_setpoints``
 
 

@@ -13,11 +13,7 @@ from plant.dynamics import rk4_step
 from plant.faults import GridEvent
 from plant.model import GridModel
 from plant.reduction import Topology
-
-
-def step_index(t: float, dt: float) -> int:
-    """The step whose boundary is at time ``t`` (s)."""
-    return int(round(t / dt))
+from plant.trajectory import step_index
 
 
 class Plant:

@@ -53,11 +53,18 @@ def summary_lines(metrics: dict) -> list[str]:
     ]
 
 
+def print_summary(name: str, metrics: dict, out) -> None:
+    console = Console()
+    console.print(summary_table(name, metrics))
+    for line in summary_lines(metrics):
+        console.print(line)
+    console.print(f"run directory: {out}")
+
+
 def cmd_run(args) -> int:
     from plant.model import GridModel
-    from testbed.local_run import run_scenario
-    from testbed.run_metrics import run_metrics
-    from testbed.rundir import default_run_dir, write_run_dir
+    from testbed.inprocess import run_in_process
+    from testbed.rundir import default_run_dir, finish_run_dir, write_scenario, write_trajectory
     from testbed.scenario import ScenarioError, load_scenario
 
     try:
@@ -66,22 +73,65 @@ def cmd_run(args) -> int:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
     model = GridModel.ieee39()
-    result = run_scenario(scenario, model)
-    tr = result.trajectory
-    metrics = run_metrics(tr.t, tr.delta, tr.omega, tr.p_u, scenario, model.case)
+    plant = run_in_process(scenario, model)
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
-    write_run_dir(out, scenario.to_dict(), tr.t, tr.delta, tr.omega, tr.p_u, tr.gens, metrics, result.events)
-    console = Console()
-    console.print(summary_table(scenario.name, metrics))
-    for line in summary_lines(metrics):
-        console.print(line)
-    console.print(f"run directory: {out}")
+    write_scenario(out, scenario.to_dict())
+    write_trajectory(out, plant.trajectory)
+    metrics = finish_run_dir(out, scenario, model.case, plant.events)
+    print_summary(scenario.name, metrics, out)
     return EXIT_OK
+
+
+def cmd_up(args) -> int:
+    from plant.network import load_ieee39
+    from testbed.orchestrator import up
+    from testbed.roles import ROLE_NAMES
+    from testbed.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.file)
+    except ScenarioError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    remote = tuple(r for r in (args.remote or "").split(",") if r)
+    unknown = [r for r in remote if r not in ROLE_NAMES or r == "plant"]
+    if unknown:
+        print(f"--remote: unknown or non-remote roles {unknown} (agents, center, aggregator)", file=sys.stderr)
+        return EXIT_USAGE
+    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote)
+    if result.code != 0:
+        print(f"testbed up failed: {result.reason}", file=sys.stderr)
+        return result.code
+    print_summary(scenario.name, result.metrics, result.out)
+    if result.steps_per_s:
+        print(f"{result.steps_per_s:.0f} steps/s; start-up {result.startup_s:.1f} s")
+    return EXIT_OK
+
+
+def cmd_node(args) -> int:
+    from testbed.node import main as node_main
+
+    argv = [args.role, "--run-id", args.run_id, "--connect", args.connect, "--scenario", args.scenario]
+    if args.out:
+        argv += ["--out", args.out]
+    if args.clock:
+        argv += ["--clock", args.clock]
+    return node_main(argv)
 
 
 def cmd_bench(args) -> int:
     from testbed.bench import bench_plant
 
+    if args.what == "transport":
+        from testbed.bench_transport import bench_transport
+
+        r = bench_transport(steps=args.steps, repeats=args.repeats)
+        print(f"transport, {r['steps']} lockstep steps, median of {r['repeats']} runs:")
+        print(f"  floor (bare Zenoh, 1 publisher + 9 responders, 2 hops): {r['floor_steps_per_s']:.0f} steps/s")
+        print(f"  testbed up, F2 CPFL (plant -> center -> agent -> plant, 3 hops): {r['cpfl_steps_per_s']:.0f} steps/s"
+              f" = {r['cpfl_ratio']:.2f} of the floor")
+        print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
+        print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
     if args.what == "plant":
         r = bench_plant(repeats=args.repeats)
         print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
@@ -99,9 +149,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("file")
     r.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
     r.set_defaults(func=cmd_run)
+    u = sub.add_parser("up", help="run the scenario as separate processes over Zenoh")
+    u.add_argument("file")
+    u.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
+    u.add_argument("--connect", help="use this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of starting one")
+    u.add_argument("--clock", choices=["lockstep", "realtime"], help="overrides the scenario's runtime.clock")
+    u.add_argument("--remote", help="comma-separated roles started elsewhere with `testbed node` (needs --connect)")
+    u.set_defaults(func=cmd_up)
+    n = sub.add_parser("node", help="run one role (e.g. an agent on another host) against a router")
+    n.add_argument("role", help="center | aggregator | agent/G2 ... agent/G10 | plant")
+    n.add_argument("--run-id", required=True)
+    n.add_argument("--connect", required=True)
+    n.add_argument("--scenario", required=True)
+    n.add_argument("--out")
+    n.add_argument("--clock", choices=["lockstep", "realtime"])
+    n.set_defaults(func=cmd_node)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant"])
+    b.add_argument("what", choices=["plant", "transport"])
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
     b.set_defaults(func=cmd_bench)
     return p
 

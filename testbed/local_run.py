@@ -1,8 +1,9 @@
-"""Run a scenario in one process: plant, control laws and recording in one loop.
+"""The reference closed loop: plant, control laws and recording in one loop, no roles.
 
-This is the reference closed loop of ``testbed run``: at step k the grid events switch the
-topology, the controllers read the state at t_k, and the plant integrates to t_{k+1} with
-their set-points held.
+At step k the grid events switch the topology, the controllers read the state at t_k, and the
+plant integrates to t_{k+1} with their set-points held. ``testbed run`` and ``testbed up``
+drive the roles instead; this loop is the physics reference they are checked against (to
+1e-9) and what ``testbed bench plant`` times.
 """
 
 from __future__ import annotations
@@ -12,31 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plant import control
-from plant.metrics import rocof
 from plant.model import GridModel
-from plant.simulator import Plant, step_index
+from plant.simulator import Plant
+from plant.trajectory import step_index
+from plant.trajectory import SOURCES, Trajectory
 from testbed.scenario import GEN_NAMES, Scenario
-
-
-@dataclass
-class Trajectory:
-    """Samples k = 0..N at t_k = k dt. ``p_u[k]`` is the set-point held over [t_k, t_{k+1}]."""
-
-    t: np.ndarray  # s [N+1]
-    delta: np.ndarray  # rad [N+1, 10]
-    omega: np.ndarray  # rad/s [N+1, 10]
-    p_u: np.ndarray  # pu [N+1, 10]
-    gens: tuple[str, ...] = GEN_NAMES
-
-    @property
-    def rocof(self) -> np.ndarray:
-        """rad/s^2, backward difference of consecutive samples."""
-        return rocof(self.omega, float(self.t[1] - self.t[0]))
-
-    @classmethod
-    def empty(cls, n_steps: int, dt: float) -> "Trajectory":
-        n = n_steps + 1
-        return cls(np.arange(n) * dt, np.empty((n, 10)), np.empty((n, 10)), np.empty((n, 10)))
 
 
 @dataclass
@@ -47,6 +28,7 @@ class RunResult:
 
 
 MODE_CODES = {"none": control.NONE, "dpfl": control.DPFL, "cpfl": control.CPFL}
+SOURCE_CODE = {m: SOURCES.index(m) for m in MODE_CODES}
 
 
 def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
@@ -55,6 +37,7 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
     ps = scenario.plant
     plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
     codes = np.array([MODE_CODES[scenario.deployment[g]] for g in GEN_NAMES])
+    active_sources = np.array([SOURCE_CODE[scenario.deployment[g]] for g in GEN_NAMES], dtype=np.int8)
     k_act = step_index(scenario.activation_time, ps.dt)
     delta_star = model.machines.delta0.copy()
     traj = Trajectory.empty(ps.n_steps, ps.dt)
@@ -75,6 +58,7 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
         traj.delta[k] = plant.delta
         traj.omega[k] = plant.omega
         traj.p_u[k] = p_u
+        traj.source[k] = active_sources if k >= k_act else 0
         if k < ps.n_steps:
             plant.step(p_u)
     events.append({"t": plant.t, "step": ps.n_steps, "kind": "end", "what": "horizon reached"})

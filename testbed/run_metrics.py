@@ -8,7 +8,7 @@ import numpy as np
 
 from plant import metrics
 from plant.network import Case
-from plant.simulator import step_index
+from plant.trajectory import step_index
 from testbed.scenario import GEN_NAMES, Scenario
 
 CONTROLLED = GEN_NAMES[1:]  # G2..G10: the system figures average over these

@@ -1,6 +1,7 @@
 """The run directory (DESIGN.md): write it and read it back.
 
-``scenario.yaml`` (resolved), ``trajectory.npz``, ``metrics.json``, ``events.jsonl``.
+``scenario.yaml`` (resolved), ``trajectory.npz``, ``metrics.json``, ``events.jsonl``, and
+under ``testbed up`` one log per process in ``logs/``.
 Infinity is written as the JSON string ``"inf"``.
 """
 
@@ -15,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from plant.metrics import rocof
 
 
 def default_run_dir(name: str, root: Path = Path("logs")) -> Path:
@@ -52,17 +52,29 @@ def _json_restore(value):
     return value
 
 
-def write_run_dir(path: Path, scenario_dict: dict, t, delta, omega, p_u, gens, metrics: dict, events: list[dict]) -> Path:
+def write_scenario(path: Path, scenario_dict: dict) -> None:
     path.mkdir(parents=True, exist_ok=True)
     (path / "scenario.yaml").write_text(yaml.safe_dump(scenario_dict, sort_keys=False))
-    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
-    np.savez_compressed(path / "trajectory.npz", t=t, delta=delta, omega=omega, p_u=p_u,
-                        rocof=rocof(omega, dt), gens=np.array(gens))
-    (path / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")
-    with open(path / "events.jsonl", "w") as fh:
+
+
+def write_trajectory(path: Path, traj) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path / "trajectory.npz", t=traj.t, delta=traj.delta, omega=traj.omega, p_u=traj.p_u,
+                        rocof=traj.rocof, source=traj.source, gens=np.array(traj.gens))
+
+
+def write_events(file: Path, events: list[dict]) -> None:
+    with open(file, "w") as fh:
         for ev in events:
             fh.write(json.dumps(_json_safe(ev)) + "\n")
-    return path
+
+
+def write_metrics(path: Path, metrics: dict) -> None:
+    (path / "metrics.json").write_text(json.dumps(_json_safe(metrics), indent=2) + "\n")
+
+
+def read_events(file: Path) -> list[dict]:
+    return _json_restore([json.loads(line) for line in file.read_text().splitlines() if line.strip()])
 
 
 @dataclass
@@ -80,6 +92,17 @@ def read_run_dir(path: str | Path) -> RunDir:
     path = Path(path)
     with np.load(path / "trajectory.npz") as npz:
         traj = {k: npz[k] for k in npz.files}
-    events = [json.loads(line) for line in (path / "events.jsonl").read_text().splitlines() if line.strip()]
     return RunDir(path, yaml.safe_load((path / "scenario.yaml").read_text()), traj,
-                  _json_restore(json.loads((path / "metrics.json").read_text())), _json_restore(events))
+                  _json_restore(json.loads((path / "metrics.json").read_text())), read_events(path / "events.jsonl"))
+
+
+def finish_run_dir(path: Path, scenario, case, events: list[dict]) -> dict:
+    """Compute the metrics from the stored trajectory; write ``metrics.json`` and
+    ``events.jsonl`` (events sorted by simulated time). Returns the metrics."""
+    from testbed.run_metrics import run_metrics
+
+    with np.load(path / "trajectory.npz") as npz:
+        metrics = run_metrics(npz["t"], npz["delta"], npz["omega"], npz["p_u"], scenario, case)
+    write_metrics(path, metrics)
+    write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
+    return metrics

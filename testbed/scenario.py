@@ -12,10 +12,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import networkx as nx
+
 import yaml
 
-from plant.control import MODES
 from plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
 from plant.network import Case, load_ieee39
 
@@ -92,6 +91,13 @@ def integer(lo: int = 0, what: str = "a non-negative integer") -> Parser:
 def text(v, path, problems):
     if not isinstance(v, str) or not v.strip():
         problems.append(Problem(path, "non-empty text", describe(v)))
+        return INVALID
+    return v
+
+
+def any_text(v, path, problems):
+    if not isinstance(v, str):
+        problems.append(Problem(path, "text", describe(v)))
         return INVALID
     return v
 
@@ -209,6 +215,16 @@ PLANT_FIELDS = {
 }
 
 
+RUNTIME_FIELDS = {
+    "clock": Field(choice("lockstep", "realtime"), "lockstep", "", "lockstep: the plant waits for every action; realtime: paced to the wall clock"),
+    "speed": Field(number(0.0, lo_open=True, what="a positive speed factor"), 1.0, "sim s per wall s", "pace of the realtime clock"),
+    "step_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 2.0, "wall s", "the plant waits at most this long for an agent's action"),
+    "command_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 0.5, "wall s", "an agent waits at most this long for the center's command"),
+    "start_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 30.0, "wall s", "every process must be ready within this"),
+    "fallback": Field(choice("dpfl", "none"), "dpfl", "", "what an agent does when the center's command is missing"),
+}
+
+
 def fault_fields(case: Case) -> dict[str, Field]:
     return {
         "name": Field(choice(*FAULT_LIBRARY), None, "", "library fault F1..F5 (gives bus and trip)"),
@@ -247,7 +263,14 @@ def deployment_fields() -> dict[str, Field]:
     return fields
 
 
-TOP_FIELDS = ("name", "description", "seed", "plant", "grid", "deployment")
+@dataclass(frozen=True)
+class RuntimeSettings:
+    clock: str = "lockstep"
+    speed: float = 1.0
+    step_deadline_s: float = 2.0
+    command_deadline_s: float = 0.5
+    start_timeout_s: float = 30.0
+    fallback: str = "dpfl"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -293,6 +316,7 @@ class Scenario:
     fault: FaultRef | None
     events: tuple[GridEvent, ...]  # every grid event, sorted by time (the fault's included)
     deployment: dict[str, str] = field(default_factory=dict)  # G1..G10 -> mode
+    runtime: RuntimeSettings = RuntimeSettings()
 
     @property
     def activation_time(self) -> float:
@@ -316,7 +340,7 @@ class Scenario:
                 extra.remove(ev)
         grid["events"] = [_event_out(e) for e in extra]
         return {"name": self.name, "description": self.description, "seed": self.seed, "plant": plant,
-                "grid": grid, "deployment": dict(self.deployment)}
+                "grid": grid, "deployment": dict(self.deployment), "runtime": asdict(self.runtime)}
 
 
 def _z_out(z: complex | None):
@@ -372,11 +396,12 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
     problems: list[Problem] = []
     top = parse_mapping(raw, "", {
         "name": Field(text, REQUIRED, "", "scenario name, used in the run directory name"),
-        "description": Field(text, "", "", "free text"),
+        "description": Field(any_text, "", "", "free text"),
         "seed": Field(integer(), 0, "", "seed of every random choice"),
         "plant": Field(lambda v, p, pr: v, {}, "", "plant settings"),
         "grid": Field(lambda v, p, pr: v, {}, "", "grid events"),
         "deployment": Field(lambda v, p, pr: v, {}, "", "control mode per generator"),
+        "runtime": Field(lambda v, p, pr: v, {}, "", "how the processes run"),
     }, problems)
     if top is None:
         raise ScenarioError(problems, source)
@@ -384,11 +409,13 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
     plant = _build_plant(plant_raw, problems)
     fault, events = _parse_grid(top["grid"], case, plant, problems)
     deployment = _parse_deployment(top["deployment"], problems)
+    runtime = parse_mapping(top["runtime"], "runtime", RUNTIME_FIELDS, problems)
     if plant is not None and events is not None:
         _check_timeline(plant, events, case, problems)
     if problems:
         raise ScenarioError(problems, source)
-    return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events), deployment)
+    return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
+                    deployment, RuntimeSettings(**runtime))
 
 
 def _build_plant(values: dict | None, problems: list) -> PlantSettings | None:
@@ -467,6 +494,8 @@ def _parse_deployment(raw: Any, problems: list) -> dict[str, str]:
 def _check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], case: Case, problems: list) -> None:
     """Event times on step boundaries and inside the horizon; clears after faults; trips of
     closed lines; the network stays connected."""
+    import networkx as nx
+
     graph = nx.Graph()
     graph.add_nodes_from(int(b) for b in case.bus_ids)
     graph.add_edges_from((int(case.bus_ids[f]), int(case.bus_ids[t])) for f, t in zip(case.f_bus, case.t_bus))

@@ -20,3 +20,35 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subpro
     """Run the installed ``testbed`` console script (as a user would)."""
     exe = shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
     return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def testbed_exe() -> str:
+    return shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
+
+
+def write_scenario(path: Path, raw: dict) -> Path:
+    import yaml
+
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def pid_alive(pid: int) -> bool:
+    """True if ``pid`` is a live (non-zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -8,7 +8,8 @@ import pytest
 from plant import control
 from plant.dynamics import swing_rhs
 from plant.metrics import angle_spread_from_coi
-from plant.simulator import Plant, step_index
+from plant.simulator import Plant
+from plant.trajectory import step_index
 from testbed.local_run import run_scenario
 from testbed.run_metrics import run_metrics
 from testbed.scenario import load_scenario, parse_scenario

@@ -36,7 +36,7 @@ def test_run_writes_a_readable_run_directory(name, tmp_path, model):
     again = run_metrics(tr["t"], tr["delta"], tr["omega"], tr["p_u"], sc, model.case)
     assert again == run.metrics
     kinds = [e["kind"] for e in run.events]
-    assert kinds[:4] == ["fault", "clear", "trip", "control_on"] and kinds[-1] == "end"
+    assert kinds[:5] == ["start", "fault", "clear", "trip", "control_on"] and kinds[-1] == "end"
     if sc.deployment["G2"] == "none":
         assert np.all(tr["p_u"] == 0.0)
 

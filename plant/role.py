@@ -1,0 +1,286 @@
+"""The plant role: the clock master of the testbed, as a sans-IO state machine.
+
+Step k: apply the grid events of t_k (publish ``grid`` when the breakers change), publish
+the aligned PMU frames to the center (``pdc``) and each agent's own PMU frame, collect the ESS set-point of every live agent (and the
+center's command for G1 when G1 is under CPFL), then integrate to t_{k+1} with them held.
+
+- lockstep: the step ends when every expected action is in, or at the wall deadline; a
+  missing action (dead per liveliness, or late) means ESS set-point 0, and an event.
+- realtime: the step ends at its wall slot ``t0 + (k+1) dt / speed``; an action that
+  arrives late applies from the next step (each ESS holds its last set-point).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant import control
+from plant.model import GridModel
+from plant.simulator import Plant
+from plant.trajectory import step_index
+from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, Trajectory
+from testbed.protocol import Out, Role
+from testbed.scenario import Scenario
+
+AGENT_GENS = GEN_NAMES[1:]  # G2..G10 have agent processes; G1 is actuated by the plant
+SYNC_PERIOD_S = 0.05
+PMU_TOPICS = tuple(f"pmu/{g}" for g in AGENT_GENS)
+ALL_VALID = np.ones(10, dtype=np.uint8)
+
+
+def agent_name(gen: str) -> str:
+    return f"agent/{gen}"
+
+
+class PlantRole(Role):
+    name = "plant"
+
+    def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None):
+        super().__init__()
+        self.scenario = scenario
+        ps, rt = scenario.plant, scenario.runtime
+        self.model = model
+        self.plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
+        self.n_steps = ps.n_steps
+        self.clock = clock or rt.clock
+        self.speed = rt.speed
+        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.delta_star = model.machines.delta0.copy()
+        self.g1_mode = scenario.deployment["G1"]
+        self.subscriptions = ("ctl/ready", "act/*") + (("cmd/G1",) if self.g1_mode == "cpfl" else ())
+        self.expected = {"center", "aggregator", *(agent_name(g) for g in AGENT_GENS)}
+        self.ready: set[str] = set()
+        self.alive: set[str] = set()
+        self.state = "syncing"
+        self.failure: str | None = None
+        self.trajectory = Trajectory.empty(self.n_steps, ps.dt)
+        self.events: list[dict] = []
+        self.topo_version = 0
+        self.pending: set[str] = set()
+        self.p_u = np.zeros(10)
+        self.held = np.zeros(10)  # realtime: last set-point received per generator, and its source
+        self.held_src = np.full(10, SOURCE_CODE["missing"], dtype=np.int8)
+        self.src = np.zeros(10, dtype=np.int8)
+        self.deadline: float | None = None
+        self.start_deadline: float | None = None
+        self.t0_wall: float | None = None
+        self.missing_actions = 0
+        self.late_actions = 0
+
+    # --- life cycle ---------------------------------------------------------------------------
+
+    def start(self, now: float) -> list[Out]:
+        self.start_deadline = now + self.scenario.runtime.start_timeout_s
+        self.deadline = now + SYNC_PERIOD_S
+        return [Out("ctl/sync", "sync", {})]
+
+    def next_deadline(self) -> float | None:
+        return None if self.done else self.deadline
+
+    def on_timer(self, now: float) -> list[Out]:
+        if self.done or self.deadline is None or now < self.deadline:
+            return []
+        if self.state == "syncing":
+            if now >= self.start_deadline:
+                missing = ", ".join(sorted(self.expected - self.ready))
+                return self._fail(f"not ready within {self.scenario.runtime.start_timeout_s:g} s: {missing}")
+            self.deadline = now + SYNC_PERIOD_S
+            return [Out("ctl/sync", "sync", {})]
+        if self.clock == "lockstep":
+            for gen in sorted(self.pending, key=GEN_NAMES.index):
+                self._missing(gen, "action_timeout", f"no action from {gen} within "
+                              f"{self.scenario.runtime.step_deadline_s:g} s: ESS set-point 0")
+        return self._finish_step(now)
+
+    def _fail(self, reason: str) -> list[Out]:
+        self.failure = reason
+        self.done = True
+        self.state = "failed"
+        return [Out("ctl/end", "end", {"reason": reason})]
+
+    # --- messages -----------------------------------------------------------------------------
+
+    def on_message(self, topic, msg, now):
+        if msg.kind == "ready":
+            return self._on_ready(msg.body["role"], now)
+        return super().on_message(topic, msg, now)
+
+    def _on_ready(self, role: str, now: float) -> list[Out]:
+        if role not in self.expected:
+            self.rejected += 1
+            return []
+        self.ready.add(role)
+        self.alive.add(role)
+        if self.state == "syncing" and self.ready >= self.expected:
+            self.state = "stepping"
+            self.t0_wall = now
+            self.events.append(self._event("start", "every process ready: stepping"))
+            return self._begin_step(now)
+        return []
+
+    def handle(self, topic, msg, now):
+        gen = msg.body.get("gen")
+        if self.state != "stepping" or topic[4:] != gen:  # act/<Gi> or cmd/<Gi>
+            self.rejected += 1
+            return []
+        if msg.kind == "cmd":  # the center's command for G1
+            if gen != "G1" or self.g1_mode != "cpfl":
+                self.rejected += 1
+                return []
+            source = "cpfl" if msg.step is not None and msg.step >= self.k_act else "none"
+            return self._on_action("G1", msg.step, msg.body["p_u"], source, now)
+        if msg.kind == "act" and gen != "G1" and msg.src == agent_name(gen):
+            return self._on_action(gen, msg.step, msg.body["p_u"], msg.body["source"], now)
+        self.rejected += 1
+        return []
+
+    def _on_action(self, gen: str, step: int | None, p_u: float, source: str, now: float) -> list[Out]:
+        i = GEN_INDEX[gen]
+        k = self.plant.k
+        if self.clock == "realtime" and step is not None and step <= k:
+            self.held[i] = p_u
+            self.held_src[i] = SOURCE_CODE[source]
+            if step < k:
+                self.late_actions += 1
+            self.pending.discard(gen)
+            return []
+        if step != k or gen not in self.pending:
+            self.late_actions += 1  # stale, duplicate or unexpected: the step it was for is over
+            return []
+        self.p_u[i] = p_u
+        self.src[i] = SOURCE_CODE[source]
+        self.pending.discard(gen)
+        return self._finish_step(now) if not self.pending else []
+
+    def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
+        if peer not in self.expected:
+            return []
+        if alive:
+            self.alive.add(peer)
+            return []
+        if peer not in self.alive:
+            return []
+        self.alive.discard(peer)
+        self.events.append(self._event("peer_lost", f"{peer} is gone (liveliness)", peer=peer))
+        if self.state != "stepping":
+            return []
+        gen = "G1" if peer == "center" and self.g1_mode == "cpfl" else peer.split("/")[-1]
+        if gen in self.pending:
+            if gen == "G1":
+                self._g1_fallback()
+            else:
+                self._missing(gen, None, None)
+            self.pending.discard(gen)
+            if not self.pending and self.clock == "lockstep":
+                return self._finish_step(now)
+        if peer.startswith("agent/"):
+            i = GEN_INDEX[gen]
+            self.held[i], self.held_src[i] = 0.0, SOURCE_CODE["missing"]
+        return []
+
+    # --- the step -----------------------------------------------------------------------------
+
+    def _begin_step(self, now: float) -> list[Out]:
+        plant, k = self.plant, self.plant.k
+        out: list[Out] = []
+        switched = plant.switch()
+        t = plant.t
+        if switched:
+            self.topo_version += 1
+            for ev in switched:
+                self.events.append(self._event(ev.kind, ev.describe()))
+            out.append(Out("grid", "grid", self._grid_body(), step=k, t=t))
+        if k == self.k_act:
+            if self.scenario.plant.setpoint == "activation":
+                self.delta_star = plant.delta.copy()
+            self.events.append(self._event("control_on", "controllers active"))
+        topo = self.topo_version
+        out.append(Out("pdc", "pdc", {"delta": plant.delta.copy(), "omega": plant.omega.copy(), "valid": ALL_VALID,
+                                      "topo": topo}, step=k, t=t))
+        for g, topic, d, w in zip(AGENT_GENS, PMU_TOPICS, plant.delta[1:].tolist(), plant.omega[1:].tolist()):
+            out.append(Out(topic, "pmu", {"gen": g, "delta": d, "omega": w, "topo": topo}, step=k, t=t))
+        self.pending = {g for g in AGENT_GENS if agent_name(g) in self.alive}
+        self.p_u = np.zeros(10)
+        self.src = np.full(10, SOURCE_CODE["missing"], dtype=np.int8)
+        for g in AGENT_GENS:
+            if g not in self.pending:
+                self._missing(g, None, None)
+        self._g1_local()
+        if self.clock == "realtime":
+            self.deadline = self.t0_wall + (k + 1) * self.scenario.plant.dt / self.speed
+        else:
+            self.deadline = now + self.scenario.runtime.step_deadline_s
+            if not self.pending:
+                out += self._finish_step(now)
+        return out
+
+    def _g1_local(self) -> None:
+        """G1's set-point when the plant computes it (dpfl, none, or cpfl without a center)."""
+        i = 0
+        if self.g1_mode == "cpfl" and "center" in self.alive:
+            self.pending.add("G1")  # waited for every step, so that the center keeps the lockstep too
+        elif self.plant.k < self.k_act or self.g1_mode == "none":
+            self.p_u[i], self.src[i] = 0.0, SOURCE_CODE["none"]
+        elif self.g1_mode == "cpfl":
+            self._g1_fallback()
+        else:
+            self._g1_dpfl()
+
+    def _g1_dpfl(self) -> None:
+        ps = self.scenario.plant
+        dev = self.plant.delta[0] - self.delta_star[0]
+        self.p_u[0] = -(ps.alpha * self.plant.omega[0] + ps.beta * dev)
+        self.src[0] = SOURCE_CODE["dpfl"]
+
+    def _g1_fallback(self) -> None:
+        if self.scenario.runtime.fallback == "dpfl" and self.plant.k >= self.k_act:
+            self._g1_dpfl()
+        else:
+            self.p_u[0], self.src[0] = 0.0, SOURCE_CODE["none"]
+
+    def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
+        i = GEN_INDEX[gen]
+        self.p_u[i] = 0.0
+        self.src[i] = SOURCE_CODE["missing"]
+        self.missing_actions += 1
+        if kind is not None:
+            self.events.append(self._event(kind, what, gen=gen))
+
+    def _finish_step(self, now: float) -> list[Out]:
+        plant, k = self.plant, self.plant.k
+        if self.clock == "realtime":  # every ESS holds the last set-point it received
+            self.p_u[1:], self.src[1:] = self.held[1:], self.held_src[1:]
+            if self.g1_mode == "cpfl" and "center" in self.alive and k >= self.k_act:
+                self.p_u[0], self.src[0] = self.held[0], self.held_src[0]
+        self.pending = set()
+        tr = self.trajectory
+        tr.delta[k] = plant.delta
+        tr.omega[k] = plant.omega
+        tr.p_u[k] = self.p_u
+        tr.source[k] = self.src
+        if k == self.n_steps:
+            self.done = True
+            self.state = "done"
+            self.deadline = None
+            self.events.append(self._event("end", "horizon reached"))
+            return [Out("ctl/end", "end", {"reason": "horizon reached"})]
+        plant.step(self.p_u)
+        return self._begin_step(now)
+
+    # --- helpers ------------------------------------------------------------------------------
+
+    def _event(self, kind: str, what: str, **extra) -> dict:
+        return {"t": self.plant.t, "step": self.plant.k, "kind": kind, "what": what, **extra}
+
+    def _grid_body(self) -> dict:
+        case = self.model.case
+        topo = self.plant.topology
+        tripped = np.array([[case.bus_ids[case.f_bus[b]], case.bus_ids[case.t_bus[b]]] for b in sorted(topo.tripped)],
+                           dtype=np.int64).reshape(-1, 2)
+        faults = np.array([[case.bus_ids[bus], 0.0 if z is None else z.real, 0.0 if z is None else z.imag]
+                           for bus, z in topo.faults], dtype=np.float64).reshape(-1, 3)
+        return {"version": self.topo_version, "tripped": tripped, "faults": faults}
+
+    def stats(self) -> dict:
+        return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
+                "missing_actions": self.missing_actions, "late_actions": self.late_actions, "rejected": self.rejected}

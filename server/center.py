@@ -1,0 +1,121 @@
+"""The control center role: CPFL from every PMU and the current topology (sans-IO).
+
+It receives the aligned PMU frames of each step from the phasor data concentrator (``pdc``)
+and the breaker state (``grid``, versioned). Once it has the frame of step k and the breaker
+state that frame was taken under, it sends each generator its CPFL set-point
+``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on ``cmd/<Gi>``. Before activation
+the set-point is 0 and the label is still sent. A PMU missing from a frame (``valid = 0``)
+is replaced by its last value, and the command says how old that value is (``stale``, steps).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant import control
+from plant.model import GridModel
+from plant.reduction import Topology
+from plant.trajectory import GEN_NAMES, step_index
+from testbed.protocol import Out, Role
+from testbed.scenario import Scenario
+
+GRID_WAIT_S = 0.5  # wall s: a frame taken under an unknown breaker state waits at most this
+CMD_TOPICS = tuple(f"cmd/{g}" for g in GEN_NAMES)
+
+
+class CenterRole(Role):
+    name = "center"
+    subscriptions = ("ctl/sync", "ctl/end", "pdc", "grid")
+
+    def __init__(self, scenario: Scenario, model: GridModel):
+        super().__init__()
+        self.dt = scenario.plant.dt
+        self.model = model
+        ps = scenario.plant
+        self.alpha, self.beta = ps.alpha, ps.beta
+        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.setpoint = ps.setpoint
+        self.p_mech = model.machines.p_mech
+        self.delta = model.machines.delta0.copy()
+        self.omega = np.zeros(10)
+        self.delta_star = model.machines.delta0.copy()
+        self.measured_step = np.full(10, -1)  # step of the last valid measurement per generator
+        self.k = -1  # the last step seen
+        self.waiting_topo: int | None = None  # a frame waits for this breaker-state version
+        self.deadline: float | None = None
+        self.version = 0
+        self.c_mat, self.s_mat = model.coupling(Topology())
+        self.commands = 0
+        self.stale_commands = 0
+
+    def handle(self, topic, msg, now):
+        if msg.kind == "pdc" and msg.step is not None:
+            return self._on_frame(msg, now)
+        if msg.kind == "grid":
+            return self._on_grid(msg)
+        self.rejected += 1
+        return []
+
+    def _on_frame(self, msg, now) -> list[Out]:
+        if msg.step <= self.k:
+            self.rejected += 1  # late or duplicate
+            return []
+        out = self._compute() if self.waiting_topo is not None else []  # never got its breaker state
+        valid = msg.body["valid"].astype(bool)
+        self.k = msg.step
+        self.delta[valid] = msg.body["delta"][valid]
+        self.omega[valid] = msg.body["omega"][valid]
+        self.measured_step[valid] = msg.step
+        if msg.body["topo"] > self.version:
+            self.waiting_topo = msg.body["topo"]
+            self.deadline = now + GRID_WAIT_S
+            return out
+        return out + self._compute()
+
+    def _on_grid(self, msg) -> list[Out]:
+        case = self.model.case
+        try:
+            tripped = frozenset(case.find_branch(int(a), int(b)) for a, b in msg.body["tripped"])
+            faults = tuple(sorted(
+                (case.bus_index[int(bus)], None if r == 0.0 and x == 0.0 else complex(r, x))
+                for bus, r, x in msg.body["faults"]))
+        except KeyError:
+            self.rejected += 1
+            return []
+        if msg.body["version"] <= self.version:
+            self.rejected += 1
+            return []
+        self.version = msg.body["version"]
+        self.c_mat, self.s_mat = self.model.coupling(Topology(tripped, faults))
+        if self.waiting_topo is not None and self.version >= self.waiting_topo:
+            return self._compute()
+        return []
+
+    def on_timer(self, now):
+        if self.deadline is not None and now >= self.deadline:
+            return self._compute()
+        return []
+
+    def next_deadline(self):
+        return self.deadline
+
+    def _compute(self) -> list[Out]:
+        k = self.k
+        self.waiting_topo = self.deadline = None
+        if k == self.k_act and self.setpoint == "activation":
+            self.delta_star = self.delta.copy()
+        p_a = control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)
+        if k >= self.k_act:
+            p_u = control.feedback_linearizing(p_a, self.omega, self.delta - self.delta_star, self.alpha, self.beta)
+        else:
+            p_u = np.zeros(10)
+        age = k - self.measured_step
+        self.commands += 1
+        self.stale_commands += int(age.max() > 0)
+        t = k * self.dt
+        return [Out(topic, "cmd", {"gen": g, "p_u": u, "p_a": a, "stale": s}, step=k, t=t)
+                for g, topic, u, a, s in zip(GEN_NAMES, CMD_TOPICS, p_u.tolist(), p_a.tolist(), age.tolist())]
+
+    def stats(self) -> dict:
+        return {"step": self.k, "commands": self.commands, "stale_commands": self.stale_commands,
+                "topology_version": self.version, "rejected": self.rejected}

@@ -1,0 +1,79 @@
+"""The in-process shell: every role in one process, a FIFO message queue, a virtual clock.
+
+Deterministic: messages are delivered in the order they were sent, to subscribers in role
+order. The virtual clock only moves when nothing is in flight and a role waits on a
+deadline (which a complete lockstep run never does). ``wire=True`` passes every message
+through the msgpack encoder and decoder, as the Zenoh shell does.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from plant.model import GridModel
+from testbed import wire as wire_format
+from testbed.protocol import Out, Role, kinds_for_topic, topic_matches
+from testbed.roles import ROLE_NAMES, build_role
+from testbed.scenario import Scenario
+from testbed.wire import Message
+
+
+class StalledError(RuntimeError):
+    pass
+
+
+class InProcessShell:
+    def __init__(self, roles: list[Role], wire: bool = False):
+        self.roles = roles
+        self.wire = wire
+        self.now = 0.0
+        self.queue: deque[tuple[str, Message]] = deque()
+        self.seq = {r.name: 0 for r in roles}
+        self._subscribers: dict[str, list[Role]] = {}
+
+    def subscribers(self, topic: str) -> list[Role]:
+        if topic not in self._subscribers:
+            self._subscribers[topic] = [r for r in self.roles if any(topic_matches(p, topic) for p in r.subscriptions)]
+        return self._subscribers[topic]
+
+    def send(self, role: Role, outs: list[Out]) -> None:
+        for o in outs:
+            self.seq[role.name] += 1
+            if self.wire:
+                payload = wire_format.encode(o.kind, role.name, self.seq[role.name], o.step, o.t, o.body)
+                msg = wire_format.decode(payload, kinds_for_topic(o.topic))
+            else:
+                msg = Message(o.kind, role.name, self.seq[role.name], o.step, o.t, o.body)
+            self.queue.append((o.topic, msg))
+
+    def run(self, main: Role) -> None:
+        """Run until ``main`` is done."""
+        for r in self.roles:
+            for peer in self.roles:
+                if peer is not r:
+                    self.send(r, r.on_peer(peer.name, True, self.now))
+        for r in self.roles:
+            self.send(r, r.start(self.now))
+        while True:
+            while self.queue:
+                topic, msg = self.queue.popleft()
+                for r in self.subscribers(topic):
+                    self.send(r, r.on_message(topic, msg, self.now))
+            if main.done:
+                return
+            deadlines = [d for r in self.roles if (d := r.next_deadline()) is not None]
+            if not deadlines:
+                raise StalledError("nothing in flight and no role waits on a deadline")
+            self.now = max(self.now, min(deadlines))
+            for r in self.roles:
+                d = r.next_deadline()
+                if d is not None and d <= self.now:
+                    self.send(r, r.on_timer(self.now))
+
+
+def run_in_process(scenario: Scenario, model: GridModel | None = None, wire: bool = False):
+    """All roles of ``scenario`` in one process; returns the plant role (trajectory, events)."""
+    model = model or GridModel.ieee39()
+    roles = [build_role(name, scenario, model) for name in ROLE_NAMES]
+    InProcessShell(roles, wire=wire).run(roles[0])
+    return roles[0]

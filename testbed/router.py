@@ -1,0 +1,33 @@
+"""The embedded Zenoh router: ``python -m testbed.router --listen tcp/127.0.0.1:PORT``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+from testbed.bus import zenoh_config
+from testbed.procutil import Stop, die_with_parent, raise_on_signals
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="testbed.router")
+    p.add_argument("--listen", required=True)
+    args = p.parse_args(argv)
+    die_with_parent()
+    raise_on_signals()
+    import zenoh
+
+    session = zenoh.open(zenoh_config("router", listen=args.listen))
+    print(f"router listening on {args.listen}", flush=True)
+    try:
+        threading.Event().wait()
+    except Stop:
+        pass
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
