@@ -28,22 +28,26 @@ class InProcessShell:
         self.wire = wire
         self.now = 0.0
         self.queue: deque[tuple[str, Message]] = deque()
-        self.seq = {r.name: 0 for r in roles}
-        self._subscribers: dict[str, list[Role]] = {}
+        self.seq = 0
+        self._handlers: dict[str, list] = {}
 
-    def subscribers(self, topic: str) -> list[Role]:
-        if topic not in self._subscribers:
-            self._subscribers[topic] = [r for r in self.roles if any(topic_matches(p, topic) for p in r.subscriptions)]
-        return self._subscribers[topic]
+    def handlers(self, topic: str) -> list:
+        """The ``on_message`` of every role subscribed to ``topic``, in role order."""
+        found = self._handlers.get(topic)
+        if found is None:
+            found = self._handlers[topic] = [r.on_message for r in self.roles
+                                             if any(topic_matches(p, topic) for p in r.subscriptions)]
+        return found
 
     def send(self, role: Role, outs: list[Out]) -> None:
+        src = role.name
         for o in outs:
-            self.seq[role.name] += 1
+            self.seq += 1
             if self.wire:
-                payload = wire_format.encode(o.kind, role.name, self.seq[role.name], o.step, o.t, o.body)
+                payload = wire_format.encode(o.kind, src, self.seq, o.step, o.t, o.body)
                 msg = wire_format.decode(payload, kinds_for_topic(o.topic))
             else:
-                msg = Message(o.kind, role.name, self.seq[role.name], o.step, o.t, o.body)
+                msg = Message(o.kind, src, self.seq, o.step, o.t, o.body)
             self.queue.append((o.topic, msg))
 
     def run(self, main: Role) -> None:
@@ -54,11 +58,15 @@ class InProcessShell:
                     self.send(r, r.on_peer(peer.name, True, self.now))
         for r in self.roles:
             self.send(r, r.start(self.now))
+        owner = {r.on_message: r for r in self.roles}
+        queue, send, handlers = self.queue, self.send, self.handlers
         while True:
-            while self.queue:
-                topic, msg = self.queue.popleft()
-                for r in self.subscribers(topic):
-                    self.send(r, r.on_message(topic, msg, self.now))
+            while queue:
+                topic, msg = queue.popleft()
+                for on_message in handlers(topic):
+                    outs = on_message(topic, msg, self.now)
+                    if outs:
+                        send(owner[on_message], outs)
             if main.done:
                 return
             deadlines = [d for r in self.roles if (d := r.next_deadline()) is not None]
@@ -68,7 +76,7 @@ class InProcessShell:
             for r in self.roles:
                 d = r.next_deadline()
                 if d is not None and d <= self.now:
-                    self.send(r, r.on_timer(self.now))
+                    send(r, r.on_timer(self.now))
 
 
 def run_in_process(scenario: Scenario, model: GridModel | None = None, wire: bool = False):

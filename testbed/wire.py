@@ -98,6 +98,20 @@ class ArrayField:
         return arr
 
 
+class StatsField:
+    """A small map of names to scalars (telemetry counters)."""
+
+    def check(self, v):
+        if not isinstance(v, dict) or len(v) > 256:
+            raise DecodeError("wrong_type", "stats must be a small map")
+        for key, val in v.items():
+            if not isinstance(key, str) or not (val is None or isinstance(val, (int, float, str, bool))):
+                raise DecodeError("wrong_type", "stats values must be scalars")
+            if isinstance(val, float) and not math.isfinite(val):
+                raise DecodeError("not_finite", f"stats[{key!r}]")
+        return v
+
+
 def pack_array(a: np.ndarray) -> dict:
     a = np.ascontiguousarray(a)
     return {"dtype": a.dtype.name, "shape": list(a.shape), "data": a.tobytes()}
@@ -126,19 +140,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # plant -> everyone: the run is over
     "end": {"reason": StrField(max_len=200)},
     # any process -> observers: counters and state, numbers only
-    "telemetry": {"role": StrField(), "stats": "stats"},
+    "telemetry": {"role": StrField(), "stats": StatsField()},
 }
-
-
-def _check_stats(v):
-    if not isinstance(v, dict) or len(v) > 256:
-        raise DecodeError("wrong_type", "stats must be a small map")
-    for key, val in v.items():
-        if not isinstance(key, str) or not (val is None or isinstance(val, (int, float, str, bool))):
-            raise DecodeError("wrong_type", "stats values must be scalars")
-        if isinstance(val, float) and not math.isfinite(val):
-            raise DecodeError("not_finite", f"stats[{key!r}]")
-    return v
 
 
 _ENVELOPE_KEYS = {"v", "kind", "src", "seq", "step", "t", "body"}
@@ -153,8 +156,10 @@ def _default(obj):
 
 def encode(kind: str, src: str, seq: int, step: int | None, t: float | None, body: dict) -> bytes:
     """The envelope as msgpack; numpy arrays in ``body`` become ``{dtype, shape, data}``."""
-    return msgpack.packb({"v": VERSION, "kind": kind, "src": src, "seq": seq, "step": step, "t": t, "body": body},
-                         use_bin_type=True, default=_default)
+    return _PACKER.pack({"v": VERSION, "kind": kind, "src": src, "seq": seq, "step": step, "t": t, "body": body})
+
+
+_PACKER = msgpack.Packer(use_bin_type=True, default=_default)
 
 
 def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None) -> Message:
@@ -186,7 +191,4 @@ def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None) -> Messa
     schema = SCHEMAS[kind]
     if body.keys() != schema.keys():
         raise DecodeError("bad_body", f"{kind} body keys {sorted(map(str, body))[:8]}")
-    out = {}
-    for key, field in schema.items():
-        out[key] = _check_stats(body[key]) if field == "stats" else field.check(body[key])
-    return Message(kind, src, seq, step, t, out)
+    return Message(kind, src, seq, step, t, {key: field.check(body[key]) for key, field in schema.items()})

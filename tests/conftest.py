@@ -22,7 +22,7 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subpro
     return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
 
 
-def testbed_exe() -> str:
+def cli_exe() -> str:
     return shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
 
 

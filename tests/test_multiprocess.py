@@ -14,11 +14,11 @@ from testbed.inprocess import run_in_process
 from testbed.rundir import read_run_dir
 from testbed.scenario import load_scenario, parse_scenario
 
-from conftest import SCENARIOS, pid_alive, run_cli, testbed_exe, wait_for, write_scenario
+from conftest import SCENARIOS, pid_alive, run_cli, cli_exe, wait_for, write_scenario
 
 
 def start_up(scenario_file, out, *extra):
-    return subprocess.Popen([testbed_exe(), "up", str(scenario_file), "--out", str(out), *extra],
+    return subprocess.Popen([cli_exe(), "up", str(scenario_file), "--out", str(out), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
