@@ -35,6 +35,7 @@ class AgentRole(Role):
         self.waiting = False
         self.deadline: float | None = None
         self.center_alive = True
+        self.act_topic = f"act/{gen}"
         self.steps_by_source: dict[str, int] = {"none": 0, "dpfl": 0, "cpfl": 0}
         self.fallbacks = 0
 
@@ -108,8 +109,7 @@ class AgentRole(Role):
         self.waiting = False
         self.deadline = None
         self.steps_by_source[source] += 1
-        return Out(f"act/{self.gen}", "act", {"gen": self.gen, "p_u": p_u, "source": source},
-                   step=self.k, t=self.k * self.dt)
+        return Out(self.act_topic, "act", {"gen": self.gen, "p_u": p_u, "source": source}, self.k, self.k * self.dt)
 
     def stats(self) -> dict:
         return {"step": self.k, "mode": self.mode, "fallbacks": self.fallbacks, "rejected": self.rejected,

@@ -5,7 +5,9 @@ the aligned PMU frames to the center (``pdc``) and each agent's own PMU frame, c
 center's command for G1 when G1 is under CPFL), then integrate to t_{k+1} with them held.
 
 - lockstep: the step ends when every expected action is in, or at the wall deadline; a
-  missing action (dead per liveliness, or late) means ESS set-point 0, and an event.
+  missing action (dead per liveliness, or late) means ESS set-point 0, and an event. A peer
+  that timed out is not waited for again until one of its actions arrives (a hung host costs
+  one deadline, not one per step).
 - realtime: the step ends at its wall slot ``t0 + (k+1) dt / speed``; an action that
   arrives late applies from the next step (each ESS holds its last set-point).
 """
@@ -32,6 +34,9 @@ def agent_name(gen: str) -> str:
     return f"agent/{gen}"
 
 
+AGENT_OF = {g: agent_name(g) for g in AGENT_GENS}
+MISSING = SOURCE_CODE["missing"]
+
 class PlantRole(Role):
     name = "plant"
 
@@ -57,6 +62,7 @@ class PlantRole(Role):
         self.events: list[dict] = []
         self.topo_version = 0
         self.pending: set[str] = set()
+        self.unresponsive: set[str] = set()  # timed out: not waited for until an action arrives
         self.p_u = np.zeros(10)
         self.held = np.zeros(10)  # realtime: last set-point received per generator, and its source
         self.held_src = np.full(10, SOURCE_CODE["missing"], dtype=np.int8)
@@ -88,8 +94,15 @@ class PlantRole(Role):
             return [Out("ctl/sync", "sync", {})]
         if self.clock == "lockstep":
             for gen in sorted(self.pending, key=GEN_NAMES.index):
-                self._missing(gen, "action_timeout", f"no action from {gen} within "
-                              f"{self.scenario.runtime.step_deadline_s:g} s: ESS set-point 0")
+                wait = self.scenario.runtime.step_deadline_s
+                if gen == "G1":  # the center's command for G1 is late: G1 falls back
+                    self._g1_fallback()
+                    self.events.append(self._event("action_timeout", f"no command for G1 within {wait:g} s: "
+                                                   "G1 uses its fallback until the center answers again", gen=gen))
+                else:
+                    self._missing(gen, "action_timeout", f"no action from {gen} within {wait:g} s: "
+                                  "ESS set-point 0 until it answers again")
+                self.unresponsive.add(gen)
         return self._finish_step(now)
 
     def _fail(self, reason: str) -> list[Out]:
@@ -129,7 +142,7 @@ class PlantRole(Role):
                 return []
             source = "cpfl" if msg.step is not None and msg.step >= self.k_act else "none"
             return self._on_action("G1", msg.step, msg.body["p_u"], source, now)
-        if msg.kind == "act" and gen != "G1" and msg.src == agent_name(gen):
+        if msg.kind == "act" and msg.src == AGENT_OF.get(gen):
             return self._on_action(gen, msg.step, msg.body["p_u"], msg.body["source"], now)
         self.rejected += 1
         return []
@@ -146,6 +159,9 @@ class PlantRole(Role):
             return []
         if step != k or gen not in self.pending:
             self.late_actions += 1  # stale, duplicate or unexpected: the step it was for is over
+            if gen in self.unresponsive:  # it is back: wait for it again from the next step
+                self.unresponsive.discard(gen)
+                self.events.append(self._event("peer_back", f"{gen} answers again", gen=gen))
             return []
         self.p_u[i] = p_u
         self.src[i] = SOURCE_CODE[source]
@@ -199,12 +215,14 @@ class PlantRole(Role):
                                       "topo": topo}, step=k, t=t))
         for g, topic, d, w in zip(AGENT_GENS, PMU_TOPICS, plant.delta[1:].tolist(), plant.omega[1:].tolist()):
             out.append(Out(topic, "pmu", {"gen": g, "delta": d, "omega": w, "topo": topo}, step=k, t=t))
-        self.pending = {g for g in AGENT_GENS if agent_name(g) in self.alive}
+        alive, unresponsive = self.alive, self.unresponsive
+        self.pending = {g for g, name in AGENT_OF.items() if name in alive and g not in unresponsive}
         self.p_u = np.zeros(10)
-        self.src = np.full(10, SOURCE_CODE["missing"], dtype=np.int8)
-        for g in AGENT_GENS:
-            if g not in self.pending:
-                self._missing(g, None, None)
+        self.src = np.full(10, MISSING, dtype=np.int8)
+        if len(self.pending) < len(AGENT_GENS):
+            for g in AGENT_GENS:
+                if g not in self.pending:
+                    self._missing(g, None, None)
         self._g1_local()
         if self.clock == "realtime":
             self.deadline = self.t0_wall + (k + 1) * self.scenario.plant.dt / self.speed
@@ -217,7 +235,7 @@ class PlantRole(Role):
     def _g1_local(self) -> None:
         """G1's set-point when the plant computes it (dpfl, none, or cpfl without a center)."""
         i = 0
-        if self.g1_mode == "cpfl" and "center" in self.alive:
+        if self.g1_mode == "cpfl" and "center" in self.alive and "G1" not in self.unresponsive:
             self.pending.add("G1")  # waited for every step, so that the center keeps the lockstep too
         elif self.plant.k < self.k_act or self.g1_mode == "none":
             self.p_u[i], self.src[i] = 0.0, SOURCE_CODE["none"]

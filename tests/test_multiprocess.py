@@ -239,3 +239,42 @@ def test_realtime_clock_paces_the_plant(tmp_path):
     telemetry = json.loads((out / "telemetry.json").read_text())["plant"]
     wall = telemetry["wall_time"] - telemetry["started_wall"]
     assert 1.3 <= wall <= 3.0, wall  # 3 s of simulated time at 2x: 1.5 s of wall time
+
+
+def test_a_remote_agent_joins_through_an_external_router(tmp_path, model):
+    """`up --connect --remote agent/G3` plus `testbed node agent/G3` started on its own."""
+    import sys
+
+    from testbed.bus import free_port, port_accepts
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = subprocess.Popen([sys.executable, "-m", "testbed.router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    raw = {"name": "remote", "plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
+    f = write_scenario(tmp_path / "remote.yaml", raw)
+    out = tmp_path / "run"
+    procs = [router]
+    try:
+        wait_for(lambda: port_accepts(port), 10, "the router")
+        up = start_up(f, out, "--connect", endpoint, "--remote", "agent/G3")
+        procs.append(up)
+        info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
+        assert "agent/G3" not in info["pids"]
+        node = subprocess.Popen([cli_exe(), "node", "agent/G3", "--run-id", info["run_id"], "--connect", endpoint,
+                                 "--scenario", str(f)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs.append(node)
+        _, stderr = up.communicate(timeout=120)
+        assert up.returncode == 0, stderr
+        assert node.wait(timeout=30) == 0
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    assert_same_as_in_process(out, parse_scenario(raw), model)
+    assert_group_gone(info)
