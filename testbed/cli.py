@@ -61,16 +61,24 @@ def print_summary(name: str, metrics: dict, out) -> None:
     console.print(f"run directory: {out}")
 
 
+def _load_or_report(path: str):
+    """The scenario, or None after printing its problems (the caller exits 2)."""
+    from testbed.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        print(str(exc), file=sys.stderr)
+        return None
+
+
 def cmd_run(args) -> int:
     from plant.model import GridModel
     from testbed.inprocess import run_in_process
     from testbed.rundir import default_run_dir, finish_run_dir, write_scenario, write_trajectory
-    from testbed.scenario import ScenarioError, load_scenario
 
-    try:
-        scenario = load_scenario(args.file)
-    except ScenarioError as exc:
-        print(str(exc), file=sys.stderr)
+    scenario = _load_or_report(args.file)
+    if scenario is None:
         return EXIT_USAGE
     model = GridModel.ieee39()
     plant = run_in_process(scenario, model)
@@ -83,15 +91,11 @@ def cmd_run(args) -> int:
 
 
 def cmd_up(args) -> int:
-    from plant.network import load_ieee39
     from testbed.orchestrator import up
     from testbed.roles import ROLE_NAMES
-    from testbed.scenario import ScenarioError, load_scenario
 
-    try:
-        scenario = load_scenario(args.file)
-    except ScenarioError as exc:
-        print(str(exc), file=sys.stderr)
+    scenario = _load_or_report(args.file)
+    if scenario is None:
         return EXIT_USAGE
     remote = tuple(r for r in (args.remote or "").split(",") if r)
     unknown = [r for r in remote if r not in ROLE_NAMES or r == "plant"]

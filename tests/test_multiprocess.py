@@ -1,10 +1,12 @@
 """``testbed up``: real processes over a real Zenoh router on loopback."""
 
 import json
+import os
 import signal
 import socket
 import subprocess
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -20,6 +22,23 @@ from conftest import SCENARIOS, pid_alive, run_cli, cli_exe, wait_for, write_sce
 def start_up(scenario_file, out, *extra):
     return subprocess.Popen([cli_exe(), "up", str(scenario_file), "--out", str(out), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@contextmanager
+def stopped_at_exit(*procs):
+    """Whatever happens in the block, the processes are stopped afterwards (SIGINT: the
+    orchestrator stops its group; SIGKILL if that takes too long)."""
+    try:
+        yield
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
 
 
 def processes(out):
@@ -77,18 +96,11 @@ def test_sigkill_of_an_agent_mid_run(tmp_path, model):
     f = write_scenario(tmp_path / "kill.yaml", raw)
     out = tmp_path / "run"
     proc = start_up(f, out)
-    try:
+    with stopped_at_exit(proc):
         wait_for(lambda: stepping(out), 60, "the plant to start stepping")
         time.sleep(2.0)
-        victim = processes(out)["pids"]["agent/G5"]
-        import os
-
-        os.kill(victim, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        os.kill(processes(out)["pids"]["agent/G5"], signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     run = read_run_dir(out)
     lost = [e for e in run.events if e["kind"] == "peer_lost" and e.get("peer") == "agent/G5"]
@@ -139,7 +151,7 @@ def test_malformed_payloads_are_rejected_and_change_nothing(tmp_path, model):
     out = tmp_path / "run"
     proc = start_up(f, out)
     sent = 0
-    try:
+    with stopped_at_exit(proc):
         info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
         session = open_client(info["endpoint"])
         try:
@@ -152,12 +164,9 @@ def test_malformed_payloads_are_rejected_and_change_nothing(tmp_path, model):
                 time.sleep(0.5)
         finally:
             session.close()
-        stdout, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
+    assert sent == 3 * len(MALFORMED_TOPICS) * len(list(malformed_payloads()))
     assert_same_as_in_process(out, parse_scenario(raw), model)
     telemetry = json.loads((out / "telemetry.json").read_text())
     for role in ["plant", "center", "agent/G3", "agent/G4", "agent/G6", "aggregator"]:
@@ -171,16 +180,12 @@ def test_malformed_payloads_are_rejected_and_change_nothing(tmp_path, model):
 def test_sigint_stops_the_whole_group_and_frees_the_port(tmp_path):
     out = tmp_path / "run"
     proc = start_up(SCENARIOS / "f2_cpfl.yaml", out)
-    try:
+    with stopped_at_exit(proc):
         wait_for(lambda: stepping(out), 60, "the plant to start stepping")
         time.sleep(1.0)
         info = processes(out)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130
     assert "interrupted" in stderr and len(stderr.strip().splitlines()) == 1
     assert_group_gone(info)
@@ -200,15 +205,10 @@ def test_two_runs_at_once_do_not_interfere(tmp_path, model):
                "deployment": {"default": mode}}
         f = write_scenario(tmp_path / f"{mode}.yaml", raw)
         runs.append((raw, tmp_path / mode, start_up(f, tmp_path / mode)))
-    try:
+    with stopped_at_exit(*(proc for _, _, proc in runs)):
         for raw, out, proc in runs:
             _, stderr = proc.communicate(timeout=300)
             assert proc.returncode == 0, stderr
-    finally:
-        for _, _, proc in runs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
     a, b = (processes(out) for _, out, _ in runs)
     assert a["run_id"] != b["run_id"] and a["endpoint"] != b["endpoint"]
     for raw, out, _ in runs:
@@ -254,27 +254,17 @@ def test_a_remote_agent_joins_through_an_external_router(tmp_path, model):
     raw = {"name": "remote", "plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "remote.yaml", raw)
     out = tmp_path / "run"
-    procs = [router]
-    try:
+    with stopped_at_exit(router):
         wait_for(lambda: port_accepts(port), 10, "the router")
         up = start_up(f, out, "--connect", endpoint, "--remote", "agent/G3")
-        procs.append(up)
-        info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
-        assert "agent/G3" not in info["pids"]
-        node = subprocess.Popen([cli_exe(), "node", "agent/G3", "--run-id", info["run_id"], "--connect", endpoint,
-                                 "--scenario", str(f)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        procs.append(node)
-        _, stderr = up.communicate(timeout=120)
-        assert up.returncode == 0, stderr
-        assert node.wait(timeout=30) == 0
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        with stopped_at_exit(up):
+            info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
+            assert "agent/G3" not in info["pids"]
+            node = subprocess.Popen([cli_exe(), "node", "agent/G3", "--run-id", info["run_id"], "--connect", endpoint,
+                                     "--scenario", str(f)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            with stopped_at_exit(node):
+                _, stderr = up.communicate(timeout=120)
+                assert up.returncode == 0, stderr
+                assert node.wait(timeout=30) == 0
     assert_same_as_in_process(out, parse_scenario(raw), model)
     assert_group_gone(info)
