@@ -8,6 +8,7 @@ scenario's ``runtime.fallback`` for that step.
 
 from __future__ import annotations
 
+from plant.laws import dpfl
 from plant.trajectory import step_index
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
@@ -97,7 +98,7 @@ class AgentRole(Role):
         return self.deadline if self.waiting else None
 
     def _p_d(self) -> float:
-        return -(self.alpha * self.omega + self.beta * (self.delta - self.delta_star))
+        return dpfl(self.omega, self.delta - self.delta_star, self.alpha, self.beta)
 
     def _fallback(self) -> list[Out]:
         self.fallbacks += 1

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant import control
+from plant.laws import dpfl
 from plant.model import GridModel
 from plant.simulator import Plant
 from plant.trajectory import step_index
@@ -246,8 +246,7 @@ class PlantRole(Role):
 
     def _g1_dpfl(self) -> None:
         ps = self.scenario.plant
-        dev = self.plant.delta[0] - self.delta_star[0]
-        self.p_u[0] = -(ps.alpha * self.plant.omega[0] + ps.beta * dev)
+        self.p_u[0] = dpfl(self.plant.omega[0], self.plant.delta[0] - self.delta_star[0], ps.alpha, ps.beta)
         self.src[0] = SOURCE_CODE["dpfl"]
 
     def _g1_fallback(self) -> None:

@@ -15,8 +15,7 @@ import numpy as np
 from plant import control
 from plant.model import GridModel
 from plant.simulator import Plant
-from plant.trajectory import step_index
-from plant.trajectory import SOURCES, Trajectory
+from plant.trajectory import SOURCES, Trajectory, step_index
 from testbed.scenario import GEN_NAMES, Scenario
 
 

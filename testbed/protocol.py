@@ -26,9 +26,6 @@ from typing import NamedTuple
 
 from testbed.wire import Message
 
-CONTROL_KINDS = frozenset({"sync", "ready", "end"})
-
-
 class Out(NamedTuple):
     """A message a role wants published on ``topic``."""
 

@@ -17,8 +17,8 @@ import yaml
 
 from plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
 from plant.network import Case, load_ieee39
+from plant.trajectory import GEN_NAMES
 
-GEN_NAMES = tuple(f"G{i}" for i in range(1, 11))
 INVALID = object()  # returned by a parser when it recorded a problem
 
 

@@ -15,6 +15,8 @@ from typing import Any, NamedTuple
 import msgpack
 import numpy as np
 
+from plant.trajectory import SOURCES  # who computed an ESS set-point
+
 VERSION = 1
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # a model update of the default ChebyKAN is ~30 kB
 
@@ -118,7 +120,6 @@ def pack_array(a: np.ndarray) -> dict:
 
 
 GEN = StrField(tuple(f"G{i}" for i in range(1, 11)))
-SOURCES = ("none", "dpfl", "cpfl", "nn", "missing")  # who computed an ESS set-point
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     # plant -> everyone: are you there? / everyone -> plant: here I am

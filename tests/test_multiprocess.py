@@ -14,7 +14,7 @@ import pytest
 from plant.model import GridModel
 from testbed.inprocess import run_in_process
 from testbed.rundir import read_run_dir
-from testbed.scenario import load_scenario, parse_scenario
+from testbed.scenario import parse_scenario
 
 from conftest import SCENARIOS, pid_alive, run_cli, cli_exe, wait_for, write_scenario
 

@@ -1,6 +1,6 @@
 """The README's scenario reference names every key of the schema."""
 
-from testbed.scenario import PLANT_FIELDS, RUNTIME_FIELDS, deployment_fields, fault_fields
+from testbed.scenario import PLANT_FIELDS, RUNTIME_FIELDS, fault_fields
 from plant.network import load_ieee39
 
 from conftest import ROOT, run_cli
