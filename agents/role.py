@@ -114,4 +114,5 @@ class AgentRole(Role):
 
     def stats(self) -> dict:
         return {"step": self.k, "mode": self.mode, "fallbacks": self.fallbacks, "rejected": self.rejected,
+                "omega": self.omega, "rocof": self.rocof, "label_p_a": self.label,
                 **{f"steps_{s}": n for s, n in self.steps_by_source.items()}}
