@@ -54,7 +54,9 @@ class ZenohShell:
         pub = self._publishers.get(topic)
         if pub is None:
             cc = zenoh.CongestionControl.DROP if topic.startswith("telemetry/") else zenoh.CongestionControl.BLOCK
-            pub = self.session.declare_publisher(key(self.run_id, topic), congestion_control=cc)
+            # express=True (no batching) measured slower here: 308-325 vs 347-369 steps/s
+            pub = self.session.declare_publisher(key(self.run_id, topic), congestion_control=cc,
+                                                 allowed_destination=zenoh.Locality.REMOTE)
             self._publishers[topic] = pub
         return pub
 
