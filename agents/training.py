@@ -1,0 +1,92 @@
+"""Local learning of an agent: features, fixed scaling, MSE training (optionally FedProx).
+
+Features per sample (DESIGN "Learning conventions"): ``(omega, delta - delta*, RoCoF, t)``,
+or ``(omega, delta - delta*, t)`` without RoCoF; RoCoF is the backward difference of the
+agent's own consecutive PMU samples. Every agent divides by the same fixed constants
+(``FeatureScaling``), which are stored with the model. The target is ``P_a,i`` in pu,
+divided by ``p_a_scale``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from agents.chebykan import ChebyKAN
+
+
+@dataclass(frozen=True)
+class FeatureScaling:
+    """Fixed divisors shared by all agents (units of the raw features)."""
+
+    omega: float = 10.0  # rad/s
+    delta_dev: float = 3.0  # rad
+    rocof: float = 50.0  # rad/s^2
+    t: float = 1000.0  # s
+    p_a: float = 10.0  # pu
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def features(omega, delta_dev, rocof, t, use_rocof: bool, scaling: FeatureScaling) -> np.ndarray:
+    """Scaled feature matrix [n, 4] (or [n, 3] without RoCoF) from equal-length arrays."""
+    cols = [np.asarray(omega) / scaling.omega, np.asarray(delta_dev) / scaling.delta_dev]
+    if use_rocof:
+        cols.append(np.asarray(rocof) / scaling.rocof)
+    cols.append(np.asarray(t) / scaling.t)
+    return np.stack(cols, axis=-1).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    epochs: int = 5
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    fedprox_mu: float = 0.0  # weight of (mu/2) ||theta - theta_global||^2; 0 = plain FedAvg local step
+
+
+def get_params(model: torch.nn.Module) -> dict[str, np.ndarray]:
+    return {k: v.detach().cpu().numpy().astype(np.float64) for k, v in model.state_dict().items()}
+
+
+def set_params(model: torch.nn.Module, params: dict[str, np.ndarray]) -> None:
+    state = model.state_dict()
+    if params.keys() != state.keys():
+        raise ValueError("parameter names do not match the model")
+    for k, v in params.items():
+        if tuple(v.shape) != tuple(state[k].shape) or not np.all(np.isfinite(v)):
+            raise ValueError(f"parameter {k}: wrong shape or non-finite values")
+    model.load_state_dict({k: torch.as_tensor(v, dtype=state[k].dtype) for k, v in params.items()})
+
+
+def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSettings, seed: int) -> float:
+    """Adam on the MSE between ``model(x)`` and ``y`` (both scaled), in place; deterministic
+    for a given seed. Returns the mean training loss of the last epoch."""
+    if len(x) == 0:
+        raise ValueError("no training samples")
+    gen = torch.Generator().manual_seed(seed)
+    xt = torch.as_tensor(x, dtype=torch.float32)
+    yt = torch.as_tensor(np.asarray(y, dtype=np.float32).reshape(-1, 1))
+    opt = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    anchor = [p.detach().clone() for p in model.parameters()] if settings.fedprox_mu > 0 else None
+    last = 0.0
+    for _ in range(settings.epochs):
+        order = torch.randperm(len(xt), generator=gen)
+        total, count = 0.0, 0
+        for start in range(0, len(xt), settings.batch_size):
+            idx = order[start:start + settings.batch_size]
+            opt.zero_grad()
+            loss = torch.mean((model(xt[idx]) - yt[idx]) ** 2)
+            objective = loss
+            if anchor is not None:
+                objective = loss + 0.5 * settings.fedprox_mu * sum(
+                    torch.sum((p - a) ** 2) for p, a in zip(model.parameters(), anchor))
+            objective.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+            count += len(idx)
+        last = total / count
+    return last
