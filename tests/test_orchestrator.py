@@ -1,0 +1,54 @@
+"""Supervision rules of ``testbed up`` on real child processes (no Zenoh needed)."""
+
+import signal
+import sys
+import time
+
+from testbed.orchestrator import Group, Progress, _supervise
+from testbed.scenario import parse_scenario
+
+from conftest import pid_alive
+
+SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
+
+
+def progress():
+    return Progress(parse_scenario({"name": "x"}), stream=open("/dev/null", "w"))
+
+
+def test_a_child_that_crashes_on_its_own_stops_the_group(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", SLEEPER)
+    group.start("agent/G4", [sys.executable, "-c", "import sys; sys.exit(3)"])
+    code, reason = _supervise(group, [], progress(), tmp_path)
+    assert code == 1 and "agent/G4 crashed with exit code 3" in reason
+    pids = [p.pid for p in group.procs.values()]
+    group.stop_all()
+    assert not any(pid_alive(pid) for pid in pids)
+
+
+def test_a_killed_agent_is_an_outage_and_the_plant_decides(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", [sys.executable, "-c", "import time; time.sleep(1.5)"])
+    victim = group.start("agent/G4", SLEEPER)
+    time.sleep(0.3)
+    victim.send_signal(signal.SIGKILL)
+    events = []
+    code, reason = _supervise(group, events, progress(), tmp_path)
+    assert code == 0 and reason is None  # the plant finished: success
+    assert [e["process"] for e in events if e["kind"] == "process_exit"] == ["agent/G4"]
+    assert events[0]["returncode"] == -signal.SIGKILL
+    group.stop_all()
+
+
+def test_stop_all_escalates_to_sigkill(tmp_path):
+    group = Group(tmp_path / "logs")
+    stubborn = group.start("center", [sys.executable, "-c",
+                                      "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                                      "print('ready', flush=True); time.sleep(60)"])
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    group.stop_all(grace=0.5)
+    assert stubborn.returncode == -signal.SIGKILL
+    assert time.monotonic() - t0 < 5
+    assert not pid_alive(stubborn.pid)
