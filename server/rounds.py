@@ -1,0 +1,149 @@
+"""Federated rounds as a pure state machine, with atomic checkpoints (no I/O but files).
+
+``FederatedRounds`` decides, for one training run: which round is open, which updates count
+(right round, expected client, first from that client, same names and shapes as the global
+model, finite), when a round closes (everyone expected reported, or the round deadline with
+at least ``min_participants``), what the new global model is (the strategy), and what is
+recorded (``fl_rounds.jsonl``) and checkpointed (``checkpoint.npz``, written atomically
+after every round). ``FederatedRounds.resume`` continues from the last checkpoint, so a
+restarted aggregator loses no completed round.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from server.strategies import ClientUpdate, Strategy
+
+
+@dataclass
+class RoundRecord:
+    round: int
+    participants: list[str]
+    weights: dict[str, float]
+    mean_local_loss: float
+    rejected: dict[str, str] = field(default_factory=dict)  # client -> reason
+
+
+class FederatedRounds:
+    def __init__(self, strategy: Strategy, initial: dict[str, np.ndarray], expected: list[str], rounds: int,
+                 min_participants: int, workdir: Path):
+        if not 1 <= min_participants <= len(expected):
+            raise ValueError("min_participants must be between 1 and the number of clients")
+        self.strategy = strategy
+        self.global_params = {k: np.asarray(v, dtype=np.float64) for k, v in initial.items()}
+        self.expected = list(expected)
+        self.rounds = rounds
+        self.min_participants = min_participants
+        self.workdir = Path(workdir)
+        self.completed = 0  # rounds done
+        self.updates: dict[str, ClientUpdate] = {}
+        self.rejected: dict[str, str] = {}
+        self.history: list[RoundRecord] = []
+
+    @property
+    def current(self) -> int:
+        """The open round (1-based); ``rounds + 1`` when training is over."""
+        return self.completed + 1
+
+    @property
+    def done(self) -> bool:
+        return self.completed >= self.rounds
+
+    def offer(self, update: ClientUpdate) -> str | None:
+        """Take a client's update for the open round; returns None, or why it was rejected."""
+        reason = self._check(update)
+        if reason is None:
+            self.updates[update.client] = update
+        else:
+            self.rejected.setdefault(update.client, reason)
+        return reason
+
+    def _check(self, u: ClientUpdate) -> str | None:
+        if self.done:
+            return "training is over"
+        if u.client not in self.expected:
+            return "unknown client"
+        if u.round != self.current:
+            return f"stale (round {u.round}, open {self.current})"
+        if u.client in self.updates:
+            return "duplicate"
+        if u.params.keys() != self.global_params.keys():
+            return "wrong parameter names"
+        for k, v in u.params.items():
+            if np.shape(v) != self.global_params[k].shape:
+                return f"wrong shape for {k}"
+            if not np.all(np.isfinite(v)):
+                return f"non-finite values in {k}"
+        if not (u.n_samples >= 0 and np.isfinite(u.loss)):
+            return "bad sample count or loss"
+        return None
+
+    def complete(self) -> bool:
+        """Everyone expected has reported."""
+        return len(self.updates) == len(self.expected)
+
+    def close(self) -> RoundRecord | None:
+        """Close the open round (at completion or its deadline). With fewer than
+        ``min_participants`` updates the round stays open (None); otherwise aggregate, record,
+        checkpoint, and open the next round."""
+        if len(self.updates) < self.min_participants:
+            return None
+        ups = [self.updates[c] for c in self.expected if c in self.updates]
+        self.global_params, weights = self.strategy.aggregate(ups)
+        record = RoundRecord(self.current, [u.client for u in ups], weights,
+                             float(np.mean([u.loss for u in ups])), dict(self.rejected))
+        self.completed += 1
+        self.history.append(record)
+        self.updates, self.rejected = {}, {}
+        self._append_record(record)
+        self._checkpoint()
+        return record
+
+    # --- files ----------------------------------------------------------------------------------
+
+    def _append_record(self, record: RoundRecord) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        with open(self.workdir / "fl_rounds.jsonl", "a") as fh:
+            fh.write(json.dumps(record.__dict__) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def _checkpoint(self) -> None:
+        tmp = self.workdir / "checkpoint.tmp.npz"
+        np.savez(tmp, __round__=np.array(self.completed), __strategy__=np.array(self.strategy.name),
+                 **{f"p/{k}": v for k, v in self.global_params.items()})
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.workdir / "checkpoint.npz")
+
+    @classmethod
+    def resume(cls, strategy: Strategy, initial: dict[str, np.ndarray], expected: list[str], rounds: int,
+               min_participants: int, workdir: Path) -> "FederatedRounds":
+        """A fresh state, or the one of the last checkpoint in ``workdir``."""
+        state = cls(strategy, initial, expected, rounds, min_participants, workdir)
+        path = Path(workdir) / "checkpoint.npz"
+        if path.exists():
+            with np.load(path) as ck:
+                if str(ck["__strategy__"]) != strategy.name:
+                    raise ValueError(f"checkpoint was made with {ck['__strategy__']}, not {strategy.name}")
+                params = {k[2:]: ck[k] for k in ck.files if k.startswith("p/")}
+                if params.keys() != state.global_params.keys():
+                    raise ValueError("checkpoint does not match the model")
+                state.global_params = params
+                state.completed = int(ck["__round__"])
+            records = Path(workdir) / "fl_rounds.jsonl"
+            if records.exists():
+                # a crash between the record and the checkpoint leaves one record too many:
+                # keep exactly the checkpointed rounds, so that the history stays contiguous
+                rows = [json.loads(line) for line in records.read_text().splitlines() if line.strip()]
+                state.history = [RoundRecord(**r) for r in rows[: state.completed]]
+                tmp = records.with_suffix(".tmp")
+                tmp.write_text("".join(json.dumps(r.__dict__) + "\n" for r in state.history))
+                os.replace(tmp, records)
+        return state
