@@ -16,6 +16,8 @@ Topics are relative to ``tb/<run_id>/``:
 | ``grid`` | grid | plant -> center (breaker state, versioned) |
 | ``cmd/<Gi>`` | cmd | center -> agent Gi (``cmd/G1`` -> plant) |
 | ``act/<Gi>`` | act | agent Gi -> plant |
+| ``fl/global`` | fl_global | aggregator -> agents (the learning issue) |
+| ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator (the learning issue) |
 | ``telemetry/<role>`` | telemetry | any -> observers |
 | ``alive/<role>`` | (liveliness token) | every process |
 """
@@ -52,6 +54,10 @@ def kinds_for_topic(topic: str) -> frozenset[str]:
         return frozenset({"ready"})
     if topic == "ctl/end":
         return frozenset({"end"})
+    if topic == "fl/global":
+        return frozenset({"fl_global"})
+    if topic.startswith("fl/update/"):
+        return frozenset({"fl_update"})
     return frozenset({{"pmu": "pmu", "pdc": "pdc", "grid": "grid", "cmd": "cmd", "act": "act", "telemetry": "telemetry"}.get(head, "")})
 
 

@@ -100,6 +100,27 @@ class ArrayField:
         return arr
 
 
+class ParamsField:
+    """Model parameters: a map of names to float64 arrays of any shape (bounded in count and size)."""
+
+    MAX_ENTRIES = 64
+    MAX_ELEMENTS = 1_000_000
+
+    def check(self, v):
+        if not isinstance(v, dict) or not 0 < len(v) <= self.MAX_ENTRIES:
+            raise DecodeError("wrong_type", "params must be a non-empty map of arrays")
+        out = {}
+        for name, arr in v.items():
+            if not isinstance(name, str) or len(name) > 128:
+                raise DecodeError("wrong_type", "parameter names must be short strings")
+            if not isinstance(arr, dict) or not isinstance(arr.get("shape"), list):
+                raise DecodeError("wrong_type", f"parameter {name!r} is not an array")
+            if math.prod(s if isinstance(s, int) and not isinstance(s, bool) else -1 for s in arr["shape"]) > self.MAX_ELEMENTS:
+                raise DecodeError("oversize", f"parameter {name!r}")
+            out[name] = ArrayField("float64", tuple(None for _ in arr["shape"])).check(arr)
+        return out
+
+
 class StatsField:
     """A small map of names to scalars (telemetry counters)."""
 
@@ -140,6 +161,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "act": {"gen": GEN, "p_u": FloatField(), "source": StrField(SOURCES)},
     # plant -> everyone: the run is over
     "end": {"reason": StrField(max_len=200)},
+    # aggregator -> agents: the global model of a round (done: training is over)
+    "fl_global": {"round": IntField(), "params": ParamsField(), "done": IntField()},
+    # agent Gi -> aggregator: its locally trained model for a round
+    "fl_update": {"gen": GEN, "round": IntField(1), "params": ParamsField(), "n_samples": IntField(),
+                  "loss": FloatField()},
     # any process -> observers: counters and state, numbers only
     "telemetry": {"role": StrField(), "stats": StatsField()},
 }
