@@ -1,8 +1,9 @@
 """The plant role: the clock master of the testbed, as a sans-IO state machine.
 
 Step k: apply the grid events of t_k (publish ``grid`` when the breakers change), publish
-the aligned PMU frames to the center (``pdc``) and each agent's own PMU frame, collect the ESS set-point of every live agent (and the
-center's command for G1 when G1 is under CPFL), then integrate to t_{k+1} with them held.
+the aligned PMU frames to the center (``pdc``) and each agent's own PMU frame, collect the
+ESS set-point of every live agent (and the center's command for G1 when G1 is under CPFL),
+then integrate to t_{k+1} with them held.
 
 - lockstep: the step ends when every expected action is in, or at the wall deadline; a
   missing action (dead per liveliness, or late) means ESS set-point 0, and an event. A peer
@@ -19,8 +20,7 @@ import numpy as np
 from plant.laws import dpfl
 from plant.model import GridModel
 from plant.simulator import Plant
-from plant.trajectory import step_index
-from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, Trajectory
+from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, Trajectory, step_index
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 

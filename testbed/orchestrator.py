@@ -76,13 +76,11 @@ class Group:
 
     def stop_all(self, grace: float = STOP_GRACE_S) -> None:
         """SIGTERM every live child (router last), then SIGKILL what is left; reap all."""
-        order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])
-        for name in order[:-1] if "router" in self.procs else order:
-            _signal(self.procs[name], signal.SIGTERM)
-        self._reap([n for n in order if n != "router"], grace)
-        if "router" in self.procs:
-            _signal(self.procs["router"], signal.SIGTERM)
-            self._reap(["router"], grace)
+        roles = [n for n in self.procs if n != "router"]
+        for batch in (roles, [n for n in self.procs if n == "router"]):
+            for name in batch:
+                _signal(self.procs[name], signal.SIGTERM)
+            self._reap(batch, grace)
 
     def _reap(self, names: list[str], grace: float) -> None:
         end = time.monotonic() + grace
