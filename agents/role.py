@@ -1,32 +1,55 @@
-"""The agent role of generator Gi (sans-IO): picks the control source each step.
+"""The agent role of generator Gi during a grid run (sans-IO): picks the control source each step.
 
-On the PMU frame of step k it acts at once for ``dpfl`` and ``none`` (and before activation);
-for ``cpfl`` it uses the center's command for step k when it arrives. If the center is gone
-(liveliness) or its command is later than ``command_deadline_s``, it falls back to the
-scenario's ``runtime.fallback`` for that step.
+On the PMU frame of step k it acts at once for ``nn``, ``dpfl`` and ``none`` (and before
+activation); for ``cpfl`` it uses the center's command for step k when it arrives. If the
+center is gone (liveliness) or its command is later than ``command_deadline_s``, it falls
+back to the scenario's ``runtime.fallback`` for that step (``nn``: the learned model).
+
+An agent that needs the learned model (``nn``, or the ``nn`` fallback) asks the aggregator
+for the global model (``get fl/model``) and answers the plant's ``sync`` only once it has
+one: stepping starts with every model in place, and from then on the agent is fully local.
+
+With ``record=True`` (the training run) it keeps its own samples from activation on: its
+PMU (omega, delta - delta*), the RoCoF from its consecutive PMU samples, t, and the label
+``P_a,i`` of the center's command for the same step. Nothing else reaches it.
 """
 
 from __future__ import annotations
 
-from plant.laws import dpfl
+import numpy as np
+
+from agents.policy import LearnedPolicy, ModelSpec
+from agents.features import LocalData
+from plant.laws import dpfl, feedback_linearizing
 from plant.trajectory import step_index
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 
+MODEL_QUERY_RETRY_S = 0.5  # wall s between asks for the global model
+
 
 class AgentRole(Role):
-    def __init__(self, gen: str, scenario: Scenario):
+    def __init__(self, gen: str, scenario: Scenario, record: bool = False):
         super().__init__()
         self.gen = gen
         self.name = f"agent/{gen}"
         ps, rt = scenario.plant, scenario.runtime
         self.mode = scenario.deployment[gen]
-        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == "cpfl" else ())
         self.fallback = rt.fallback
+        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == "cpfl" else ())
         self.command_deadline = rt.command_deadline_s
         self.alpha, self.beta, self.dt = ps.alpha, ps.beta, ps.dt
         self.k_act = step_index(scenario.activation_time, ps.dt)
         self.setpoint = ps.setpoint
+        self.needs_model = self.mode == "nn" or (self.mode == "cpfl" and self.fallback == "nn")
+        self.spec = ModelSpec.from_training(scenario.training) if scenario.training is not None else None
+        self.policy: LearnedPolicy | None = None
+        self.model_round = -1
+        self.query_at: float | None = None
+        self.model_problem = ""
+        self.record = record
+        self._rows: list[tuple[float, float, float, float, float]] = []
+        self._recorded = -1
         self.k = -1
         self.delta = self.omega = self.delta_star = 0.0
         self.rocof = 0.0
@@ -37,10 +60,41 @@ class AgentRole(Role):
         self.deadline: float | None = None
         self.center_alive = True
         self.act_topic = f"act/{gen}"
-        self.steps_by_source: dict[str, int] = {"none": 0, "dpfl": 0, "cpfl": 0}
+        self.steps_by_source: dict[str, int] = {"none": 0, "dpfl": 0, "cpfl": 0, "nn": 0}
         self.fallbacks = 0
 
+    # --- the global model -------------------------------------------------------------------
+
+    def start(self, now):
+        return self._ask_model(now) if self.needs_model else []
+
+    def _ask_model(self, now) -> list[Out]:
+        self.query_at = now + MODEL_QUERY_RETRY_S
+        return [Out("fl/model", "get", {})]
+
+    def on_message(self, topic, msg, now):
+        if msg.kind == "sync" and self.needs_model and self.policy is None:
+            return []  # not ready before the model is in place
+        return super().on_message(topic, msg, now)
+
+    def _on_model(self, msg) -> list[Out]:
+        if self.policy is not None or self.spec is None:
+            return []
+        try:
+            self.policy = LearnedPolicy(self.spec, msg.body["params"])
+        except ValueError as exc:  # a model of another architecture: keep asking
+            self.model_problem = str(exc)[:200]
+            self.rejected += 1
+            return []
+        self.model_round = msg.body["round"]
+        self.query_at = None
+        return []
+
+    # --- grid messages ----------------------------------------------------------------------
+
     def handle(self, topic, msg, now):
+        if msg.kind == "fl_global" and topic == "fl/model":
+            return self._on_model(msg)
         if msg.body.get("gen") != self.gen or msg.step is None:
             self.rejected += 1
             return []
@@ -62,10 +116,14 @@ class AgentRole(Role):
         self.k, self.delta, self.omega = k, msg.body["delta"], omega
         if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
             self.delta_star = self.delta
+        if self.cmd_step == k:
+            self._record()
         if k < self.k_act or self.mode == "none":
             return out + [self._act(0.0, "none")]
         if self.mode == "dpfl":
             return out + [self._act(self._p_d(), "dpfl")]
+        if self.mode == "nn":
+            return out + [self._act(self._p_nn(), "nn")]
         if self.cmd_step == k:
             return out + [self._act(self.cmd_p_u, "cpfl")]
         if not self.center_alive:
@@ -79,9 +137,22 @@ class AgentRole(Role):
             self.rejected += 1
             return []
         self.cmd_step, self.cmd_p_u, self.label = msg.step, msg.body["p_u"], msg.body["p_a"]
+        if msg.step == self.k:
+            self._record()
         if self.waiting and msg.step == self.k:
             return [self._act(self.cmd_p_u, "cpfl")]
         return []
+
+    def _record(self) -> None:
+        """Keep the sample of step k once both its PMU frame and its command are in."""
+        k = self.k
+        if self.record and k >= self.k_act and k > self._recorded:
+            self._recorded = k
+            self._rows.append((self.omega, self.delta - self.delta_star, self.rocof, k * self.dt, self.label))
+
+    def dataset(self) -> LocalData:
+        a = np.array(self._rows, dtype=np.float64).reshape(-1, 5)
+        return LocalData(*(np.ascontiguousarray(a[:, j]) for j in range(5)))
 
     def on_peer(self, peer, alive, now):
         if peer != "center":
@@ -90,18 +161,32 @@ class AgentRole(Role):
         return self._fallback() if (not alive and self.waiting) else []
 
     def on_timer(self, now):
+        out = []
+        if self.query_at is not None and now >= self.query_at:
+            out += self._ask_model(now)
         if self.waiting and now >= self.deadline:
-            return self._fallback()
-        return []
+            out += self._fallback()
+        return out
 
     def next_deadline(self):
-        return self.deadline if self.waiting else None
+        times = [d for d in (self.query_at, self.deadline if self.waiting else None) if d is not None]
+        return min(times) if times else None
+
+    # --- control laws -------------------------------------------------------------------------
 
     def _p_d(self) -> float:
         return dpfl(self.omega, self.delta - self.delta_star, self.alpha, self.beta)
 
+    def _p_nn(self) -> float:
+        """The learned law ``P_u = -(Pa_hat - P_d)`` from the agent's own measurements."""
+        dev = self.delta - self.delta_star
+        p_a_hat = self.policy.p_a_hat(self.omega, dev, self.rocof, self.k * self.dt)
+        return feedback_linearizing(p_a_hat, self.omega, dev, self.alpha, self.beta)
+
     def _fallback(self) -> list[Out]:
         self.fallbacks += 1
+        if self.fallback == "nn" and self.policy is not None:
+            return [self._act(self._p_nn(), "nn")]
         if self.fallback == "dpfl":
             return [self._act(self._p_d(), "dpfl")]
         return [self._act(0.0, "none")]
@@ -114,5 +199,6 @@ class AgentRole(Role):
 
     def stats(self) -> dict:
         return {"step": self.k, "mode": self.mode, "fallbacks": self.fallbacks, "rejected": self.rejected,
-                "omega": self.omega, "rocof": self.rocof, "label_p_a": self.label,
+                "omega": self.omega, "rocof": self.rocof, "label_p_a": self.label, "model_round": self.model_round,
+                "recorded": len(self._rows), "model_problem": self.model_problem,
                 **{f"steps_{s}": n for s, n in self.steps_by_source.items()}}

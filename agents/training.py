@@ -1,43 +1,15 @@
-"""Local learning of an agent: features, fixed scaling, MSE training (optionally FedProx).
-
-Features per sample (DESIGN "Learning conventions"): ``(omega, delta - delta*, RoCoF, t)``,
-or ``(omega, delta - delta*, t)`` without RoCoF; RoCoF is the backward difference of the
-agent's own consecutive PMU samples. Every agent divides by the same fixed constants
-(``FeatureScaling``), which are stored with the model. The target is ``P_a,i`` in pu,
-divided by ``p_a_scale``.
-"""
+"""Local learning of an agent (torch): MSE training with Adam, optionally FedProx, and the
+parameter maps that travel to the aggregator. Features and data: ``agents.features``."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from agents.chebykan import ChebyKAN
-
-
-@dataclass(frozen=True)
-class FeatureScaling:
-    """Fixed divisors shared by all agents (units of the raw features)."""
-
-    omega: float = 10.0  # rad/s
-    delta_dev: float = 3.0  # rad
-    rocof: float = 50.0  # rad/s^2
-    t: float = 1000.0  # s
-    p_a: float = 10.0  # pu
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def features(omega, delta_dev, rocof, t, use_rocof: bool, scaling: FeatureScaling) -> np.ndarray:
-    """Scaled feature matrix [n, 4] (or [n, 3] without RoCoF) from equal-length arrays."""
-    cols = [np.asarray(omega) / scaling.omega, np.asarray(delta_dev) / scaling.delta_dev]
-    if use_rocof:
-        cols.append(np.asarray(rocof) / scaling.rocof)
-    cols.append(np.asarray(t) / scaling.t)
-    return np.stack(cols, axis=-1).astype(np.float32)
+from agents.features import FeatureScaling, LocalData, features  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)

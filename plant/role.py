@@ -40,7 +40,8 @@ MISSING = SOURCE_CODE["missing"]
 class PlantRole(Role):
     name = "plant"
 
-    def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None):
+    def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None,
+                 peers: set[str] | None = None):
         super().__init__()
         self.scenario = scenario
         ps, rt = scenario.plant, scenario.runtime
@@ -53,7 +54,8 @@ class PlantRole(Role):
         self.delta_star = model.machines.delta0.copy()
         self.g1_mode = scenario.deployment["G1"]
         self.subscriptions = ("ctl/ready", "act/*") + (("cmd/G1",) if self.g1_mode == "cpfl" else ())
-        self.expected = {"center", "aggregator", *(agent_name(g) for g in AGENT_GENS)}
+        # the processes that must be ready before stepping starts
+        self.expected = set(peers) if peers is not None else {"center", "aggregator", *(agent_name(g) for g in AGENT_GENS)}
         self.ready: set[str] = set()
         self.alive: set[str] = set()
         self.state = "syncing"
@@ -250,7 +252,8 @@ class PlantRole(Role):
         self.src[0] = SOURCE_CODE["dpfl"]
 
     def _g1_fallback(self) -> None:
-        if self.scenario.runtime.fallback == "dpfl" and self.plant.k >= self.k_act:
+        # G1 has no agent and no learned model: its fallback under "nn" is DPFL
+        if self.scenario.runtime.fallback in ("dpfl", "nn") and self.plant.k >= self.k_act:
             self._g1_dpfl()
         else:
             self.p_u[0], self.src[0] = 0.0, SOURCE_CODE["none"]

@@ -74,18 +74,23 @@ def _load_or_report(path: str):
 
 def cmd_run(args) -> int:
     from plant.model import GridModel
-    from testbed.inprocess import run_in_process
+    from testbed.pipeline import run_pipeline
     from testbed.rundir import default_run_dir, finish_run_dir, write_scenario, write_trajectory
 
     scenario = _load_or_report(args.file)
     if scenario is None:
         return EXIT_USAGE
     model = GridModel.ieee39()
-    plant = run_in_process(scenario, model)
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
     write_scenario(out, scenario.to_dict())
+    result = run_pipeline(scenario, out, model, retrain=args.retrain, say=print)
+    plant = result.plant
     write_trajectory(out, plant.trajectory)
-    metrics = finish_run_dir(out, scenario, model.case, plant.events)
+    events = plant.events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
+                             for role, line in result.notes]
+    if result.model_source:
+        events.insert(0, {"t": 0.0, "step": 0, "kind": "model", "what": f"global model: {result.model_source}"})
+    metrics = finish_run_dir(out, scenario, model.case, events)
     print_summary(scenario.name, metrics, out)
     return EXIT_OK
 
@@ -102,7 +107,14 @@ def cmd_up(args) -> int:
     if unknown:
         print(f"--remote: unknown or non-remote roles {unknown} (agents, center, aggregator)", file=sys.stderr)
         return EXIT_USAGE
-    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote)
+    if remote and scenario.training is not None:
+        print("--remote: remote roles take part in execution only; train the model first (run the scenario "
+              "once without --remote, then it comes from the cache)", file=sys.stderr)
+        from testbed import model_cache
+
+        if model_cache.lookup(Path(args.out) if args.out else Path("logs") / "x", scenario) is None:
+            return EXIT_USAGE
+    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote, retrain=args.retrain)
     if result.code != 0:
         print(f"testbed up failed: {result.reason}", file=sys.stderr)
         return result.code
@@ -120,6 +132,7 @@ def cmd_node(args) -> int:
         argv += ["--out", args.out]
     if args.clock:
         argv += ["--clock", args.clock]
+    argv += ["--phase", args.phase] + (["--resume"] if args.resume else [])
     return node_main(argv)
 
 
@@ -152,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario in one process and write its run directory")
     r.add_argument("file")
     r.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
+    r.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
     r.set_defaults(func=cmd_run)
     u = sub.add_parser("up", help="run the scenario as separate processes over Zenoh")
     u.add_argument("file")
@@ -159,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--connect", help="use this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of starting one")
     u.add_argument("--clock", choices=["lockstep", "realtime"], help="overrides the scenario's runtime.clock")
     u.add_argument("--remote", help="comma-separated roles started elsewhere with `testbed node` (needs --connect)")
+    u.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
     u.set_defaults(func=cmd_up)
     n = sub.add_parser("node", help="run one role (e.g. an agent on another host) against a router")
     n.add_argument("role", help="center | aggregator | agent/G2 ... agent/G10 | plant")
@@ -167,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--scenario", required=True)
     n.add_argument("--out")
     n.add_argument("--clock", choices=["lockstep", "realtime"])
+    n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
+    n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     n.set_defaults(func=cmd_node)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["plant", "transport"])

@@ -3,7 +3,9 @@
 Deterministic: messages are delivered in the order they were sent, to subscribers in role
 order. The virtual clock only moves when nothing is in flight and a role waits on a
 deadline (which a complete lockstep run never does). ``wire=True`` passes every message
-through the msgpack encoder and decoder, as the Zenoh shell does.
+through the msgpack encoder and decoder, as the Zenoh shell does. A query (``get``) is
+answered at once by the role that serves it, and the replies go to the asking role only.
+Role notes are collected in ``notes`` as ``(role, line)``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from collections import deque
 from plant.model import GridModel
 from testbed import wire as wire_format
 from testbed.protocol import Out, Role, kinds_for_topic, topic_matches
-from testbed.roles import ROLE_NAMES, build_role
+from testbed.roles import build_role, phase_roles
 from testbed.scenario import Scenario
 from testbed.wire import Message
 
@@ -27,9 +29,10 @@ class InProcessShell:
         self.roles = roles
         self.wire = wire
         self.now = 0.0
-        self.queue: deque[tuple[str, Message]] = deque()
+        self.queue: deque[tuple[str, Message, Role | None]] = deque()  # (topic, message, only this role)
         self.seq = 0
         self._handlers: dict[str, list] = {}
+        self.notes: list[tuple[str, str]] = []
 
     def handlers(self, topic: str) -> list:
         """The ``on_message`` of every role subscribed to ``topic``, in role order."""
@@ -39,16 +42,29 @@ class InProcessShell:
                                              if any(topic_matches(p, topic) for p in r.subscriptions)]
         return found
 
+    def _message(self, src: str, o: Out) -> Message:
+        self.seq += 1
+        if self.wire:
+            payload = wire_format.encode(o.kind, src, self.seq, o.step, o.t, o.body)
+            return wire_format.decode(payload, kinds_for_topic(o.topic))
+        return Message(o.kind, src, self.seq, o.step, o.t, o.body)
+
     def send(self, role: Role, outs: list[Out]) -> None:
-        src = role.name
         for o in outs:
-            self.seq += 1
-            if self.wire:
-                payload = wire_format.encode(o.kind, src, self.seq, o.step, o.t, o.body)
-                msg = wire_format.decode(payload, kinds_for_topic(o.topic))
+            if o.kind == "get":
+                for server in self.roles:
+                    if server.queryable == o.topic:
+                        for reply in server.answer(o.topic):
+                            self.queue.append((o.topic, self._message(server.name, reply), role))
+                        self._take_notes(server)
             else:
-                msg = Message(o.kind, src, self.seq, o.step, o.t, o.body)
-            self.queue.append((o.topic, msg))
+                self.queue.append((o.topic, self._message(role.name, o), None))
+        self._take_notes(role)
+
+    def _take_notes(self, role: Role) -> None:
+        if role.notes:
+            self.notes += [(role.name, line) for line in role.notes]
+            role.notes.clear()
 
     def run(self, main: Role) -> None:
         """Run until ``main`` is done."""
@@ -62,12 +78,17 @@ class InProcessShell:
         queue, send, handlers = self.queue, self.send, self.handlers
         while True:
             while queue:
-                topic, msg = queue.popleft()
+                topic, msg, only = queue.popleft()
+                if only is not None:
+                    send(only, only.on_message(topic, msg, self.now))
+                    continue
                 for on_message in handlers(topic):
                     outs = on_message(topic, msg, self.now)
                     if outs:
                         send(owner[on_message], outs)
             if main.done:
+                for r in self.roles:
+                    self._take_notes(r)
                 return
             deadlines = [d for r in self.roles if (d := r.next_deadline()) is not None]
             if not deadlines:
@@ -79,9 +100,18 @@ class InProcessShell:
                     send(r, r.on_timer(self.now))
 
 
-def run_in_process(scenario: Scenario, model: GridModel | None = None, wire: bool = False):
-    """All roles of ``scenario`` in one process; returns the plant role (trajectory, events)."""
+def run_phase(scenario: Scenario, phase: str = "execute", model: GridModel | None = None, wire: bool = False,
+              workdir=None) -> tuple[dict[str, Role], InProcessShell]:
+    """All roles of one phase of ``scenario`` in one process: the roles by name, and the shell
+    (its ``notes``)."""
     model = model or GridModel.ieee39()
-    roles = [build_role(name, scenario, model) for name in ROLE_NAMES]
-    InProcessShell(roles, wire=wire).run(roles[0])
-    return roles[0]
+    roles = [build_role(name, scenario, model, phase=phase, workdir=workdir) for name in phase_roles(phase, scenario)]
+    shell = InProcessShell(roles, wire=wire)
+    shell.run(roles[0])
+    return {r.name: r for r in roles}, shell
+
+
+def run_in_process(scenario: Scenario, model: GridModel | None = None, wire: bool = False, workdir=None):
+    """The execution of ``scenario`` in one process; returns the plant role (trajectory,
+    events). A scenario that deploys a model finds it in ``workdir/model.npz``."""
+    return run_phase(scenario, "execute", model, wire, workdir)[0]["plant"]

@@ -1,11 +1,14 @@
 """The Zenoh shell: one OS process runs one role over a Zenoh session.
 
-``python -m testbed.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR``
-(``testbed node`` is the same). Receive path: subscriber callbacks put raw samples on a
-queue; the main thread decodes and validates each one (a bad one is dropped, counted by
-reason, and logged), then hands it to the role; what the role returns is encoded and
-published. Control-loop topics use congestion control BLOCK, telemetry DROP. Every wait has a
-deadline. The plant writes ``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json``.
+``python -m testbed.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR
+[--phase collect|train|execute] [--resume]`` (``testbed node`` is the same). Receive path:
+subscriber callbacks put raw samples on a queue; the main thread decodes and validates each
+one (a bad one is dropped, counted by reason, and logged), then hands it to the role; what
+the role returns is encoded and published. Queries (``get``) and their replies, and queries
+to a role's queryable, go through the same queue. Control-loop topics use congestion
+control BLOCK, telemetry DROP. Every wait has a deadline. At the end the plant writes
+``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json`` (under ``training/``
+in the collect phase), and a recording agent its ``training/data/<Gi>.npz``.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from testbed.procutil import Stop, die_with_parent, raise_on_signals
 from testbed.protocol import Role, kinds_for_topic
 
 TELEMETRY_PERIOD_S = 0.5
+QUERY_TIMEOUT_MS = 2000
+QUERY = "?"  # inbox marker of a query to the role's queryable
 LOG_FIRST_REJECTS = 20  # per reason; after that one line per 1000
 
 
@@ -45,6 +50,7 @@ class ZenohShell:
         self._publishers: dict[str, object] = {}
         self.started_wall: float | None = None  # when the role began stepping (plant), wall clock
         self._kinds: dict[str, frozenset[str]] = {}
+        self.received_by_topic: Counter[str] = Counter()
 
     # --- I/O ------------------------------------------------------------------------------------
 
@@ -60,15 +66,38 @@ class ZenohShell:
             self._publishers[topic] = pub
         return pub
 
+    def _encode(self, o) -> bytes:
+        self.seq += 1
+        return wire.encode(o.kind, self.role.name, self.seq, o.step, o.t, o.body)
+
     def send(self, outs) -> None:
         for o in outs:
-            self.seq += 1
-            payload = wire.encode(o.kind, self.role.name, self.seq, o.step, o.t, o.body)
-            self._publisher(o.topic).put(payload)
+            if o.kind == "get":  # replies come back through the inbox, as messages on o.topic
+                self.session.get(key(self.run_id, o.topic), handler=self._on_reply, timeout=QUERY_TIMEOUT_MS)
+                continue
+            self._publisher(o.topic).put(self._encode(o))
             self.sent += 1
+        if self.role.notes:
+            for line in self.role.notes:
+                self.log.info("%s", line)
+            self.role.notes.clear()
 
     def _on_sample(self, sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_reply(self, reply) -> None:
+        if reply.ok is not None:
+            self.inbox.put((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+
+    def _on_query(self, query) -> None:
+        self.inbox.put((QUERY, query))
+
+    def _answer(self, query) -> None:
+        try:
+            for o in self.role.answer(self.role.queryable):
+                query.reply(key(self.run_id, self.role.queryable), self._encode(o))
+        finally:
+            query.drop()
 
     def _on_liveliness(self, sample) -> None:
         import zenoh
@@ -92,12 +121,14 @@ class ZenohShell:
                     for pattern in self.role.subscriptions]
             live = self.session.liveliness().declare_subscriber(key(self.run_id, "alive/**"), self._on_liveliness,
                                                                 history=True)
+            queryable = (self.session.declare_queryable(key(self.run_id, self.role.queryable), self._on_query)
+                         if self.role.queryable else None)
             token = self.session.liveliness().declare_token(key(self.run_id, f"alive/{self.role.name}"))
             self.log.info("%s up: connected to %s, run %s", self.role.name, self.endpoint, self.run_id)
             self._loop()
             self.send_telemetry()
             time.sleep(0.1)  # let the last publications leave
-            del token, live, subs
+            del token, live, subs, queryable
         finally:
             self.session.close()
 
@@ -118,7 +149,9 @@ class ZenohShell:
             if item is not None:
                 key_expr, data = item
                 try:
-                    if key_expr is None:
+                    if key_expr is QUERY:
+                        self._answer(data)
+                    elif key_expr is None:
                         peer_key, alive = data
                         if peer_key.startswith(alive_prefix):
                             peer = peer_key[len(alive_prefix):]
@@ -153,6 +186,7 @@ class ZenohShell:
             self.reject(topic, exc.reason, str(exc))
             return
         self.received += 1
+        self.received_by_topic[topic] += 1
         self.send(self.role.on_message(topic, msg, now))
 
     def send_telemetry(self) -> None:
@@ -161,6 +195,7 @@ class ZenohShell:
                       "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
                       "started_wall": self.started_wall})
         stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
+        stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})
         self.send([_telemetry(self.role.name, stats)])
 
 
@@ -186,8 +221,10 @@ def main(argv=None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--connect", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--scenario", required=True, help="the (resolved) scenario file")
-    p.add_argument("--out", help="run directory (the plant writes its outputs there)")
+    p.add_argument("--out", help="run directory (outputs, training data, FL checkpoints)")
     p.add_argument("--clock", choices=["lockstep", "realtime"])
+    p.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
+    p.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     args = p.parse_args(argv)
     die_with_parent()
     raise_on_signals()
@@ -197,10 +234,16 @@ def main(argv=None) -> int:
     from testbed.roles import build_role
     from testbed.scenario import ScenarioError, load_scenario
 
+    out = Path(args.out) if args.out else None
+    if args.phase == "train":
+        import torch
+
+        torch.set_num_threads(1)  # nine trainers share the machine's cores
     try:
         scenario = load_scenario(args.scenario)
-        role = build_role(args.role, scenario, GridModel.ieee39(), clock=args.clock)
-    except (ScenarioError, ValueError) as exc:
+        role = build_role(args.role, scenario, GridModel.ieee39(), clock=args.clock, phase=args.phase,
+                          workdir=out, resume=args.resume)
+    except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
     shell = ZenohShell(role, args.run_id, args.connect, log)
@@ -210,11 +253,17 @@ def main(argv=None) -> int:
         log.info("stopped by %s", stop)
         return 0
     if args.role == "plant":
-        if args.out:
-            write_plant_outputs(role, shell, Path(args.out))
+        if out:
+            write_plant_outputs(role, shell, out / "training" if args.phase == "collect" else out)
         if role.failure:
             log.error("run failed: %s", role.failure)
             return 3
+    if args.phase == "collect" and args.role.startswith("agent/") and out:
+        from testbed.roles import data_path
+
+        data = role.dataset()
+        data.save(data_path(out, role.gen))
+        log.info("recorded %d samples", len(data))
     log.info("%s done (%s)", role.name, json.dumps(role.stats()))
     return 0
 

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from testbed.bus import free_port, key, open_client, port_accepts
-from testbed.roles import ROLE_NAMES
 from testbed.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
 from testbed.scenario import Scenario
 
@@ -111,25 +110,42 @@ def _raise_interrupt(signum, frame):
 
 @dataclass
 class Progress:
-    """Progress lines from the plant's telemetry (plain text; the live monitor comes later)."""
+    """Progress lines per phase from the telemetry of the phase's main role (plain text; the
+    live monitor comes later): the plant's simulated time, or the aggregator's rounds."""
 
     scenario: Scenario
     stream: object = sys.stdout
     period_s: float = 2.0
+    phase: str = "execute"
+    prefix: str = ""
     last: dict | None = None
     first_stepping: dict | None = None
+    fl: dict | None = None
     _printed: float = 0.0
 
-    def on_telemetry(self, stats: dict) -> None:
-        if stats.get("state") == "stepping" and self.first_stepping is None:
-            self.first_stepping = stats
-        self.last = stats
+    def start_phase(self, phase: str, labelled: bool) -> None:
+        self.phase, self.prefix = phase, f"[{phase}] " if labelled else ""
+        self.last = self.first_stepping = self.fl = None
+
+    def on_telemetry(self, role: str, stats: dict) -> None:
+        if role == "aggregator":
+            self.fl = stats
+        elif role == "plant":
+            if stats.get("state") == "stepping" and self.first_stepping is None:
+                self.first_stepping = stats
+            self.last = stats
 
     def line(self) -> str | None:
+        if self.phase == "train":
+            f = self.fl
+            if not f or "round" not in f:
+                return None
+            loss = f"  mean local loss {f['last_loss']:.3e}" if f.get("last_loss") is not None else ""
+            return f"{self.prefix}round {f['round']} / {f['rounds']} done, {f['updates_in']} updates in{loss}"
         s = self.last
         if not s or s.get("state") not in ("stepping", "done"):
             return None
-        text = f"t = {s['t']:.2f} / {s['horizon']:g} s"
+        text = f"{self.prefix}t = {s['t']:.2f} / {s['horizon']:g} s"
         f = self.first_stepping
         if f and s["wall_time"] > f["wall_time"]:
             steps_per_s = (s["step"] - f["step"]) / (s["wall_time"] - f["wall_time"])
@@ -138,6 +154,9 @@ class Progress:
             text += f"  missing actions: {s['missing_actions']}"
         return text
 
+    def say(self, text: str) -> None:
+        print(self.prefix + text, file=self.stream, flush=True)
+
     def tick(self, force: bool = False) -> None:
         now = time.monotonic()
         if force or now - self._printed >= self.period_s:
@@ -145,6 +164,12 @@ class Progress:
             if text:
                 print(text, file=self.stream, flush=True)
                 self._printed = now
+
+    def steps_per_s(self) -> float | None:
+        last, first = self.last, self.first_stepping
+        if last and first and last["wall_time"] > first["wall_time"]:
+            return (last["step"] - first["step"]) / (last["wall_time"] - first["wall_time"])
+        return None
 
 
 @dataclass
@@ -155,73 +180,188 @@ class UpResult:
     metrics: dict | None = None
     startup_s: float | None = None
     steps_per_s: float | None = None
+    model_source: str | None = None  # "trained", "cache" or None
+    wall_s: dict = field(default_factory=dict)  # per phase
+
+
+class PhaseFailed(Exception):
+    def __init__(self, code: int, reason: str):
+        self.code, self.reason = code, reason
+        super().__init__(reason)
+
+
+@dataclass
+class Run:
+    """What every phase of one ``testbed up`` shares."""
+
+    scenario: Scenario
+    out: Path
+    run_id: str
+    endpoint: str
+    clock: str | None
+    remote: tuple[str, ...]
+    progress: Progress
+    router: Group
+    events: list[dict] = field(default_factory=list)
+    group: Group | None = None  # the running phase's processes
+
+    def argv(self, name: str, phase: str, resume: bool = False) -> list[str]:
+        tail = ["--run-id", self.run_id, "--connect", self.endpoint, "--scenario", str(self.out / "scenario.yaml"),
+                "--out", str(self.out), "--phase", phase]
+        if self.clock:
+            tail += ["--clock", self.clock]
+        if resume:
+            tail.append("--resume")
+        return [sys.executable, "-m", "testbed.node", name, *tail]
 
 
 def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
-       remote: tuple[str, ...] = (), progress_stream=sys.stdout) -> UpResult:
+       remote: tuple[str, ...] = (), progress_stream=sys.stdout, retrain: bool = False) -> UpResult:
     """Run ``scenario`` as separate processes over Zenoh. See the module docstring."""
+    from testbed import model_cache
+    from testbed.roles import phases
+
     t_command = time.time()
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}_{scenario.name}_{secrets.token_hex(3)}"
     out = out or default_run_dir(scenario.name)
     write_scenario(out, scenario.to_dict())
-    group = Group(out / "logs")
-    events: list[dict] = []
+    router = Group(out / "logs")
     telemetry: dict[str, dict] = {}  # the last telemetry of every process
     progress = Progress(scenario, progress_stream)
     session = None
-    reason: str | None = None
-    code = 1
+    run: Run | None = None
+    result = UpResult(1, out)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        if connect:
-            endpoint = connect
-        else:
-            endpoint = _start_router(group)
+        endpoint = connect or _start_router(router)
         try:
             session = open_client(endpoint)
         except Exception as exc:  # zenoh raises its own ZError
             raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
         session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, progress, telemetry))
-        argv_tail = ["--run-id", run_id, "--connect", endpoint, "--scenario", str(out / "scenario.yaml"), "--out", str(out)]
-        if clock:
-            argv_tail += ["--clock", clock]
-        for name in ROLE_NAMES:
-            if name not in remote:
-                group.start(name, [sys.executable, "-m", "testbed.node", name, *argv_tail])
-        _write_processes(out, run_id, endpoint, group)
-        if remote:
-            print(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
-                  + " ".join(argv_tail[:4]) + f" --scenario <copy of {out / 'scenario.yaml'}>", file=progress_stream)
-        code, reason = _supervise(group, events, progress, out)
+        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router)
+        labelled = len(phases(scenario)) > 1
+        if scenario.training is not None:
+            cached = None if retrain else model_cache.lookup(out, scenario)
+            if cached is not None:
+                model_cache.restore(cached, out)
+                result.model_source = "cache"
+                run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
+                print(f"global model from the cache ({cached.name}): collection and training skipped",
+                      file=progress_stream, flush=True)
+            else:
+                for phase in ("collect", "train"):
+                    t0 = time.perf_counter()
+                    progress.start_phase(phase, labelled)
+                    _run_phase(run, phase)
+                    result.wall_s[phase] = time.perf_counter() - t0
+                _finish_collect(out, scenario)
+                model_cache.store(out, scenario)
+                result.model_source = "trained"
+                run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
+        t0 = time.perf_counter()
+        t_execute = time.time()
+        progress.start_phase("execute", labelled)
+        _run_phase(run, "execute")
+        result.wall_s["execute"] = time.perf_counter() - t0
+        result.code = 0
+        result.startup_s = _startup_s(out, t_execute if scenario.training is not None else t_command)
+        result.steps_per_s = progress.steps_per_s()
+    except PhaseFailed as exc:
+        result.code, result.reason = exc.code, exc.reason
     except _Interrupted as exc:
-        code, reason = 130, f"interrupted ({exc})"
+        result.code, result.reason = 130, f"interrupted ({exc})"
     except KeyboardInterrupt:
-        code, reason = 130, "interrupted (SIGINT)"
+        result.code, result.reason = 130, "interrupted (SIGINT)"
     except RouterError as exc:
-        code, reason = 1, str(exc)
+        result.code, result.reason = 1, str(exc)
     finally:
         signal.signal(signal.SIGTERM, old_term)
         try:
-            if code == 0:
-                group.wait_all(DRAIN_S)
-            group.stop_all()
+            if run is not None and run.group is not None:
+                run.group.stop_all()
+            router.stop_all()
         finally:
             if session is not None:
                 session.close()
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
-    result = UpResult(code, out, reason)
-    if progress.first_stepping:
-        result.startup_s = _startup_s(out, t_command)
-    if code == 0:
+    if result.code == 0:
         from plant.network import load_ieee39
 
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
-        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + events)
-        last, first = progress.last, progress.first_stepping
-        if last and first and last["wall_time"] > first["wall_time"]:
-            result.steps_per_s = (last["step"] - first["step"]) / (last["wall_time"] - first["wall_time"])
+        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + run.events)
     return result
+
+
+def _finish_collect(out: Path, scenario: Scenario) -> None:
+    """The training run's resolved scenario and events next to its trajectory."""
+    from testbed.rundir import write_events
+
+    tdir = out / "training"
+    write_scenario(tdir, scenario.training_scenario().to_dict())
+    write_events(tdir / "events.jsonl", read_events(tdir / "plant_events.jsonl"))
+    (tdir / "plant_events.jsonl").unlink()
+
+
+MAX_AGGREGATOR_RESTARTS = 3
+
+
+def _run_phase(run: Run, phase: str) -> None:
+    """Start the phase's processes, supervise them until its main role is done, stop them.
+    Raises PhaseFailed (or an interrupt) otherwise."""
+    from testbed.roles import phase_roles
+
+    names = phase_roles(phase, run.scenario)
+    main = names[0]
+    run.group = group = Group(run.out / "logs" if phase == "execute" else run.out / "logs" / phase)
+    remote = run.remote if phase == "execute" else ()
+    for name in names:
+        if name not in remote:
+            group.start(name, run.argv(name, phase))
+    _write_processes(run, phase)
+    if remote:
+        print(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
+              + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>",
+              file=run.progress.stream)
+    restarts = 0
+    while True:
+        for name, rc in group.poll():
+            t_sim = (run.progress.last or {}).get("t")
+            if name == main:
+                run.progress.tick(force=True)
+                if rc == 0:
+                    group.wait_all(DRAIN_S)
+                    group.stop_all()
+                    run.group = None
+                    return
+                if name == "aggregator" and rc < 0 and restarts < MAX_AGGREGATOR_RESTARTS:
+                    restarts += 1
+                    what = f"aggregator exited (signal {signal.Signals(-rc).name}); restarted with --resume"
+                    run.events.append({"t": None, "step": None, "kind": "process_restart", "what": what,
+                                       "process": name, "returncode": rc, "wall_time": time.time()})
+                    print(run.progress.prefix + what, file=run.progress.stream, flush=True)
+                    group.exited.pop(name)
+                    group.start(name, run.argv(name, phase, resume=True))
+                    _write_processes(run, phase)
+                    continue
+                if name == "plant":
+                    where = run.out / "training" if phase == "collect" else run.out
+                    raise PhaseFailed(1, f"the plant exited with code {rc}: {_plant_reason(where) or 'see logs/plant.log'}")
+                raise PhaseFailed(1, f"{name} exited with code {rc} in the {phase} phase (see its log)")
+            if rc > 0:
+                raise PhaseFailed(1, f"{name} crashed with exit code {rc} (see {group.log_dir / log_name(name)})")
+            if rc == 0:
+                continue  # a role leaves with 0 only when told to (end of run)
+            what = f"{name} exited (signal {signal.Signals(-rc).name})"
+            run.events.append({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
+                               "returncode": rc, "wall_time": time.time()})
+            print(run.progress.prefix + what + "; the run goes on without it", file=run.progress.stream, flush=True)
+        if run.router.procs.get("router") is not None and run.router.procs["router"].poll() is not None:
+            raise PhaseFailed(1, f"the Zenoh router exited with code {run.router.procs['router'].returncode} "
+                                 "(see logs/router.log)")
+        run.progress.tick()
+        time.sleep(0.05)
 
 
 def _startup_s(out: Path, t_command: float) -> float | None:
@@ -260,41 +400,23 @@ def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
     except wire.DecodeError:
         return
     telemetry[msg.body["role"]] = msg.body["stats"]
-    if msg.body["role"] == "plant":
-        progress.on_telemetry(msg.body["stats"])
+    progress.on_telemetry(msg.body["role"], msg.body["stats"])
 
 
-def _write_processes(out: Path, run_id: str, endpoint: str, group: Group) -> None:
-    """``processes.json``: the run id, the router endpoint and the PID of every process."""
-    info = {"run_id": run_id, "endpoint": endpoint, "orchestrator": os.getpid(),
-            "pids": {name: p.pid for name, p in group.procs.items()}}
-    (out / "processes.json").write_text(json.dumps(info, indent=1) + "\n")
-
-
-def _supervise(group: Group, events: list[dict], progress: Progress, out: Path) -> tuple[int, str | None]:
-    while True:
-        for name, rc in group.poll():
-            t_sim = (progress.last or {}).get("t")
-            if name == "plant":
-                progress.tick(force=True)
-                if rc == 0:
-                    return 0, None
-                return 1, f"the plant exited with code {rc}: {_plant_reason(out) or 'see logs/plant.log'}"
-            if name == "router":
-                return 1, f"the Zenoh router exited with code {rc} (see logs/router.log)"
-            if rc > 0:
-                return 1, f"{name} crashed with exit code {rc} (see logs/{log_name(name)})"
-            if rc == 0:
-                continue  # a role leaves with 0 only when told to (end of run)
-            what = f"{name} exited (signal {signal.Signals(-rc).name})"
-            events.append({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
-                           "returncode": rc, "wall_time": time.time()})
-            print(what + "; the run goes on without it", file=progress.stream, flush=True)
-        progress.tick()
-        time.sleep(0.05)
+def _write_processes(run: Run, phase: str) -> None:
+    """``processes.json``: the run id, the router endpoint, the phase and the PID of every
+    process (rewritten when a phase starts or a process is restarted)."""
+    pids = {name: p.pid for name, p in run.router.procs.items()}
+    if run.group is not None:
+        pids.update({name: p.pid for name, p in run.group.procs.items()})
+    info = {"run_id": run.run_id, "endpoint": run.endpoint, "orchestrator": os.getpid(), "phase": phase, "pids": pids}
+    tmp = run.out / "processes.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1) + "\n")
+    os.replace(tmp, run.out / "processes.json")
 
 
 def _plant_reason(out: Path) -> str | None:
+    """Why the plant failed, from the ``plant_result.json`` it wrote in ``out``."""
     try:
         return json.loads((out / "plant_result.json").read_text()).get("reason")
     except (OSError, ValueError):

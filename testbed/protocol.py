@@ -16,10 +16,15 @@ Topics are relative to ``tb/<run_id>/``:
 | ``grid`` | grid | plant -> center (breaker state, versioned) |
 | ``cmd/<Gi>`` | cmd | center -> agent Gi (``cmd/G1`` -> plant) |
 | ``act/<Gi>`` | act | agent Gi -> plant |
-| ``fl/global`` | fl_global | aggregator -> agents (the learning issue) |
-| ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator (the learning issue) |
+| ``fl/global`` | fl_global | aggregator -> agents: the global model of a round |
+| ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator: its locally trained model |
+| ``fl/model`` | fl_global | queryable of the aggregator: the current global model, for (re)joining agents |
 | ``telemetry/<role>`` | telemetry | any -> observers |
 | ``alive/<role>`` | (liveliness token) | every process |
+
+A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
+messages on that topic. A role that serves one names it in ``queryable`` and answers in
+``answer(topic)``. Lines a role appends to ``notes`` are logged by the shell.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ def kinds_for_topic(topic: str) -> frozenset[str]:
         return frozenset({"ready"})
     if topic == "ctl/end":
         return frozenset({"end"})
-    if topic == "fl/global":
+    if topic in ("fl/global", "fl/model"):
         return frozenset({"fl_global"})
     if topic.startswith("fl/update/"):
         return frozenset({"fl_update"})
@@ -66,10 +71,16 @@ class Role:
 
     name: str = "role"
     subscriptions: tuple[str, ...] = ("ctl/sync", "ctl/end")
+    queryable: str | None = None
 
     def __init__(self) -> None:
         self.done = False
         self.rejected = 0  # messages dropped by the role's own checks (stale, duplicate, unexpected)
+        self.notes: list[str] = []  # log lines for the shell to write (and clear)
+
+    def answer(self, topic: str) -> list[Out]:
+        """Replies to a query on ``queryable``."""
+        return []
 
     def start(self, now: float) -> list[Out]:
         return []

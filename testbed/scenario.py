@@ -8,7 +8,7 @@ as ``path: expected ..., found ...`` and never stops at the first one.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -100,6 +100,29 @@ def any_text(v, path, problems):
         problems.append(Problem(path, "text", describe(v)))
         return INVALID
     return v
+
+
+def boolean(v, path, problems):
+    if not isinstance(v, bool):
+        problems.append(Problem(path, "true or false", describe(v)))
+        return INVALID
+    return v
+
+
+def widths(v, path, problems):
+    if not (isinstance(v, list) and v and all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 1024 for w in v)):
+        problems.append(Problem(path, "a non-empty list of layer widths (integers 1..1024)", describe(v)))
+        return INVALID
+    return tuple(v)
+
+
+def generators(v, path, problems):
+    """A non-empty list of distinct agent generators (G2..G10)."""
+    ok = isinstance(v, list) and v and len(set(map(str, v))) == len(v) and all(g in GEN_NAMES[1:] for g in v)
+    if not ok:
+        problems.append(Problem(path, "a non-empty list of distinct generators among G2..G10", describe(v)))
+        return INVALID
+    return tuple(sorted(v, key=GEN_NAMES.index))
 
 
 def choice(*options: str) -> Parser:
@@ -221,7 +244,7 @@ RUNTIME_FIELDS = {
     "step_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 2.0, "wall s", "the plant waits at most this long for an agent's action"),
     "command_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 0.5, "wall s", "an agent waits at most this long for the center's command"),
     "start_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 30.0, "wall s", "every process must be ready within this"),
-    "fallback": Field(choice("dpfl", "none"), "dpfl", "", "what an agent does when the center's command is missing"),
+    "fallback": Field(choice("dpfl", "none", "nn"), None, "", "what an agent does without the center's command: dpfl | none | nn (the learned model); default nn when the scenario trains a model, else dpfl"),
 }
 
 
@@ -254,10 +277,31 @@ def event_fields(case: Case, kind: str) -> dict[str, Field]:
     return base
 
 
+TRAINING_FIELDS = {
+    "fault": Field(lambda v, p, pr: v, "F1", "", "the training contingency, as grid.fault (a library name or a mapping)"),
+    "horizon": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 1000.0, "s", "simulated duration of the training run (CPFL at every generator)"),
+    "rocof": Field(boolean, True, "", "RoCoF in the features (input width 4) or not (3)"),
+    "hidden": Field(widths, (32, 16), "", "hidden layer widths of the ChebyKAN"),
+    "degree": Field(integer(1, "an integer >= 1"), 4, "", "Chebyshev degree of every layer"),
+    "epochs": Field(integer(1, "an integer >= 1"), 1, "", "local epochs per round"),
+    "batch_size": Field(integer(1, "an integer >= 1"), 256, "samples", "local mini-batch size"),
+    "learning_rate": Field(number(0.0, lo_open=True, what="a positive step size"), 1e-3, "", "Adam step size"),
+    "fedprox_mu": Field(number(0.0, what="a weight >= 0"), 0.0, "", "FedProx proximal term (mu/2)||theta - theta_G||^2; 0 = off"),
+}
+
+FEDERATION_FIELDS = {
+    "strategy": Field(choice("iiwfedavg", "fedavg", "fedavg_samples"), "iiwfedavg", "", "aggregation: iiwfedavg (H_i / sum H), fedavg (uniform mean), fedavg_samples (by sample count)"),
+    "rounds": Field(integer(1, "an integer >= 1"), 20, "", "federated rounds"),
+    "clients": Field(generators, tuple(GEN_NAMES[1:]), "", "the generators that take part (default G2..G10)"),
+    "min_participants": Field(integer(1, "an integer >= 1"), None, "", "a round closes at its timeout only with this many updates (default: a majority of clients)"),
+    "round_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 120.0, "wall s", "how long a round waits for missing updates"),
+}
+
+
 def deployment_fields() -> dict[str, Field]:
-    modes = choice("cpfl", "dpfl", "none")  # "nn" needs a learned model: see _parse_deployment
+    modes = choice("cpfl", "dpfl", "none", "nn")  # "nn" needs a training section: see parse_scenario
     fields = {"default": Field(modes, "cpfl", "", "mode of G2..G10 not listed")}
-    fields["G1"] = Field(modes, "cpfl", "", "G1 keeps CPFL ('conventional') unless set")
+    fields["G1"] = Field(choice("cpfl", "dpfl", "none"), "cpfl", "", "G1 keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
     for g in GEN_NAMES[1:]:
         fields[g] = Field(modes, None, "", "default: deployment.default")
     return fields
@@ -271,6 +315,35 @@ class RuntimeSettings:
     command_deadline_s: float = 0.5
     start_timeout_s: float = 30.0
     fallback: str = "dpfl"
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """How the agents' model is made: the training run, the architecture, local training."""
+
+    fault: "FaultRef"
+    horizon: float = 1000.0
+    rocof: bool = True
+    hidden: tuple[int, ...] = (32, 16)
+    degree: int = 4
+    epochs: int = 1
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    fedprox_mu: float = 0.0
+
+    @property
+    def widths(self) -> tuple[int, ...]:
+        """Layer widths, input (4 with RoCoF, 3 without) to output (1)."""
+        return (4 if self.rocof else 3, *self.hidden, 1)
+
+
+@dataclass(frozen=True)
+class FederationSettings:
+    strategy: str = "iiwfedavg"
+    rounds: int = 20
+    clients: tuple[str, ...] = tuple(GEN_NAMES[1:])
+    min_participants: int = 5
+    round_timeout_s: float = 120.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -317,6 +390,18 @@ class Scenario:
     events: tuple[GridEvent, ...]  # every grid event, sorted by time (the fault's included)
     deployment: dict[str, str] = field(default_factory=dict)  # G1..G10 -> mode
     runtime: RuntimeSettings = RuntimeSettings()
+    training: TrainingSettings | None = None  # with federation: the run first makes a model
+    federation: FederationSettings | None = None
+
+    def training_scenario(self) -> "Scenario":
+        """The training run: the training fault, its horizon, CPFL at every generator."""
+        if self.training is None:
+            raise ValueError(f"{self.name} has no training section")
+        tr, f = self.training, self.training.fault
+        events = tuple(contingency_events(FaultSpec(f.bus, f.trip), f.t_fault, f.t_clear, f.impedance))
+        plant = replace(self.plant, horizon=tr.horizon)
+        return Scenario(f"{self.name}_training", f"training run of {self.name}", self.seed, plant, f, events,
+                        {g: "cpfl" for g in GEN_NAMES}, replace(self.runtime, fallback="dpfl"))
 
     @property
     def activation_time(self) -> float:
@@ -334,13 +419,25 @@ class Scenario:
         extra = list(self.events)
         if self.fault is not None:
             f = self.fault
-            grid["fault"] = {"name": f.name, "bus": f.bus, "trip": [list(p) for p in f.trip],
-                             "t_fault": f.t_fault, "t_clear": f.t_clear, "impedance": _z_out(f.impedance)}
+            grid["fault"] = _fault_out(f)
             for ev in contingency_events(FaultSpec(f.bus, f.trip), f.t_fault, f.t_clear, f.impedance):
                 extra.remove(ev)
         grid["events"] = [_event_out(e) for e in extra]
-        return {"name": self.name, "description": self.description, "seed": self.seed, "plant": plant,
-                "grid": grid, "deployment": dict(self.deployment), "runtime": asdict(self.runtime)}
+        out = {"name": self.name, "description": self.description, "seed": self.seed, "plant": plant,
+               "grid": grid, "deployment": dict(self.deployment), "runtime": asdict(self.runtime)}
+        if self.training is not None:
+            tr = asdict(self.training)
+            tr["fault"] = _fault_out(self.training.fault)
+            tr["hidden"] = list(self.training.hidden)
+            fed = asdict(self.federation)
+            fed["clients"] = list(self.federation.clients)
+            out.update(training=tr, federation=fed)
+        return out
+
+
+def _fault_out(f: "FaultRef") -> dict:
+    return {"name": f.name, "bus": f.bus, "trip": [list(p) for p in f.trip], "t_fault": f.t_fault,
+            "t_clear": f.t_clear, "impedance": _z_out(f.impedance)}
 
 
 def _z_out(z: complex | None):
@@ -402,6 +499,8 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
         "grid": Field(lambda v, p, pr: v, {}, "", "grid events"),
         "deployment": Field(lambda v, p, pr: v, {}, "", "control mode per generator"),
         "runtime": Field(lambda v, p, pr: v, {}, "", "how the processes run"),
+        "training": Field(lambda v, p, pr: v, None, "", "make a learned model first (see TRAINING_FIELDS)"),
+        "federation": Field(lambda v, p, pr: v, None, "", "federated rounds (see FEDERATION_FIELDS)"),
     }, problems)
     if top is None:
         raise ScenarioError(problems, source)
@@ -410,12 +509,74 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
     fault, events = _parse_grid(top["grid"], case, plant, problems)
     deployment = _parse_deployment(top["deployment"], problems)
     runtime = parse_mapping(top["runtime"], "runtime", RUNTIME_FIELDS, problems)
+    training, federation = _parse_learning(top["training"], top["federation"], case, plant, problems)
     if plant is not None and events is not None:
         _check_timeline(plant, events, case, problems)
+    if training is None:
+        for key, mode in (top["deployment"] if isinstance(top["deployment"], dict) else {}).items():
+            if mode == "nn":
+                problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' deploys the learned model: add a training section)", describe(mode)))
+        if runtime is not None and runtime["fallback"] == "nn":
+            problems.append(Problem("runtime.fallback", "dpfl | none ('nn' needs a training section)", describe("nn")))
     if problems:
         raise ScenarioError(problems, source)
+    if runtime["fallback"] is None:
+        runtime["fallback"] = "nn" if training is not None else "dpfl"
     return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
-                    deployment, RuntimeSettings(**runtime))
+                    deployment, RuntimeSettings(**runtime), training, federation)
+
+
+def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, plant: PlantSettings | None, problems: list):
+    """The training and federation sections (both or neither)."""
+    if tr_raw is None and fed_raw is None:
+        return None, None
+    if tr_raw is None:
+        problems.append(Problem("training", "a training section (federation needs one)", "nothing"))
+        return None, None
+    tr = parse_mapping(tr_raw, "training", TRAINING_FIELDS, problems)
+    fed = parse_mapping({} if fed_raw is None else fed_raw, "federation", FEDERATION_FIELDS, problems)
+    if tr is None or fed is None or INVALID in tr.values() or INVALID in fed.values():
+        return None, None
+    default_z = plant.fault_impedance if plant is not None else None
+    fault = _parse_fault(tr["fault"], "training.fault", case, default_z, problems)
+    if plant is not None:
+        steps = tr["horizon"] / plant.dt
+        if abs(steps - round(steps)) > 1e-6:
+            problems.append(Problem("training.horizon", f"a whole number of steps of dt = {plant.dt:g} s", describe(tr["horizon"])))
+        elif fault is not None:
+            for name, t in (("t_fault", fault.t_fault), ("t_clear", fault.t_clear)):
+                if abs(t / plant.dt - round(t / plant.dt)) > 1e-6 or t >= tr["horizon"]:
+                    problems.append(Problem(f"training.fault.{name}", f"a time on a step boundary before training.horizon ({tr['horizon']:g} s)", describe(t)))
+    n = len(fed["clients"])
+    if fed["min_participants"] is None:
+        fed["min_participants"] = n // 2 + 1
+    elif fed["min_participants"] > n:
+        problems.append(Problem("federation.min_participants", f"at most the number of clients ({n})", describe(fed["min_participants"])))
+    if fault is None or problems:
+        return None, None
+    return TrainingSettings(**{**tr, "fault": fault}), FederationSettings(**fed)
+
+
+def _parse_fault(raw: Any, path: str, case: Case, default_z: complex | None, problems: list) -> "FaultRef | None":
+    """A contingency: a library name, or a mapping of FAULT_FIELDS."""
+    f_raw = {"name": raw} if isinstance(raw, str) else raw
+    f = parse_mapping(f_raw, path, fault_fields(case), problems)
+    if f is None or INVALID in f.values():
+        return None
+    spec = FAULT_LIBRARY.get(f["name"])
+    bus = f["bus"] if f["bus"] is not None else (spec.bus if spec else None)
+    trip = f["trip"] if f["trip"] is not None else (spec.trip if spec else None)
+    if bus is None:
+        problems.append(Problem(f"{path}.bus", "a bus number (or a library name)", "nothing"))
+    if trip is None:
+        problems.append(Problem(f"{path}.trip", "the lines tripped at clearing (or a library name)", "nothing"))
+    z = default_z if f["impedance"] == "plant" else f["impedance"]
+    if f["t_clear"] <= f["t_fault"]:
+        problems.append(Problem(f"{path}.t_clear", f"a time after t_fault ({f['t_fault']:g} s)", describe(f["t_clear"])))
+        return None
+    if bus is None or trip is None:
+        return None
+    return FaultRef(f["name"], bus, tuple(trip), f["t_fault"], f["t_clear"], z)
 
 
 def _build_plant(values: dict | None, problems: list) -> PlantSettings | None:
@@ -442,22 +603,10 @@ def _parse_grid(raw: Any, case: Case, plant: PlantSettings | None, problems: lis
     fault = None
     events: list[tuple[GridEvent, str]] = []  # with the field path it came from
     if grid["fault"] is not None:
-        f_raw = {"name": grid["fault"]} if isinstance(grid["fault"], str) else grid["fault"]
-        f = parse_mapping(f_raw, "grid.fault", fault_fields(case), problems)
-        if f is not None and INVALID not in f.values():
-            spec = FAULT_LIBRARY.get(f["name"])
-            bus = f["bus"] if f["bus"] is not None else (spec.bus if spec else None)
-            trip = f["trip"] if f["trip"] is not None else (spec.trip if spec else None)
-            if bus is None:
-                problems.append(Problem("grid.fault.bus", "a bus number (or a library name)", "nothing"))
-            if trip is None:
-                problems.append(Problem("grid.fault.trip", "the lines tripped at clearing (or a library name)", "nothing"))
-            z = default_z if f["impedance"] == "plant" else f["impedance"]
-            if f["t_clear"] <= f["t_fault"]:
-                problems.append(Problem("grid.fault.t_clear", f"a time after t_fault ({f['t_fault']:g} s)", describe(f["t_clear"])))
-            elif bus is not None and trip is not None:
-                fault = FaultRef(f["name"], bus, tuple(trip), f["t_fault"], f["t_clear"], z)
-                events += [(ev, "grid.fault") for ev in contingency_events(FaultSpec(bus, tuple(trip)), f["t_fault"], f["t_clear"], z)]
+        fault = _parse_fault(grid["fault"], "grid.fault", case, default_z, problems)
+        if fault is not None:
+            events += [(ev, "grid.fault") for ev in contingency_events(FaultSpec(fault.bus, fault.trip), fault.t_fault,
+                                                                        fault.t_clear, fault.impedance)]
     ev_raw = grid["events"]
     if not isinstance(ev_raw, list):
         problems.append(Problem("grid.events", "a list of events", describe(ev_raw)))
@@ -480,11 +629,6 @@ def _parse_grid(raw: Any, case: Case, plant: PlantSettings | None, problems: lis
 
 
 def _parse_deployment(raw: Any, problems: list) -> dict[str, str]:
-    if isinstance(raw, dict):
-        for key, value in raw.items():
-            if value == "nn":
-                problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' needs a trained model, which this version cannot make yet)", describe(value)))
-        raw = {k: v for k, v in raw.items() if v != "nn"}
     d = parse_mapping(raw, "deployment", deployment_fields(), problems)
     if d is None or INVALID in d.values():
         return {}

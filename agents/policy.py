@@ -1,0 +1,152 @@
+"""The learned controller as data: its architecture, its parameters, and per-step inference.
+
+A model is ``ModelSpec`` (layer widths, Chebyshev degree, RoCoF on/off, the fixed feature
+scaling) plus parameters ``{"layers.<j>.coeffs": (in, out, degree + 1) float64}``, the
+names and shapes of ``ChebyKAN.state_dict()``. ``model.npz`` stores both (``spec`` as JSON).
+``LearnedPolicy.p_a_hat`` is the estimate ``Pa_hat`` (pu) from local measurements, computed
+in float64 without torch (the same numbers in every shell).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from agents.features import FeatureScaling
+
+
+def layer_matrix(coeffs) -> "np.ndarray":
+    """A layer's ``(in, out, degree + 1)`` coefficients as the ``[(degree + 1) * in, out]``
+    float64 matrix that multiplies the degree-major basis."""
+    c = np.asarray(coeffs, dtype=np.float64)
+    return np.ascontiguousarray(c.transpose(2, 0, 1).reshape(-1, c.shape[1]))
+
+
+@njit(cache=True)
+def _layer(h, mat):
+    n_in = h.shape[1]
+    degree = mat.shape[0] // n_in - 1
+    out = np.zeros((h.shape[0], mat.shape[1]))
+    for b in range(h.shape[0]):
+        for i in range(n_in):
+            u = np.tanh(h[b, i])
+            t_prev, t_cur = 1.0, u
+            for o in range(mat.shape[1]):
+                out[b, o] += mat[i, o]
+            for n in range(1, degree + 1):
+                if n > 1:
+                    t_prev, t_cur = t_cur, 2.0 * u * t_cur - t_prev
+                row = n * n_in + i
+                for o in range(mat.shape[1]):
+                    out[b, o] += t_cur * mat[row, o]
+    return out
+
+
+def predict(mats: list, x) -> "np.ndarray":
+    """The network's output in float64 for ``x`` [in] or [n, in], given the layers'
+    ``layer_matrix`` forms: the agents' per-step inference (a single-sample torch call costs
+    ~0.5 ms; this a few us)."""
+    h = np.ascontiguousarray(np.atleast_2d(np.asarray(x, dtype=np.float64)))
+    for mat in mats:
+        h = _layer(h, mat)
+    return h
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    widths: tuple[int, ...] = (4, 32, 16, 1)
+    degree: int = 4
+    use_rocof: bool = True
+    scaling: FeatureScaling = FeatureScaling()
+
+    @classmethod
+    def from_training(cls, training) -> "ModelSpec":
+        """From a scenario's ``TrainingSettings``."""
+        return cls(tuple(training.widths), training.degree, training.rocof)
+
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        return {f"layers.{j}.coeffs": (a, b, self.degree + 1)
+                for j, (a, b) in enumerate(zip(self.widths[:-1], self.widths[1:]))}
+
+    def to_dict(self) -> dict:
+        return {"widths": list(self.widths), "degree": self.degree, "use_rocof": self.use_rocof,
+                "scaling": asdict(self.scaling)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelSpec":
+        return cls(tuple(d["widths"]), int(d["degree"]), bool(d["use_rocof"]), FeatureScaling(**d["scaling"]))
+
+    def check(self, params: dict[str, np.ndarray]) -> str | None:
+        """None if ``params`` fit this architecture and are finite, else why not."""
+        shapes = self.shapes()
+        if params.keys() != shapes.keys():
+            return f"parameter names {sorted(params)} do not match {sorted(shapes)}"
+        for k, shape in shapes.items():
+            if tuple(np.shape(params[k])) != shape:
+                return f"{k} has shape {tuple(np.shape(params[k]))}, expected {shape}"
+            if not np.all(np.isfinite(params[k])):
+                return f"{k} has non-finite values"
+        return None
+
+
+def new_network(spec: ModelSpec, seed: int):
+    """A freshly initialized torch ChebyKAN for ``spec`` (deterministic for the seed)."""
+    import torch
+
+    from agents.chebykan import ChebyKAN
+
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return ChebyKAN(list(spec.widths), spec.degree)
+
+
+def initial_params(spec: ModelSpec, seed: int) -> dict[str, np.ndarray]:
+    from agents.training import get_params
+
+    return get_params(new_network(spec, seed))
+
+
+class LearnedPolicy:
+    """``Pa_hat`` from an agent's own measurements (raw units: rad/s, rad, rad/s^2, s)."""
+
+    def __init__(self, spec: ModelSpec, params: dict[str, np.ndarray]):
+        problem = spec.check(params)
+        if problem:
+            raise ValueError(problem)
+        self.spec = spec
+        self._mats = [layer_matrix(params[f"layers.{j}.coeffs"]) for j in range(len(spec.widths) - 1)]
+        s = spec.scaling
+        self._scale = (np.array([s.omega, s.delta_dev, s.rocof, s.t]) if spec.use_rocof
+                       else np.array([s.omega, s.delta_dev, s.t]))
+        self.p_a_hat(0.0, 0.0, 0.0, 0.0)  # compiles the kernel now, not in the first control step
+
+    def p_a_hat(self, omega: float, delta_dev: float, rocof: float, t: float) -> float:
+        """The estimated accelerating power, pu."""
+        x = ([omega, delta_dev, rocof, t] if self.spec.use_rocof else [omega, delta_dev, t]) / self._scale
+        return float(predict(self._mats, x)[0, 0]) * self.spec.scaling.p_a
+
+
+def save_model(path: Path, spec: ModelSpec, params: dict[str, np.ndarray], meta: dict | None = None) -> None:
+    """``model.npz``, written atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, __spec__=np.array(json.dumps(spec.to_dict())), __meta__=np.array(json.dumps(meta or {})),
+             **{f"p/{k}": np.asarray(v, dtype=np.float64) for k, v in params.items()})
+    os.replace(tmp, path)
+
+
+def load_model(path: Path) -> tuple[ModelSpec, dict[str, np.ndarray], dict]:
+    with np.load(path) as f:
+        spec = ModelSpec.from_dict(json.loads(str(f["__spec__"])))
+        meta = json.loads(str(f["__meta__"]))
+        params = {k[2:]: f[k] for k in f.files if k.startswith("p/")}
+    problem = spec.check(params)
+    if problem:
+        raise ValueError(f"{path}: {problem}")
+    return spec, params, meta

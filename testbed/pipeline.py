@@ -1,0 +1,77 @@
+"""``testbed run``'s pipeline in one process: collect, train, execute (the in-process shell).
+
+For a scenario with a training section: use the cached global model if there is one
+(``model_cache``), else run the training scenario with every agent recording its own data
+(``collect``), then the federated rounds (``train``), and cache the model; then execute the
+scenario with the agents deploying it. Phase outputs in the run directory: ``training/``
+(the training run's scenario, trajectory, events, and ``data/<Gi>.npz`` per agent),
+``fl_rounds.jsonl``, ``checkpoint.npz``, ``model.npz``; then the execution's files.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from plant.model import GridModel
+from testbed import model_cache
+from testbed.inprocess import run_phase
+from testbed.roles import data_path
+from testbed.rundir import write_events, write_scenario, write_trajectory
+from testbed.scenario import Scenario
+
+
+@dataclass
+class PipelineResult:
+    plant: object  # the execution's plant role (trajectory, events)
+    model_source: str | None = None  # "trained", "cache" or None (no model)
+    wall_s: dict[str, float] = field(default_factory=dict)  # per phase
+    notes: list[tuple[str, str]] = field(default_factory=list)
+
+
+def write_collect_outputs(out: Path, scenario: Scenario, plant_role) -> None:
+    """The training run's scenario, trajectory and events under ``out/training``."""
+    tdir = Path(out) / "training"
+    write_scenario(tdir, scenario.training_scenario().to_dict())
+    write_trajectory(tdir, plant_role.trajectory)
+    write_events(tdir / "events.jsonl", plant_role.events)
+
+
+def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, retrain: bool = False,
+                 say=lambda line: None) -> PipelineResult:
+    model = model or GridModel.ieee39()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = PipelineResult(None)
+    if scenario.training is not None:
+        cached = None if retrain else model_cache.lookup(out, scenario)
+        if cached is not None:
+            model_cache.restore(cached, out)
+            result.model_source = "cache"
+            say(f"global model from the cache ({cached.name}): collection and training skipped")
+        else:
+            t0 = time.perf_counter()
+            say(f"collect: training run {scenario.training_scenario().name} "
+                f"({scenario.training.horizon:g} s, CPFL at every generator)")
+            roles, _ = run_phase(scenario, "collect", model, workdir=out)
+            write_collect_outputs(out, scenario, roles["plant"])
+            for name, role in roles.items():
+                if name.startswith("agent/"):
+                    role.dataset().save(data_path(out, role.gen))
+            t1 = time.perf_counter()
+            say(f"train: {scenario.federation.rounds} rounds of {scenario.federation.strategy}")
+            for stale in ("checkpoint.npz", "fl_rounds.jsonl"):  # --retrain into an old run directory
+                (out / stale).unlink(missing_ok=True)
+            _, shell = run_phase(scenario, "train", model, workdir=out)
+            result.notes += shell.notes
+            for _, line in shell.notes:
+                say(line)
+            model_cache.store(out, scenario)
+            result.model_source = "trained"
+            result.wall_s.update(collect=t1 - t0, train=time.perf_counter() - t1)
+    t2 = time.perf_counter()
+    roles, _ = run_phase(scenario, "execute", model, workdir=out)
+    result.wall_s["execute"] = time.perf_counter() - t2
+    result.plant = roles["plant"]
+    return result
