@@ -11,7 +11,9 @@ one: stepping starts with every model in place, and from then on the agent is fu
 
 With ``record=True`` (the training run) it keeps its own samples from activation on: its
 PMU (omega, delta - delta*), the RoCoF from its consecutive PMU samples, t, and the label
-``P_a,i`` of the center's command for the same step. Nothing else reaches it.
+``P_a,i`` of the center's command for the same step. Nothing else reaches it. In a block
+collection the same samples arrive as its own ``pmu_block`` and ``cmd_block`` of a range
+of steps; it records them and acknowledges the block to the plant (``ack``).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class AgentRole(Role):
         ps, rt = scenario.plant, scenario.runtime
         self.mode = scenario.deployment[gen]
         self.fallback = rt.fallback
-        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == "cpfl" else ())
+        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == "cpfl" or record else ())
         self.command_deadline = rt.command_deadline_s
         self.alpha, self.beta, self.dt = ps.alpha, ps.beta, ps.dt
         self.k_act = step_index(scenario.activation_time, ps.dt)
@@ -50,6 +52,7 @@ class AgentRole(Role):
         self.record = record
         self._rows: list[tuple[float, float, float, float, float]] = []
         self._recorded = -1
+        self._blocks: dict[str, object] = {}  # the halves of the block being collected
         self.k = -1
         self.delta = self.omega = self.delta_star = 0.0
         self.rocof = 0.0
@@ -102,8 +105,35 @@ class AgentRole(Role):
             return self._on_pmu(msg, now)
         if msg.kind == "cmd" and msg.src == "center":
             return self._on_cmd(msg)
+        if self.record and ((msg.kind == "pmu_block" and msg.src == "plant")
+                            or (msg.kind == "cmd_block" and msg.src == "center")):
+            return self._on_block(msg)
         self.rejected += 1
         return []
+
+    def _on_block(self, msg) -> list[Out]:
+        if msg.step <= self.k:
+            self.rejected += 1
+            return []
+        self._blocks[msg.kind] = msg
+        pmu, cmd = self._blocks.get("pmu_block"), self._blocks.get("cmd_block")
+        if pmu is None or cmd is None or pmu.step != cmd.step:
+            return []
+        n = len(pmu.body["omega"])
+        if len(cmd.body["p_a"]) != n:
+            self.rejected += 1
+            return []
+        self._blocks.clear()
+        for j in range(n):  # the same bookkeeping as frame by frame
+            k = pmu.step + j
+            omega = float(pmu.body["omega"][j])
+            self.rocof = (omega - self.omega) / self.dt if k == self.k + 1 and self.k >= 0 else 0.0
+            self.k, self.delta, self.omega = k, float(pmu.body["delta"][j]), omega
+            if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
+                self.delta_star = self.delta
+            self.label = float(cmd.body["p_a"][j])
+            self._record()
+        return [Out(self.act_topic, "ack", {"gen": self.gen, "n": n}, pmu.step, pmu.step * self.dt)]
 
     def _on_pmu(self, msg, now) -> list[Out]:
         k = msg.step

@@ -59,6 +59,9 @@ class AggregatorRole(Role):
                                                  fed.rounds, fed.min_participants, self.workdir)
             self.timeout = fed.round_timeout_s
             self.strategy = fed.strategy
+            if self.rounds.completed:
+                self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
+                                  f"of {fed.rounds}: round {self.rounds.current} is open")
         elif (self.workdir / "model.npz").exists():
             spec, self.params, meta = load_model(self.workdir / "model.npz")
             if spec != self.spec:
@@ -127,7 +130,7 @@ class AggregatorRole(Role):
         if record is None:
             return []
         self.notes.append(f"round {record.round}: {len(record.participants)} updates, mean local loss "
-                        f"{record.mean_local_loss:.3e}")
+                          f"{record.mean_local_loss:.3e}, checkpoint written")
         if self.rounds.done:
             return self._finish()
         self.deadline = now + self.timeout

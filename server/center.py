@@ -6,6 +6,9 @@ state that frame was taken under, it sends each generator its CPFL set-point
 ``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on ``cmd/<Gi>``. Before activation
 the set-point is 0 and the label is still sent. A PMU missing from a frame (``valid = 0``)
 is replaced by its last value, and the command says how old that value is (``stale``, steps).
+
+Block collection: a ``pdc_block`` (steps ``step .. step + n - 1``, one breaker state) is
+labelled the same way, step by step, and answered with one ``cmd_block`` per agent.
 """
 
 from __future__ import annotations
@@ -47,20 +50,58 @@ class CenterRole(Role):
         self.c_mat, self.s_mat = model.coupling(Topology())
         self.commands = 0
         self.stale_commands = 0
+        self.block = None  # a pdc_block waiting for its breaker state
+        control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
 
     def handle(self, topic, msg, now):
         if msg.kind == "pdc" and msg.step is not None:
             return self._on_frame(msg, now)
         if msg.kind == "grid":
             return self._on_grid(msg)
+        if msg.kind == "pdc_block" and msg.step is not None:
+            return self._on_block(msg, now)
         self.rejected += 1
         return []
+
+    def _on_block(self, msg, now) -> list[Out]:
+        if msg.step <= self.k:
+            self.rejected += 1
+            return []
+        out = self._label_block() if self.block is not None else []
+        self.block = msg
+        if msg.body["topo"] > self.version:
+            self.waiting_topo = msg.body["topo"]
+            self.deadline = now + GRID_WAIT_S
+            return out
+        return out + self._label_block()
+
+    def _label_block(self) -> list[Out]:
+        msg, self.block = self.block, None
+        self.waiting_topo = self.deadline = None
+        # writable copies: a read-only array (as decoded) would make numba compile another
+        # specialization of accelerating_power on the first block (~2 s, past the plant's deadline)
+        delta, omega = np.array(msg.body["delta"]), np.array(msg.body["omega"])
+        n = len(delta)
+        p_a = np.empty((n, 10))
+        p_u = np.zeros((n, 10))
+        for j in range(n):
+            k = msg.step + j
+            if k == self.k_act and self.setpoint == "activation":
+                self.delta_star = delta[j].copy()
+            p_a[j] = control.accelerating_power(delta[j], self.c_mat, self.s_mat, self.p_mech)
+            if k >= self.k_act:
+                p_u[j] = control.feedback_linearizing(p_a[j], omega[j], delta[j] - self.delta_star, self.alpha, self.beta)
+        self.k = msg.step + n - 1
+        self.commands += n
+        t = msg.step * self.dt
+        return [Out(topic, "cmd_block", {"gen": g, "p_a": p_a[:, i].copy(), "p_u": p_u[:, i].copy()}, step=msg.step, t=t)
+                for i, (g, topic) in enumerate(zip(GEN_NAMES, CMD_TOPICS)) if i > 0]
 
     def _on_frame(self, msg, now) -> list[Out]:
         if msg.step <= self.k:
             self.rejected += 1  # late or duplicate
             return []
-        out = self._compute() if self.waiting_topo is not None else []  # never got its breaker state
+        out = self._compute() if self.waiting_topo is not None and self.block is None else []  # never got its breaker state
         valid = msg.body["valid"].astype(bool)
         self.k = msg.step
         self.delta[valid] = msg.body["delta"][valid]
@@ -88,12 +129,12 @@ class CenterRole(Role):
         self.version = msg.body["version"]
         self.c_mat, self.s_mat = self.model.coupling(Topology(tripped, faults))
         if self.waiting_topo is not None and self.version >= self.waiting_topo:
-            return self._compute()
+            return self._label_block() if self.block is not None else self._compute()
         return []
 
     def on_timer(self, now):
         if self.deadline is not None and now >= self.deadline:
-            return self._compute()
+            return self._label_block() if self.block is not None else self._compute()
         return []
 
     def next_deadline(self):

@@ -1,16 +1,23 @@
 """``testbed up``: the router and one OS process per role, run to the horizon, then stopped.
 
-Every child is started in its own session (Ctrl-C reaches only the orchestrator, which stops
+A scenario with a training section runs in phases (``testbed.roles``): ``collect`` (the
+training run; ends when the plant finishes), ``train`` (the federated rounds; ends when the
+aggregator has written the final model) and ``execute``; each phase's processes are stopped
+before the next starts, the router stays. A cached model (``model_cache``) skips the first
+two. Every child is started in its own session (Ctrl-C reaches only the orchestrator, which stops
 them in order), with FEDGRID_PARENT_PID set so that it dies with the orchestrator, and is
 stopped by its own PID: SIGTERM, then SIGKILL after a grace period. Outcomes:
 
 - the plant finishes: the run directory is completed, exit 0 (``processes.json`` has the
-  router endpoint and every PID, ``telemetry.json`` the last telemetry of every process);
+  router endpoint and every PID, ``telemetry.json`` the last telemetry of every process,
+  ``<phase>/<role>`` for the collect and train phases);
 - Ctrl-C / SIGTERM: everything stops, exit 130;
 - the plant or the router exits early, a child exits with an error of its own (a crash), or
   the start fails: everything stops, exit 1 with a one-line reason;
 - an agent, the center or the aggregator killed by a signal: a modelled outage. The plant
   carries on without it (it notices through liveliness) and the exit is recorded as an event.
+  In the train phase a killed aggregator is restarted with ``--resume`` (up to
+  ``MAX_AGGREGATOR_RESTARTS`` times) and continues after its last checkpointed round.
 """
 
 from __future__ import annotations
@@ -399,7 +406,8 @@ def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"telemetry"}))
     except wire.DecodeError:
         return
-    telemetry[msg.body["role"]] = msg.body["stats"]
+    role = msg.body["role"]
+    telemetry[role if progress.phase == "execute" else f"{progress.phase}/{role}"] = msg.body["stats"]
     progress.on_telemetry(msg.body["role"], msg.body["stats"])
 
 

@@ -16,6 +16,7 @@ Topics are relative to ``tb/<run_id>/``:
 | ``grid`` | grid | plant -> center (breaker state, versioned) |
 | ``cmd/<Gi>`` | cmd | center -> agent Gi (``cmd/G1`` -> plant) |
 | ``act/<Gi>`` | act | agent Gi -> plant |
+| ``pmu/<Gi>``, ``pdc``, ``cmd/<Gi>``, ``act/<Gi>`` | pmu_block, pdc_block, cmd_block, ack | the same paths, block collection |
 | ``fl/global`` | fl_global | aggregator -> agents: the global model of a round |
 | ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator: its locally trained model |
 | ``fl/model`` | fl_global | queryable of the aggregator: the current global model, for (re)joining agents |
@@ -63,7 +64,12 @@ def kinds_for_topic(topic: str) -> frozenset[str]:
         return frozenset({"fl_global"})
     if topic.startswith("fl/update/"):
         return frozenset({"fl_update"})
-    return frozenset({{"pmu": "pmu", "pdc": "pdc", "grid": "grid", "cmd": "cmd", "act": "act", "telemetry": "telemetry"}.get(head, "")})
+    return _KINDS.get(head, frozenset())
+
+
+_KINDS = {"pmu": frozenset({"pmu", "pmu_block"}), "pdc": frozenset({"pdc", "pdc_block"}), "grid": frozenset({"grid"}),
+          "cmd": frozenset({"cmd", "cmd_block"}), "act": frozenset({"act", "ack"}),
+          "telemetry": frozenset({"telemetry"})}
 
 
 class Role:

@@ -48,6 +48,10 @@ def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | Non
         raise ValueError(f"unknown role {name!r} for phase {phase} (known: {', '.join(names)})")
     grid = scenario.training_scenario() if phase == "collect" else scenario
     if name == "plant":
+        if phase == "collect" and scenario.training.collection == "block":
+            from plant.collect_role import CollectPlantRole
+
+            return CollectPlantRole(grid, model, clock, set(names) - {"plant"})
         return PlantRole(grid, model, clock, set(names) - {"plant"})
     if name == "center":
         from server.center import CenterRole

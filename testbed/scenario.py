@@ -280,6 +280,7 @@ def event_fields(case: Case, kind: str) -> dict[str, Field]:
 TRAINING_FIELDS = {
     "fault": Field(lambda v, p, pr: v, "F1", "", "the training contingency, as grid.fault (a library name or a mapping)"),
     "horizon": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 1000.0, "s", "simulated duration of the training run (CPFL at every generator)"),
+    "collection": Field(choice("block", "lockstep"), "block", "", "block: the plant simulates the training run offline and streams it in blocks (fast); lockstep: the center's commands drive it step by step through the agents"),
     "rocof": Field(boolean, True, "", "RoCoF in the features (input width 4) or not (3)"),
     "hidden": Field(widths, (32, 16), "", "hidden layer widths of the ChebyKAN"),
     "degree": Field(integer(1, "an integer >= 1"), 4, "", "Chebyshev degree of every layer"),
@@ -323,6 +324,7 @@ class TrainingSettings:
 
     fault: "FaultRef"
     horizon: float = 1000.0
+    collection: str = "block"
     rocof: bool = True
     hidden: tuple[int, ...] = (32, 16)
     degree: int = 4

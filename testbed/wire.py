@@ -159,6 +159,15 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "cmd": {"gen": GEN, "p_u": FloatField(), "p_a": FloatField(), "stale": IntField()},
     # agent Gi -> plant: the ESS set-point for step k and who computed it
     "act": {"gen": GEN, "p_u": FloatField(), "source": StrField(SOURCES)},
+    # block collection (the training run simulated offline, streamed in blocks of steps
+    # step .. step + n - 1, one topology version per block): the plant's PMU blocks, the
+    # center's labels for them, and each agent's acknowledgement that it recorded the block
+    "pmu_block": {"gen": GEN, "delta": ArrayField("float64", (None,)), "omega": ArrayField("float64", (None,)),
+                  "topo": IntField()},
+    "pdc_block": {"delta": ArrayField("float64", (None, 10)), "omega": ArrayField("float64", (None, 10)),
+                  "topo": IntField()},
+    "cmd_block": {"gen": GEN, "p_a": ArrayField("float64", (None,)), "p_u": ArrayField("float64", (None,))},
+    "ack": {"gen": GEN, "n": IntField(1)},
     # plant -> everyone: the run is over
     "end": {"reason": StrField(max_len=200)},
     # aggregator -> agents: the global model of a round (done: training is over)

@@ -1,0 +1,160 @@
+"""The federated roles as state machines: aggregator, FL client, learned policy (no processes)."""
+
+import numpy as np
+import pytest
+import torch
+
+from agents.chebykan import ChebyKAN
+from agents.fl_client import FLClientRole
+from agents.features import LocalData
+from agents.policy import LearnedPolicy, ModelSpec, initial_params, load_model
+from agents.training import get_params
+from plant.network import load_ieee39
+from server.aggregator import AggregatorRole
+from testbed.scenario import parse_scenario
+from testbed.wire import Message
+
+CLIENTS = ["G2", "G3", "G4"]
+
+
+def scenario(**federation):
+    return parse_scenario({"name": "fl", "grid": {"fault": "F2"}, "deployment": {"default": "nn"},
+                           "training": {"horizon": 5.0, "hidden": [4], "degree": 3},
+                           "federation": {"rounds": 3, "clients": CLIENTS, "min_participants": 2,
+                                          "round_timeout_s": 10.0, **federation}})
+
+
+def update(agg, gen, params, rnd=None, loss=0.1, n=100, src=None):
+    body = {"gen": gen, "round": agg.rounds.current if rnd is None else rnd, "params": params,
+            "n_samples": n, "loss": loss}
+    return agg.on_message(f"fl/update/{gen}", Message("fl_update", src or f"agent/{gen}", 1, None, None, body), 0.0)
+
+
+def params_like(agg, value):
+    return {k: np.full_like(v, value) for k, v in agg.rounds.global_params.items()}
+
+
+def test_policy_inference_equals_the_torch_network():
+    spec = ModelSpec((4, 32, 16, 1), 4, True)
+    params = initial_params(spec, seed=3)
+    net = ChebyKAN(list(spec.widths), spec.degree).double()
+    net.load_state_dict({k: torch.as_tensor(v) for k, v in params.items()})
+    policy = LearnedPolicy(spec, params)
+    s = spec.scaling
+    rng = np.random.default_rng(0)
+    torch.set_grad_enabled(False)
+    for omega, dev, rocof, t in rng.normal(size=(20, 4)) * [3, 1, 20, 100]:
+        x = torch.tensor([[omega / s.omega, dev / s.delta_dev, rocof / s.rocof, t / s.t]], dtype=torch.float64)
+        assert policy.p_a_hat(omega, dev, rocof, t) == pytest.approx(net(x).item() * s.p_a, abs=1e-12)
+
+
+def test_policy_rejects_parameters_of_another_architecture():
+    spec = ModelSpec((4, 8, 1), 4, True)
+    with pytest.raises(ValueError, match="shape"):
+        LearnedPolicy(spec, initial_params(ModelSpec((4, 9, 1), 4, True), 0))
+    bad = initial_params(spec, 0)
+    bad["layers.0.coeffs"][0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        LearnedPolicy(spec, bad)
+
+
+def test_a_round_closes_when_every_client_reported(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    first = agg.start(0.0)
+    assert first[0].kind == "fl_global" and first[0].body["round"] == 1 and first[0].body["done"] == 0
+    assert update(agg, "G2", params_like(agg, 1.0)) == []
+    assert update(agg, "G3", params_like(agg, 2.0)) == []
+    out = update(agg, "G4", params_like(agg, 3.0))
+    assert out[0].body["round"] == 2
+    case = load_ieee39()
+    h = {g: float(x) for g, x in zip(case.gen_names, case.inertia_s) if g in CLIENTS}
+    expected = sum(h[g] * v for g, v in zip(CLIENTS, (1.0, 2.0, 3.0))) / sum(h.values())
+    for v in out[0].body["params"].values():
+        assert np.allclose(v, expected, rtol=0, atol=1e-15)
+    assert (tmp_path / "checkpoint.npz").exists() and len((tmp_path / "fl_rounds.jsonl").read_text().splitlines()) == 1
+
+
+def test_bad_updates_are_rejected_and_logged(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg.start(0.0)
+    good = params_like(agg, 1.0)
+    name = next(iter(good))
+    update(agg, "G2", {**good, name: np.zeros((1, 1, 1))})  # wrong shape
+    update(agg, "G3", {**good, name: np.full_like(good[name], np.inf)})  # non-finite
+    update(agg, "G4", good, rnd=7)  # stale / future round
+    update(agg, "G2", good, src="agent/G3")  # someone else's topic
+    assert agg.rejected == 4 and agg.rounds.updates == {}
+    assert any("wrong shape" in n for n in agg.notes) and any("non-finite" in n for n in agg.notes)
+    update(agg, "G2", good)
+    update(agg, "G2", good)  # the same client again: dropped without a line
+    assert list(agg.rounds.updates) == ["G2"] and agg.resent == 1
+
+
+def test_round_timeout_closes_with_enough_and_waits_without(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg.start(0.0)
+    update(agg, "G2", params_like(agg, 1.0))
+    again = agg.on_timer(10.0)  # one of at least two: the round stays open, the model goes out again
+    assert agg.rounds.completed == 0 and again[0].body["round"] == 1 and agg.next_deadline() == 20.0
+    update(agg, "G3", params_like(agg, 1.0))
+    nxt = agg.on_timer(20.0)
+    assert agg.rounds.completed == 1 and nxt[0].body["round"] == 2
+    assert agg.rounds.history[0].participants == ["G2", "G3"]
+    assert any("without G4" in n for n in agg.notes)
+
+
+def test_the_last_round_writes_the_model_and_says_done(tmp_path):
+    agg = AggregatorRole(scenario(rounds=1), "train", tmp_path)
+    agg.start(0.0)
+    for g in CLIENTS:
+        out = update(agg, g, params_like(agg, 0.5))
+    assert agg.done and out[0].body["done"] == 1
+    spec, params, meta = load_model(tmp_path / "model.npz")
+    assert meta["rounds"] == 1 and all(np.all(v == 0.5) for v in params.values())
+    served = AggregatorRole(scenario(rounds=1), "execute", tmp_path).answer("fl/model")
+    assert served[0].topic == "fl/model" and served[0].body["done"] == 1
+
+
+def test_a_restart_needs_resume_and_continues_after_the_checkpoint(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg.start(0.0)
+    for g in CLIENTS:
+        update(agg, g, params_like(agg, 1.0))
+    with pytest.raises(ValueError, match="--resume"):
+        AggregatorRole(scenario(), "train", tmp_path)
+    again = AggregatorRole(scenario(), "train", tmp_path, resume=True)
+    assert again.rounds.completed == 1 and again.start(0.0)[0].body["round"] == 2
+    assert any("resumed from the checkpoint after round 1" in n for n in again.notes)
+    update(again, "G2", params_like(again, 1.0), rnd=1)  # an update of the finished round, re-sent
+    assert again.resent == 1 and again.rounds.updates == {}
+
+
+def data(n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    omega, dev, rocof, t = rng.normal(0, 1, n), rng.normal(0, 0.5, n), rng.normal(0, 5, n), np.arange(n) * 0.01
+    return LocalData(omega, dev, rocof, t, 0.3 * omega - dev)
+
+
+def global_msg(agg_params, rnd, done=0):
+    return Message("fl_global", "aggregator", 1, None, None, {"round": rnd, "params": agg_params, "done": done})
+
+
+def test_a_client_trains_once_per_round_and_resends_its_update():
+    sc = scenario()
+    client = FLClientRole("G3", sc, data())
+    assert client.start(0.0)[0].kind == "get"
+    g = initial_params(ModelSpec.from_training(sc.training), 0)
+    first = client.on_message("fl/model", global_msg(g, 1), 0.0)
+    assert first[0].topic == "fl/update/G3" and first[0].body["round"] == 1 and client.next_deadline() is None
+    again = client.on_message("fl/global", global_msg(g, 1), 0.0)
+    assert again == first  # the same update, not a second training
+    other = FLClientRole("G3", sc, data())
+    assert np.array_equal(other.on_message("fl/global", global_msg(g, 1), 0.0)[0].body["params"]["layers.0.coeffs"],
+                          first[0].body["params"]["layers.0.coeffs"])  # deterministic for seed, gen, round
+    assert client.on_message("fl/global", global_msg(g, 1, done=1), 0.0) == [] and client.done
+
+
+def test_a_client_ignores_a_model_of_another_architecture():
+    client = FLClientRole("G3", scenario(), data())
+    wrong = get_params(ChebyKAN([4, 5, 1], 3))
+    assert client.on_message("fl/global", global_msg(wrong, 1), 0.0) == [] and client.rejected == 1
