@@ -331,6 +331,15 @@ def _run_phase(run: Run, phase: str) -> None:
         print(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
               + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>",
               file=run.progress.stream)
+    _supervise(run, group, phase, main)
+    group.wait_all(DRAIN_S)
+    group.stop_all()
+    run.group = None
+
+
+def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
+    """Watch the phase's processes until ``main`` exits 0 (then return); apply the rules of
+    the module docstring to every other exit. Raises PhaseFailed."""
     restarts = 0
     while True:
         for name, rc in group.poll():
@@ -338,9 +347,6 @@ def _run_phase(run: Run, phase: str) -> None:
             if name == main:
                 run.progress.tick(force=True)
                 if rc == 0:
-                    group.wait_all(DRAIN_S)
-                    group.stop_all()
-                    run.group = None
                     return
                 if name == "aggregator" and rc < 0 and restarts < MAX_AGGREGATOR_RESTARTS:
                     restarts += 1
@@ -364,9 +370,9 @@ def _run_phase(run: Run, phase: str) -> None:
             run.events.append({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
                                "returncode": rc, "wall_time": time.time()})
             print(run.progress.prefix + what + "; the run goes on without it", file=run.progress.stream, flush=True)
-        if run.router.procs.get("router") is not None and run.router.procs["router"].poll() is not None:
-            raise PhaseFailed(1, f"the Zenoh router exited with code {run.router.procs['router'].returncode} "
-                                 "(see logs/router.log)")
+        router = run.router.procs.get("router")
+        if router is not None and router.poll() is not None:
+            raise PhaseFailed(1, f"the Zenoh router exited with code {router.returncode} (see logs/router.log)")
         run.progress.tick()
         time.sleep(0.05)
 

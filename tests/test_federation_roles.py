@@ -42,10 +42,11 @@ def test_policy_inference_equals_the_torch_network():
     policy = LearnedPolicy(spec, params)
     s = spec.scaling
     rng = np.random.default_rng(0)
-    torch.set_grad_enabled(False)
     for omega, dev, rocof, t in rng.normal(size=(20, 4)) * [3, 1, 20, 100]:
         x = torch.tensor([[omega / s.omega, dev / s.delta_dev, rocof / s.rocof, t / s.t]], dtype=torch.float64)
-        assert policy.p_a_hat(omega, dev, rocof, t) == pytest.approx(net(x).item() * s.p_a, abs=1e-12)
+        with torch.no_grad():
+            expected = net(x).item() * s.p_a
+        assert policy.p_a_hat(omega, dev, rocof, t) == pytest.approx(expected, abs=1e-12)
 
 
 def test_policy_rejects_parameters_of_another_architecture():

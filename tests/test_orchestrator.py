@@ -4,7 +4,9 @@ import signal
 import sys
 import time
 
-from testbed.orchestrator import Group, Progress, _supervise
+import pytest
+
+from testbed.orchestrator import Group, PhaseFailed, Progress, Run, _supervise
 from testbed.scenario import parse_scenario
 
 from conftest import pid_alive
@@ -12,16 +14,19 @@ from conftest import pid_alive
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 
 
-def progress():
-    return Progress(parse_scenario({"name": "x"}), stream=open("/dev/null", "w"))
+def run_of(tmp_path):
+    sc = parse_scenario({"name": "x"})
+    return Run(sc, tmp_path, "run", "tcp/127.0.0.1:1", None, (), Progress(sc, stream=open("/dev/null", "w")),
+               Group(tmp_path / "logs"))
 
 
 def test_a_child_that_crashes_on_its_own_stops_the_group(tmp_path):
     group = Group(tmp_path / "logs")
     group.start("plant", SLEEPER)
     group.start("agent/G4", [sys.executable, "-c", "import sys; sys.exit(3)"])
-    code, reason = _supervise(group, [], progress(), tmp_path)
-    assert code == 1 and "agent/G4 crashed with exit code 3" in reason
+    with pytest.raises(PhaseFailed, match="agent/G4 crashed with exit code 3") as failed:
+        _supervise(run_of(tmp_path), group, "execute", "plant")
+    assert failed.value.code == 1
     pids = [p.pid for p in group.procs.values()]
     group.stop_all()
     assert not any(pid_alive(pid) for pid in pids)
@@ -33,9 +38,9 @@ def test_a_killed_agent_is_an_outage_and_the_plant_decides(tmp_path):
     victim = group.start("agent/G4", SLEEPER)
     time.sleep(0.3)
     victim.send_signal(signal.SIGKILL)
-    events = []
-    code, reason = _supervise(group, events, progress(), tmp_path)
-    assert code == 0 and reason is None  # the plant finished: success
+    run = run_of(tmp_path)
+    _supervise(run, group, "execute", "plant")  # returns: the plant finished, a success
+    events = run.events
     assert [e["process"] for e in events if e["kind"] == "process_exit"] == ["agent/G4"]
     assert events[0]["returncode"] == -signal.SIGKILL
     group.stop_all()
