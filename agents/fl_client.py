@@ -11,6 +11,8 @@ aggregator may have lost it; the aggregator drops true duplicates). On the final
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from agents.policy import ModelSpec, new_network
@@ -49,6 +51,7 @@ class FLClientRole(Role):
         self.final_round = 0
         self.query_at: float | None = None
         self.problem = ""
+        self.train_s = 0.0  # wall time spent in local training (a measurement, for `bench fl`)
 
     def start(self, now):
         return self._ask(now)
@@ -86,7 +89,9 @@ class FLClientRole(Role):
         if r == self.trained_round:
             return [self.last_update]
         set_params(self.net, params)
+        t0 = time.perf_counter()
         self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen, r))
+        self.train_s += time.perf_counter() - t0
         self.trained_round = r
         self.last_update = Out(f"fl/update/{self.gen}", "fl_update",
                                {"gen": self.gen, "round": r, "params": get_params(self.net),
@@ -94,5 +99,5 @@ class FLClientRole(Role):
         return [self.last_update]
 
     def stats(self) -> dict:
-        return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x),
+        return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,
                 "final_round": self.final_round, "rejected": self.rejected, "problem": self.problem}

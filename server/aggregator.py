@@ -44,6 +44,8 @@ class AggregatorRole(Role):
         self.deadline: float | None = None
         self.waits = 0
         self.resent = 0
+        self.started = self.opened = 0.0
+        self.train_wall_s: float | None = None  # from the first broadcast to the final model
         if scenario is None or scenario.training is None:
             return
         self.workdir = Path(workdir or ".")
@@ -86,6 +88,7 @@ class AggregatorRole(Role):
     # --- training -----------------------------------------------------------------------------
 
     def start(self, now):
+        self.opened = self.started = now
         if self.rounds is None:
             return []
         if self.rounds.done:
@@ -130,14 +133,17 @@ class AggregatorRole(Role):
         if record is None:
             return []
         self.notes.append(f"round {record.round}: {len(record.participants)} updates, mean local loss "
-                          f"{record.mean_local_loss:.3e}, checkpoint written")
+                          f"{record.mean_local_loss:.3e}, checkpoint written ({now - self.opened:.2f} s)")
+        self.opened = now
         if self.rounds.done:
-            return self._finish()
+            return self._finish(now)
         self.deadline = now + self.timeout
         return [self._global()]
 
-    def _finish(self) -> list[Out]:
+    def _finish(self, now: float | None = None) -> list[Out]:
         r = self.rounds
+        if now is not None:
+            self.train_wall_s = now - self.started
         save_model(self.workdir / "model.npz", self.spec, r.global_params,
                    {"rounds": r.completed, "strategy": self.strategy})
         self.deadline = None
@@ -151,6 +157,6 @@ class AggregatorRole(Role):
         r = self.rounds
         out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent}
         if r is not None:
-            out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates),
+            out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
                        last_loss=r.history[-1].mean_local_loss if r.history else None)
         return out

@@ -2,8 +2,9 @@
 
 It receives the aligned PMU frames of each step from the phasor data concentrator (``pdc``)
 and the breaker state (``grid``, versioned). Once it has the frame of step k and the breaker
-state that frame was taken under, it sends each generator its CPFL set-point
-``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on ``cmd/<Gi>``. Before activation
+state that frame was taken under, it sends each generator under ``cpfl`` (the others do not
+listen) its CPFL set-point ``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on
+``cmd/<Gi>``. Before activation
 the set-point is 0 and the label is still sent. A PMU missing from a frame (``valid = 0``)
 is replaced by its last value, and the command says how old that value is (``stale``, steps).
 
@@ -51,6 +52,8 @@ class CenterRole(Role):
         self.commands = 0
         self.stale_commands = 0
         self.block = None  # a pdc_block waiting for its breaker state
+        # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
+        self.cmd_to = [i for i, g in enumerate(GEN_NAMES) if scenario.deployment.get(g) == "cpfl"]
         control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
 
     def handle(self, topic, msg, now):
@@ -94,8 +97,8 @@ class CenterRole(Role):
         self.k = msg.step + n - 1
         self.commands += n
         t = msg.step * self.dt
-        return [Out(topic, "cmd_block", {"gen": g, "p_a": p_a[:, i].copy(), "p_u": p_u[:, i].copy()}, step=msg.step, t=t)
-                for i, (g, topic) in enumerate(zip(GEN_NAMES, CMD_TOPICS)) if i > 0]
+        return [Out(CMD_TOPICS[i], "cmd_block", {"gen": GEN_NAMES[i], "p_a": p_a[:, i].copy(), "p_u": p_u[:, i].copy()},
+                    step=msg.step, t=t) for i in self.cmd_to if i > 0]
 
     def _on_frame(self, msg, now) -> list[Out]:
         if msg.step <= self.k:
@@ -154,8 +157,9 @@ class CenterRole(Role):
         self.commands += 1
         self.stale_commands += int(age.max() > 0)
         t = k * self.dt
-        return [Out(topic, "cmd", {"gen": g, "p_u": u, "p_a": a, "stale": s}, step=k, t=t)
-                for g, topic, u, a, s in zip(GEN_NAMES, CMD_TOPICS, p_u.tolist(), p_a.tolist(), age.tolist())]
+        p_u, p_a, age = p_u.tolist(), p_a.tolist(), age.tolist()
+        return [Out(CMD_TOPICS[i], "cmd", {"gen": GEN_NAMES[i], "p_u": p_u[i], "p_a": p_a[i], "stale": age[i]}, step=k, t=t)
+                for i in self.cmd_to]
 
     def stats(self) -> dict:
         return {"step": self.k, "commands": self.commands, "stale_commands": self.stale_commands,

@@ -149,6 +149,18 @@ def cmd_bench(args) -> int:
               f" = {r['cpfl_ratio']:.2f} of the floor")
         print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
         print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
+    if args.what == "fl":
+        from testbed.bench_fl import DEFAULT_SCENARIO, bench_fl
+
+        r = bench_fl(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO)
+        print(f"fl, {r['scenario']} under testbed up ({r['rounds']} rounds):")
+        print(f"  whole pipeline: cold {r['cold_s']:.1f} s (goal < 240), warm {r['warm_s']:.1f} s (goal < 60)")
+        print(f"  data collection phase: {r['collect_s']:.1f} s; train phase {r['train_phase_s']:.1f} s "
+              f"(rounds {r['rounds_wall_s']:.1f} s after the phase's start-up)")
+        print(f"  one round: {r['round_s']:.2f} s = local training {r['local_training_max_s']:.2f} s (slowest agent; "
+              f"mean {r['local_training_mean_s']:.2f} s) + {r['round_rest_s']:.2f} s start-up share, protocol, aggregation")
+        print(f"  execution phase: cold run {r['execute_cold_s']:.1f} s, warm run {r['execute_warm_s']:.1f} s "
+              f"({r['steps_per_s']:.0f} steps/s)")
     if args.what == "plant":
         r = bench_plant(repeats=args.repeats)
         print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
@@ -186,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     n.set_defaults(func=cmd_node)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant", "transport"])
+    b.add_argument("what", choices=["plant", "transport", "fl"])
+    b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
     b.set_defaults(func=cmd_bench)

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from testbed.bus import free_port, key, open_client, port_accepts
 from testbed.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
+from testbed.progress import Progress
 from testbed.scenario import Scenario
 
 STOP_GRACE_S = 3.0
@@ -116,70 +117,6 @@ def _raise_interrupt(signum, frame):
 
 
 @dataclass
-class Progress:
-    """Progress lines per phase from the telemetry of the phase's main role (plain text; the
-    live monitor comes later): the plant's simulated time, or the aggregator's rounds."""
-
-    scenario: Scenario
-    stream: object = sys.stdout
-    period_s: float = 2.0
-    phase: str = "execute"
-    prefix: str = ""
-    last: dict | None = None
-    first_stepping: dict | None = None
-    fl: dict | None = None
-    _printed: float = 0.0
-
-    def start_phase(self, phase: str, labelled: bool) -> None:
-        self.phase, self.prefix = phase, f"[{phase}] " if labelled else ""
-        self.last = self.first_stepping = self.fl = None
-
-    def on_telemetry(self, role: str, stats: dict) -> None:
-        if role == "aggregator":
-            self.fl = stats
-        elif role == "plant":
-            if stats.get("state") == "stepping" and self.first_stepping is None:
-                self.first_stepping = stats
-            self.last = stats
-
-    def line(self) -> str | None:
-        if self.phase == "train":
-            f = self.fl
-            if not f or "round" not in f:
-                return None
-            loss = f"  mean local loss {f['last_loss']:.3e}" if f.get("last_loss") is not None else ""
-            return f"{self.prefix}round {f['round']} / {f['rounds']} done, {f['updates_in']} updates in{loss}"
-        s = self.last
-        if not s or s.get("state") not in ("stepping", "done"):
-            return None
-        text = f"{self.prefix}t = {s['t']:.2f} / {s['horizon']:g} s"
-        f = self.first_stepping
-        if f and s["wall_time"] > f["wall_time"]:
-            steps_per_s = (s["step"] - f["step"]) / (s["wall_time"] - f["wall_time"])
-            text += f"  {steps_per_s:.0f} steps/s  {steps_per_s * self.scenario.plant.dt:.2f}x real time"
-        if s.get("missing_actions"):
-            text += f"  missing actions: {s['missing_actions']}"
-        return text
-
-    def say(self, text: str) -> None:
-        print(self.prefix + text, file=self.stream, flush=True)
-
-    def tick(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if force or now - self._printed >= self.period_s:
-            text = self.line()
-            if text:
-                print(text, file=self.stream, flush=True)
-                self._printed = now
-
-    def steps_per_s(self) -> float | None:
-        last, first = self.last, self.first_stepping
-        if last and first and last["wall_time"] > first["wall_time"]:
-            return (last["step"] - first["step"]) / (last["wall_time"] - first["wall_time"])
-        return None
-
-
-@dataclass
 class UpResult:
     code: int
     out: Path
@@ -254,8 +191,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 model_cache.restore(cached, out)
                 result.model_source = "cache"
                 run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
-                print(f"global model from the cache ({cached.name}): collection and training skipped",
-                      file=progress_stream, flush=True)
+                progress.say(f"global model from the cache ({cached.name}): collection and training skipped")
             else:
                 for phase in ("collect", "train"):
                     t0 = time.perf_counter()
@@ -284,6 +220,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         result.code, result.reason = 1, str(exc)
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        progress.close()
         try:
             if run is not None and run.group is not None:
                 run.group.stop_all()
@@ -328,9 +265,8 @@ def _run_phase(run: Run, phase: str) -> None:
             group.start(name, run.argv(name, phase))
     _write_processes(run, phase)
     if remote:
-        print(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
-              + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>",
-              file=run.progress.stream)
+        run.progress.say(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
+                         + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>")
     _supervise(run, group, phase, main)
     group.wait_all(DRAIN_S)
     group.stop_all()
@@ -353,7 +289,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
                     what = f"aggregator exited (signal {signal.Signals(-rc).name}); restarted with --resume"
                     run.events.append({"t": None, "step": None, "kind": "process_restart", "what": what,
                                        "process": name, "returncode": rc, "wall_time": time.time()})
-                    print(run.progress.prefix + what, file=run.progress.stream, flush=True)
+                    run.progress.say(what)
                     group.exited.pop(name)
                     group.start(name, run.argv(name, phase, resume=True))
                     _write_processes(run, phase)
@@ -369,7 +305,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
             what = f"{name} exited (signal {signal.Signals(-rc).name})"
             run.events.append({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
                                "returncode": rc, "wall_time": time.time()})
-            print(run.progress.prefix + what + "; the run goes on without it", file=run.progress.stream, flush=True)
+            run.progress.say(what + "; the run goes on without it")
         router = run.router.procs.get("router")
         if router is not None and router.poll() is not None:
             raise PhaseFailed(1, f"the Zenoh router exited with code {router.returncode} (see logs/router.log)")

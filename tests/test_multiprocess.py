@@ -75,11 +75,18 @@ def model():
 
 @pytest.mark.parametrize("name", ["f2_cpfl", "f2_dpfl"])
 def test_up_and_run_give_the_same_trajectory_and_metrics(name, tmp_path, model):
+    """The shipped scenarios over their first 60 s (the full 300 s under `up` is in
+    test_multiprocess_fl.py, with the learned controllers)."""
+    import yaml
+
+    raw = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+    raw["plant"].update(horizon=60.0, metrics_window=60.0)
+    f = write_scenario(tmp_path / f"{name}.yaml", raw)
     up_dir, run_dir = tmp_path / "up", tmp_path / "run"
-    r = run_cli("up", str(SCENARIOS / f"{name}.yaml"), "--out", str(up_dir), timeout=600)
+    r = run_cli("up", str(f), "--out", str(up_dir), timeout=600)
     assert r.returncode == 0, r.stderr
     assert "t = " in r.stdout and "steps/s" in r.stdout  # progress lines
-    assert run_cli("run", str(SCENARIOS / f"{name}.yaml"), "--out", str(run_dir)).returncode == 0
+    assert run_cli("run", str(f), "--out", str(run_dir)).returncode == 0
     up_run, local = read_run_dir(up_dir), read_run_dir(run_dir)
     for key in ("t", "delta", "omega", "p_u", "rocof"):
         assert np.max(np.abs(up_run.trajectory[key] - local.trajectory[key])) <= 1e-9, key

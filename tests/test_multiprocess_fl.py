@@ -12,7 +12,7 @@ import yaml
 from agents.policy import load_model
 from testbed.rundir import read_run_dir
 
-from conftest import SCENARIOS, pid_alive, run_cli, wait_for, write_scenario
+from conftest import SCENARIOS, cli_exe, pid_alive, run_cli, run_in_pty, wait_for, write_scenario
 from test_multiprocess import assert_group_gone, processes, start_up, stopped_at_exit
 
 
@@ -37,14 +37,17 @@ def runs(tmp_path_factory):
     f = write_scenario(tmp / "f2.yaml", shipped_with_short_training("f2_full_decentral"))
     ref = run_cli("run", str(f), "--out", str(tmp / "ref"), timeout=600)
     assert ref.returncode == 0, ref.stderr
-    up = run_cli("up", str(f), "--out", str(tmp / "up"), "--retrain", timeout=900)
-    assert up.returncode == 0, up.stdout[-3000:] + up.stderr
-    return tmp / "ref", tmp / "up", up.stdout
+    # on a real terminal, as a user runs it: progress bars per phase
+    code, output = run_in_pty([cli_exe(), "up", str(f), "--out", str(tmp / "up"), "--retrain"], timeout=900)
+    assert code == 0, output[-3000:]
+    return tmp / "ref", tmp / "up", output
 
 
 def test_multiprocess_training_records_every_round_and_checkpoints_it(runs):
-    _, up, stdout = runs
-    assert "[collect]" in stdout and "[train]" in stdout and "[execute]" in stdout
+    _, up, output = runs
+    for bar in (" collect ", "   train ", " execute "):
+        assert bar in output and "━━━━" in output
+    assert "round 3 / 3 done" in output and "t = 300.00 / 300 s" in output and "100%" in output
     rows = [json.loads(line) for line in (up / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == [1, 2, 3]
     assert all(len(r["participants"]) == 9 for r in rows)
@@ -78,7 +81,7 @@ def test_an_agent_receives_only_its_own_data(runs):
 
 
 def test_sigkill_of_the_aggregator_resumes_after_its_checkpoint(tmp_path):
-    raw = shipped_with_short_training("f2_full_decentral", epochs=30, batch_size=64)
+    raw = shipped_with_short_training("f2_full_decentral", epochs=15, batch_size=64)
     raw["federation"]["rounds"] = 4
     raw["plant"]["horizon"] = 2.0
     f = write_scenario(tmp_path / "kill.yaml", raw)

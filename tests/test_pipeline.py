@@ -11,6 +11,7 @@ from plant.reduction import Topology
 from plant.trajectory import GEN_INDEX, step_index
 from testbed.roles import build_role, data_path, phase_roles, phases
 from testbed.rundir import read_run_dir
+from testbed.model_cache import model_key
 from testbed.scenario import parse_scenario
 
 from conftest import run_cli, write_scenario
@@ -81,12 +82,17 @@ def test_a_second_run_takes_the_model_from_the_cache_and_retrain_makes_the_same(
         assert all(np.array_equal(v, load_model(first / "model.npz")[1][k]) for k, v in load_model(p)[1].items())
 
 
-def test_changing_a_training_setting_misses_the_cache(trained):
-    f, first, _ = trained
-    other = write_scenario(first.parent / "other.yaml", {**SMALL, "federation": {"rounds": 1}})
-    r = run_cli("run", str(other), "--out", str(first.parent / "d"), timeout=300)
-    assert r.returncode == 0 and "collect:" in r.stdout
-    assert len((first.parent / "d" / "fl_rounds.jsonl").read_text().splitlines()) == 1
+@pytest.mark.parametrize("change", [{"seed": 2}, {"federation": {"rounds": 4}}, {"plant": {"alpha": 0.4}},
+                                    {"training": {**SMALL["training"], "rocof": False}},
+                                    {"training": {**SMALL["training"], "fault": "F3"}}])
+def test_everything_that_shapes_the_model_is_in_its_cache_key(change):
+    assert model_key(parse_scenario({**SMALL, **change})) != model_key(parse_scenario(SMALL))
+
+
+def test_execution_settings_are_not_in_the_cache_key():
+    same = {**SMALL, "name": "other", "grid": {"fault": "F4"}, "plant": {"horizon": 300.0},
+            "deployment": {"default": "cpfl"}, "runtime": {"step_deadline_s": 5.0}}
+    assert model_key(parse_scenario(same)) == model_key(parse_scenario(SMALL))
 
 
 def test_agents_subscribe_only_to_their_own_topics(trained, model):

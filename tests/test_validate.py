@@ -55,7 +55,33 @@ BAD = [
     ("bad setpoint rule", mutate(("plant", "setpoint"), "later"), "plant.setpoint"),
     ("not a mapping", ["a", "list"], "(top level)"),
     ("nn without a model", mutate(("deployment", "default"), "nn"), "deployment.default"),
+    ("nn fallback without a model", mutate(("runtime", "fallback"), "nn"), "runtime.fallback"),
+    ("federation without training", {**GOOD, "federation": {"rounds": 3}}, "training"),
+    ("unknown strategy", {**GOOD, "training": {}, "federation": {"strategy": "fedsgd"}}, "federation.strategy"),
+    ("zero rounds", {**GOOD, "training": {}, "federation": {"rounds": 0}}, "federation.rounds"),
+    ("G1 as a client", {**GOOD, "training": {}, "federation": {"clients": ["G1", "G2"]}}, "federation.clients"),
+    ("more participants than clients", {**GOOD, "training": {}, "federation": {"clients": ["G2", "G3"], "min_participants": 3}},
+     "federation.min_participants"),
+    ("empty hidden layers", {**GOOD, "training": {"hidden": []}}, "training.hidden"),
+    ("rocof not a boolean", {**GOOD, "training": {"rocof": "yes"}}, "training.rocof"),
+    ("NaN learning rate", {**GOOD, "training": {"learning_rate": float("nan")}}, "training.learning_rate"),
+    ("unknown training fault", {**GOOD, "training": {"fault": "F7"}}, "training.fault.name"),
+    ("training fault after its horizon", {**GOOD, "training": {"horizon": 0.6}}, "training.fault.t_clear"),
+    ("unknown training key", {**GOOD, "training": {"epoch": 3}}, "training.epoch"),
+    ("G1 under nn", {**GOOD, "training": {}, "deployment": {"G1": "nn"}}, "deployment.G1"),
 ]
+
+
+def test_a_training_section_fills_its_defaults():
+    sc = parse_scenario({**GOOD, "training": {}, "deployment": {"default": "nn"}})
+    tr, fed = sc.training, sc.federation
+    assert (tr.fault.name, tr.horizon, tr.rocof, tr.widths, tr.degree) == ("F1", 1000.0, True, (4, 32, 16, 1), 4)
+    assert (fed.strategy, fed.rounds, fed.clients, fed.min_participants) == ("iiwfedavg", 20, tuple(f"G{i}" for i in range(2, 11)), 5)
+    assert sc.runtime.fallback == "nn"
+    assert parse_scenario(sc.to_dict()) == sc
+    training_run = sc.training_scenario()
+    assert training_run.plant.horizon == 1000.0 and set(training_run.deployment.values()) == {"cpfl"}
+    assert training_run.fault.bus == 17 and training_run.training is None
 
 
 @pytest.mark.parametrize("what,raw,path", BAD, ids=[b[0] for b in BAD])
