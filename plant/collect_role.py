@@ -2,14 +2,16 @@
 
 The training run is offline in the paper (simulated, then learned from). Here the plant
 simulates it with the reference loop (``testbed.local_run``: the events, CPFL at every
-generator computed from the full state, the same physics as the lockstep run) once every
-process is ready, then streams it in blocks of at most ``BLOCK_STEPS`` steps, one topology
+generator computed from the full state, the same physics as the lockstep run) when it is
+built, before the handshake, and once every process is ready streams it in blocks of at most ``BLOCK_STEPS`` steps, one topology
 version per block: ``grid`` when the breakers changed, ``pdc_block`` to the center (which
 labels each step with ``P_a`` and answers every agent with a ``cmd_block``), and each agent
 its own ``pmu_block``. The next block goes out when every live agent acknowledged the last
-one (``ack``, sent once it recorded both halves), so the stream keeps the lockstep's
-guarantees (nothing lost, a dead agent is not waited for, every wait has a deadline) at one
-round trip per block instead of per step.
+one (``ack``, sent once it recorded both halves): one round trip per block instead of
+per step. A dead agent (liveliness) is not waited for; a live one that is late is waited for
+(training data are worth more than time: no block is skipped), with an event every
+``step_deadline_s``, and if it stays silent for ``start_timeout_s`` the collection fails
+with that reason rather than leave an agent with a truncated data set.
 """
 
 from __future__ import annotations
@@ -29,9 +31,11 @@ class CollectPlantRole(PlantRole):
                  peers: set[str] | None = None):
         super().__init__(scenario, model, "lockstep", peers)
         self.subscriptions = ("ctl/ready", "act/*")
-        self.blocks: list[tuple[int, int, int]] | None = None  # (first step, end step, topology version)
         self.block = -1
         self.step_done = -1  # the last step every live agent acknowledged
+        # simulated now, before the handshake: the first block's deadline must not include it
+        self.blocks: list[tuple[int, int, int]] = []  # (first step, end step, topology version)
+        self._simulate()
 
     def _simulate(self) -> None:
         from testbed.local_run import run_scenario
@@ -70,8 +74,6 @@ class CollectPlantRole(PlantRole):
         return bodies
 
     def _begin_step(self, now: float) -> list[Out]:
-        if self.blocks is None:
-            self._simulate()
         self.block += 1
         a, b, version = self.blocks[self.block]
         tr = self.trajectory
@@ -86,39 +88,51 @@ class CollectPlantRole(PlantRole):
             i = AGENT_GENS.index(g) + 1
             out.append(Out(f"pmu/{g}", "pmu_block", {"gen": g, "delta": tr.delta[a:b, i].copy(),
                                                       "omega": tr.omega[a:b, i].copy(), "topo": version}, step=a, t=t))
-        self.pending = {g for g, name in AGENT_OF.items() if name in self.alive and g not in self.unresponsive}
+        self.pending = {g for g, name in AGENT_OF.items() if name in self.alive}
+        self.block_sent = now
         self.deadline = now + self.scenario.runtime.step_deadline_s
-        if not self.pending:
-            out += self._finish_step(now)
         return out
 
     def handle(self, topic, msg, now):
         gen = msg.body.get("gen")
-        a, b, _ = self.blocks[self.block] if self.blocks else (None, None, None)
+        a, b, _ = self.blocks[self.block] if self.block >= 0 else (None, None, None)
         if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or msg.src != AGENT_OF.get(gen):
             self.rejected += 1
             return []
         if msg.step != a or msg.body["n"] != b - a or gen not in self.pending:
             self.late_actions += 1
-            self.unresponsive.discard(gen)
             return []
         self.pending.discard(gen)
         return self._finish_step(now) if not self.pending else []
 
+    def on_timer(self, now: float) -> list[Out]:
+        if self.state != "stepping" or self.deadline is None or now < self.deadline:
+            return super().on_timer(now)
+        rt = self.scenario.runtime
+        late = ", ".join(sorted(self.pending, key=AGENT_GENS.index))
+        a, b, _ = self.blocks[self.block]
+        if now - self.block_sent >= rt.start_timeout_s:
+            return self._fail(f"no acknowledgement of steps {a}..{b - 1} from {late} within {rt.start_timeout_s:g} s")
+        self.events.append(self._event("ack_late", f"still waiting for {late} to acknowledge steps {a}..{b - 1}"))
+        self.deadline = now + rt.step_deadline_s
+        return []
+
     def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
-        self.missing_actions += 1
-        if kind is not None:
-            self.events.append(self._event(kind, what.replace("action", "acknowledgement"), gen=gen))
+        self.missing_actions += 1  # an agent that died: its data end here
 
     def _finish_step(self, now: float) -> list[Out]:
-        self.pending = set()
-        a, b, _ = self.blocks[self.block]
-        self.step_done = b - 1
-        self.plant.k = b - 1  # progress for telemetry
-        if self.block == len(self.blocks) - 1:
-            self.done = True
-            self.state = "done"
-            self.deadline = None
-            self.events.append(self._event("end", "horizon reached"))
-            return [Out("ctl/end", "end", {"reason": "horizon reached"})]
-        return self._begin_step(now)
+        out: list[Out] = []
+        while True:  # a loop: with no live agent every block goes out at once
+            self.pending = set()
+            a, b, _ = self.blocks[self.block]
+            self.step_done = b - 1
+            self.plant.k = b - 1  # progress for telemetry
+            if self.block == len(self.blocks) - 1:
+                self.done = True
+                self.state = "done"
+                self.deadline = None
+                self.events.append(self._event("end", "horizon reached"))
+                return out + [Out("ctl/end", "end", {"reason": "horizon reached"})]
+            out += self._begin_step(now)
+            if self.pending:
+                return out

@@ -130,7 +130,8 @@ class PlantRole(Role):
             self.state = "stepping"
             self.t0_wall = now
             self.events.append(self._event("start", "every process ready: stepping"))
-            return self._begin_step(now)
+            out = self._begin_step(now)
+            return out + self._finish_step(now) if self.clock == "lockstep" and not self.pending else out
         return []
 
     def handle(self, topic, msg, now):
@@ -230,8 +231,6 @@ class PlantRole(Role):
             self.deadline = self.t0_wall + (k + 1) * self.scenario.plant.dt / self.speed
         else:
             self.deadline = now + self.scenario.runtime.step_deadline_s
-            if not self.pending:
-                out += self._finish_step(now)
         return out
 
     def _g1_local(self) -> None:
@@ -267,25 +266,31 @@ class PlantRole(Role):
             self.events.append(self._event(kind, what, gen=gen))
 
     def _finish_step(self, now: float) -> list[Out]:
-        plant, k = self.plant, self.plant.k
-        if self.clock == "realtime":  # every ESS holds the last set-point it received
-            self.p_u[1:], self.src[1:] = self.held[1:], self.held_src[1:]
-            if self.g1_mode == "cpfl" and "center" in self.alive and k >= self.k_act:
-                self.p_u[0], self.src[0] = self.held[0], self.held_src[0]
-        self.pending = set()
-        tr = self.trajectory
-        tr.delta[k] = plant.delta
-        tr.omega[k] = plant.omega
-        tr.p_u[k] = self.p_u
-        tr.source[k] = self.src
-        if k == self.n_steps:
-            self.done = True
-            self.state = "done"
-            self.deadline = None
-            self.events.append(self._event("end", "horizon reached"))
-            return [Out("ctl/end", "end", {"reason": "horizon reached"})]
-        plant.step(self.p_u)
-        return self._begin_step(now)
+        """Close step k, integrate, open k + 1; repeated (a loop, not recursion) while nobody
+        has to be waited for, e.g. when every agent is gone."""
+        out: list[Out] = []
+        while True:
+            plant, k = self.plant, self.plant.k
+            if self.clock == "realtime":  # every ESS holds the last set-point it received
+                self.p_u[1:], self.src[1:] = self.held[1:], self.held_src[1:]
+                if self.g1_mode == "cpfl" and "center" in self.alive and k >= self.k_act:
+                    self.p_u[0], self.src[0] = self.held[0], self.held_src[0]
+            self.pending = set()
+            tr = self.trajectory
+            tr.delta[k] = plant.delta
+            tr.omega[k] = plant.omega
+            tr.p_u[k] = self.p_u
+            tr.source[k] = self.src
+            if k == self.n_steps:
+                self.done = True
+                self.state = "done"
+                self.deadline = None
+                self.events.append(self._event("end", "horizon reached"))
+                return out + [Out("ctl/end", "end", {"reason": "horizon reached"})]
+            plant.step(self.p_u)
+            out += self._begin_step(now)
+            if self.clock == "realtime" or self.pending:
+                return out
 
     # --- helpers ------------------------------------------------------------------------------
 

@@ -44,6 +44,7 @@ class AggregatorRole(Role):
         self.deadline: float | None = None
         self.waits = 0
         self.resent = 0
+        self.resent_in_round = 0  # duplicates ignored since the last round closed (logged with it)
         self.started = self.opened = 0.0
         self.train_wall_s: float | None = None  # from the first broadcast to the final model
         if scenario is None or scenario.training is None:
@@ -106,6 +107,7 @@ class AggregatorRole(Role):
         gen, rnd = b["gen"], b["round"]
         if (rnd == r.current and gen in r.updates) or (rnd <= len(r.history) and gen in r.history[rnd - 1].participants):
             self.resent += 1  # agents re-send when they see a round's model again: already counted
+            self.resent_in_round += 1
             return []
         reason = r.offer(ClientUpdate(gen, rnd, b["params"], b["n_samples"], b["loss"]))
         if reason is not None:
@@ -132,9 +134,10 @@ class AggregatorRole(Role):
         record = self.rounds.close()
         if record is None:
             return []
+        dup = f", {self.resent_in_round} re-sent duplicates ignored" if self.resent_in_round else ""
         self.notes.append(f"round {record.round}: {len(record.participants)} updates, mean local loss "
-                          f"{record.mean_local_loss:.3e}, checkpoint written ({now - self.opened:.2f} s)")
-        self.opened = now
+                          f"{record.mean_local_loss:.3e}, checkpoint written ({now - self.opened:.2f} s){dup}")
+        self.opened, self.resent_in_round = now, 0
         if self.rounds.done:
             return self._finish(now)
         self.deadline = now + self.timeout

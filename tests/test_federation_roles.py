@@ -159,3 +159,32 @@ def test_a_client_ignores_a_model_of_another_architecture():
     client = FLClientRole("G3", scenario(), data())
     wrong = get_params(ChebyKAN([4, 5, 1], 3))
     assert client.on_message("fl/global", global_msg(wrong, 1), 0.0) == [] and client.rejected == 1
+
+
+def pmu(gen, k, omega=0.1, delta=0.2):
+    return Message("pmu", "plant", k, k, k * 0.01, {"gen": gen, "delta": delta, "omega": omega, "topo": 0})
+
+
+def test_a_cpfl_agent_falls_back_to_its_learned_model_without_the_center():
+    from agents.role import AgentRole
+    from plant.laws import feedback_linearizing
+
+    sc = parse_scenario({"name": "fb", "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"},
+                         "training": {"hidden": [4], "degree": 3}})
+    assert sc.runtime.fallback == "nn"
+    agent = AgentRole("G5", sc)
+    assert agent.start(0.0)[0].kind == "get"
+    assert agent.on_message("ctl/sync", Message("sync", "plant", 1, None, None, {}), 0.0) == []  # no model: not ready
+    params = initial_params(ModelSpec.from_training(sc.training), 0)
+    agent.on_message("fl/model", global_msg(params, 20, done=1), 0.0)
+    assert agent.on_message("ctl/sync", Message("sync", "plant", 2, None, None, {}), 0.0)[0].kind == "ready"
+    for k in range(0, 76):
+        agent.on_message("pmu/G5", pmu("G5", k), 0.0)
+        agent.on_message("cmd/G5", Message("cmd", "center", k, k, k * 0.01, {"gen": "G5", "p_u": 0.5, "p_a": 0.0,
+                                                                             "stale": 0}), 0.0)
+    agent.on_peer("center", False, 1.0)
+    act = agent.on_message("pmu/G5", pmu("G5", 76, omega=0.3, delta=0.25), 1.0)[0]
+    policy = LearnedPolicy(ModelSpec.from_training(sc.training), params)
+    rocof = (0.3 - 0.1) / 0.01
+    expected = feedback_linearizing(policy.p_a_hat(0.3, 0.05, rocof, 0.76), 0.3, 0.05, 0.5, 0.005)
+    assert act.body["source"] == "nn" and act.body["p_u"] == pytest.approx(expected, abs=1e-12)

@@ -125,7 +125,8 @@ def test_sigkill_of_an_agent_mid_run(tmp_path, model):
     assert_group_gone(processes(out))
 
 
-MALFORMED_TOPICS = ["pmu/G3", "pdc", "grid", "cmd/G4", "act/G6", "cmd/G1", "ctl/sync", "ctl/ready", "ctl/end"]
+MALFORMED_TOPICS = ["pmu/G3", "pdc", "grid", "cmd/G4", "act/G6", "cmd/G1", "ctl/sync", "ctl/ready", "ctl/end",
+                    "fl/update/G3"]
 
 
 def malformed_payloads():

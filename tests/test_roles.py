@@ -91,3 +91,16 @@ def test_a_dead_center_makes_cpfl_agents_fall_back_to_dpfl(model):
     assert np.all(tr.source[101:, 0] == 1)  # G1's fallback
     assert np.all(tr.source[76:100, :] == 2)  # cpfl while the center lived
     assert any(e["kind"] == "peer_lost" and e["peer"] == "center" for e in roles[0].events)
+
+
+def test_the_plant_runs_on_alone_when_every_agent_is_gone(model):
+    """Nobody to wait for: the remaining 30000 steps run in a loop (no recursion limit)."""
+    from plant.role import PlantRole
+    from testbed.wire import Message
+
+    sc = parse_scenario({"name": "alone", "grid": {"fault": "F2"}, "deployment": {"default": "dpfl", "G1": "dpfl"}})
+    plant = PlantRole(sc, model, peers={"agent/G2"})
+    plant.start(0.0)
+    plant.on_message("ctl/ready", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
+    out = plant.on_peer("agent/G2", False, 0.1)
+    assert plant.done and plant.plant.k == sc.plant.n_steps and out[-1].kind == "end"

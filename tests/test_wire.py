@@ -23,6 +23,11 @@ VALID = [
     ("act/G5", "act", {"gen": "G5", "p_u": 0.25, "source": "dpfl"}),
     ("fl/global", "fl_global", {"round": 3, "params": params(), "done": 0}),
     ("fl/update/G6", "fl_update", {"gen": "G6", "round": 3, "params": params(), "n_samples": 1000, "loss": 0.01}),
+    ("fl/model", "fl_global", {"round": 20, "params": params(), "done": 1}),
+    ("pmu/G7", "pmu_block", {"gen": "G7", "delta": np.linspace(0, 1, 250), "omega": np.zeros(250), "topo": 2}),
+    ("pdc", "pdc_block", {"delta": np.ones((25, 10)), "omega": np.zeros((25, 10)), "topo": 1}),
+    ("cmd/G8", "cmd_block", {"gen": "G8", "p_a": np.arange(5.0), "p_u": -np.arange(5.0)}),
+    ("act/G9", "ack", {"gen": "G9", "n": 250}),
     ("telemetry/plant", "telemetry", {"role": "plant", "stats": {"step": 5, "t": 0.05, "state": "stepping"}}),
 ]
 
