@@ -193,6 +193,8 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
                 progress.say(f"global model from the cache ({cached.name}): collection and training skipped")
             else:
+                for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
+                    (out / stale).unlink(missing_ok=True)
                 for phase in ("collect", "train"):
                     t0 = time.perf_counter()
                     progress.start_phase(phase, labelled)

@@ -74,7 +74,7 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
                     role.dataset().save(data_path(out, role.gen))
             t1 = time.perf_counter()
             say(f"train: {scenario.federation.rounds} rounds of {scenario.federation.strategy}")
-            for stale in ("checkpoint.npz", "fl_rounds.jsonl"):  # --retrain into an old run directory
+            for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
                 (out / stale).unlink(missing_ok=True)
             _, shell = _train_single_threaded(scenario, model, out)
             result.notes += shell.notes
