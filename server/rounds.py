@@ -5,8 +5,11 @@
 model, finite), when a round closes (everyone expected reported, or the round deadline with
 at least ``min_participants``), what the new global model is (the strategy), and what is
 recorded (``fl_rounds.jsonl``) and checkpointed (``checkpoint.npz``, written atomically
-after every round). ``FederatedRounds.resume`` continues from the last checkpoint, so a
-restarted aggregator loses no completed round.
+after every round, before its record line, and holding the whole round history).
+``FederatedRounds.resume`` continues from the last checkpoint and rewrites
+``fl_rounds.jsonl`` from it, so a restarted aggregator loses no completed round and the
+record stays contiguous wherever the crash fell (between checkpoint and record, or before
+the first checkpoint).
 """
 
 from __future__ import annotations
@@ -101,8 +104,8 @@ class FederatedRounds:
         self.completed += 1
         self.history.append(record)
         self.updates, self.rejected = {}, {}
-        self._append_record(record)
         self._checkpoint()
+        self._append_record(record)
         return record
 
     # --- files ----------------------------------------------------------------------------------
@@ -115,9 +118,11 @@ class FederatedRounds:
             os.fsync(fh.fileno())
 
     def _checkpoint(self) -> None:
+        self.workdir.mkdir(parents=True, exist_ok=True)
         tmp = self.workdir / "checkpoint.tmp.npz"
+        history = json.dumps([r.__dict__ for r in self.history])
         np.savez(tmp, __round__=np.array(self.completed), __strategy__=np.array(self.strategy.name),
-                 **{f"p/{k}": v for k, v in self.global_params.items()})
+                 __history__=np.array(history), **{f"p/{k}": v for k, v in self.global_params.items()})
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, self.workdir / "checkpoint.npz")
@@ -125,7 +130,8 @@ class FederatedRounds:
     @classmethod
     def resume(cls, strategy: Strategy, initial: dict[str, np.ndarray], expected: list[str], rounds: int,
                min_participants: int, workdir: Path) -> "FederatedRounds":
-        """A fresh state, or the one of the last checkpoint in ``workdir``."""
+        """A fresh state, or the one of the last checkpoint in ``workdir``; either way
+        ``fl_rounds.jsonl`` is rewritten to exactly the checkpointed rounds."""
         state = cls(strategy, initial, expected, rounds, min_participants, workdir)
         path = Path(workdir) / "checkpoint.npz"
         if path.exists():
@@ -137,13 +143,11 @@ class FederatedRounds:
                     raise ValueError("checkpoint does not match the model")
                 state.global_params = params
                 state.completed = int(ck["__round__"])
-            records = Path(workdir) / "fl_rounds.jsonl"
-            if records.exists():
-                # a crash between the record and the checkpoint leaves one record too many:
-                # keep exactly the checkpointed rounds, so that the history stays contiguous
-                rows = [json.loads(line) for line in records.read_text().splitlines() if line.strip()]
-                state.history = [RoundRecord(**r) for r in rows[: state.completed]]
-                tmp = records.with_suffix(".tmp")
-                tmp.write_text("".join(json.dumps(r.__dict__) + "\n" for r in state.history))
-                os.replace(tmp, records)
+                state.history = [RoundRecord(**r) for r in json.loads(str(ck["__history__"]))]
+        records = Path(workdir) / "fl_rounds.jsonl"
+        if records.exists() or state.completed:
+            Path(workdir).mkdir(parents=True, exist_ok=True)
+            tmp = records.with_suffix(".tmp")
+            tmp.write_text("".join(json.dumps(r.__dict__) + "\n" for r in state.history))
+            os.replace(tmp, records)
         return state

@@ -2,10 +2,11 @@
 
 One cold run (``--retrain``: collection, rounds, execution) and one warm run (the model from
 the cache, execution only) of a scenario, in a scratch directory. From the cold run's
-telemetry: the collection phase, the train phase, and one round split into local training
-(the agents' own measured training time per round: mean, and the slowest agent, which the
-round waits for) and the rest (process start-up of the phase amortized over the rounds, model
-broadcast, update transfer and validation, aggregation, checkpoint).
+telemetry: the collection phase, the train phase (its process start-up, then the rounds as
+the aggregator timed them), and one round split into local training (the agents' own
+measured training time per round: mean, and the slowest agent, which the round waits for)
+and the protocol overhead (the rest of the round: model broadcast, update transfer and
+validation, aggregation, checkpoint).
 """
 
 from __future__ import annotations
@@ -41,10 +42,12 @@ def bench_fl(scenario_file: Path = DEFAULT_SCENARIO) -> dict:
     agg = tel.get("train/aggregator", {})
     local = [tel[f"train/agent/{g}"]["train_s"] / rounds for g in sc.federation.clients
              if f"train/agent/{g}" in tel]
-    round_wall = cold.wall_s["train"] / rounds
+    rounds_wall = agg.get("train_wall_s") or cold.wall_s["train"]  # first broadcast to the final model
+    round_wall = rounds_wall / rounds
     return {"scenario": sc.name, "rounds": rounds, "collect_s": cold.wall_s["collect"],
-            "train_phase_s": cold.wall_s["train"], "rounds_wall_s": agg.get("train_wall_s"),
+            "train_phase_s": cold.wall_s["train"], "rounds_wall_s": rounds_wall,
+            "train_startup_s": cold.wall_s["train"] - rounds_wall,
             "round_s": round_wall, "local_training_mean_s": statistics.mean(local),
-            "local_training_max_s": max(local), "round_rest_s": round_wall - max(local),
+            "local_training_max_s": max(local), "round_protocol_s": round_wall - max(local),
             "execute_cold_s": cold.wall_s["execute"], "execute_warm_s": warm.wall_s["execute"],
             "cold_s": t1 - t0, "warm_s": t2 - t1, "steps_per_s": warm.steps_per_s}

@@ -156,9 +156,9 @@ def cmd_bench(args) -> int:
         print(f"fl, {r['scenario']} under testbed up ({r['rounds']} rounds):")
         print(f"  whole pipeline: cold {r['cold_s']:.1f} s (goal < 240), warm {r['warm_s']:.1f} s (goal < 60)")
         print(f"  data collection phase: {r['collect_s']:.1f} s; train phase {r['train_phase_s']:.1f} s "
-              f"(rounds {r['rounds_wall_s']:.1f} s after the phase's start-up)")
+              f"= start-up {r['train_startup_s']:.1f} s + rounds {r['rounds_wall_s']:.1f} s")
         print(f"  one round: {r['round_s']:.2f} s = local training {r['local_training_max_s']:.2f} s (slowest agent; "
-              f"mean {r['local_training_mean_s']:.2f} s) + {r['round_rest_s']:.2f} s start-up share, protocol, aggregation")
+              f"mean {r['local_training_mean_s']:.2f} s) + protocol overhead {r['round_protocol_s']:.2f} s")
         print(f"  execution phase: cold run {r['execute_cold_s']:.1f} s, warm run {r['execute_warm_s']:.1f} s "
               f"({r['steps_per_s']:.0f} steps/s)")
     if args.what == "plant":

@@ -81,6 +81,23 @@ def test_resume_refuses_a_checkpoint_of_another_strategy(tmp_path):
         FederatedRounds.resume(IIWFedAvg(H), INIT, CLIENTS, 2, 1, tmp_path)
 
 
+def test_a_crash_between_checkpoint_and_record_loses_no_record(tmp_path):
+    run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path), until=3)
+    lines = (tmp_path / "fl_rounds.jsonl").read_text().splitlines()
+    (tmp_path / "fl_rounds.jsonl").write_text("\n".join(lines[:2]) + "\n")  # round 3 checkpointed, not recorded
+    resumed = FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path)
+    rows = [json.loads(line)["round"] for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
+    assert resumed.completed == 3 and rows == [1, 2, 3]
+
+
+def test_records_without_any_checkpoint_are_dropped_on_resume(tmp_path):
+    (tmp_path / "fl_rounds.jsonl").write_text(json.dumps({"round": 1, "participants": [], "weights": {},
+                                                          "mean_local_loss": 0.0, "rejected": {}}) + "\n")
+    resumed = run_rounds(FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 2, 3, tmp_path))
+    rows = [json.loads(line)["round"] for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
+    assert rows == [1, 2] and resumed.done
+
+
 def test_a_record_written_after_the_last_checkpoint_is_dropped_on_resume(tmp_path):
     s = run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path), until=2)
     with open(tmp_path / "fl_rounds.jsonl", "a") as fh:  # round 3 recorded, then a crash
