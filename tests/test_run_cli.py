@@ -17,11 +17,13 @@ SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.yaml") if load_scenario(p).tr
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_run_writes_a_readable_run_directory(name, tmp_path, model):
+def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
+    from testbed.cli import main
+
     out = tmp_path / "run"
-    r = run_cli("run", str(SCENARIOS / name), "--out", str(out))
-    assert r.returncode == 0, r.stderr
-    assert "G10" in r.stdout and "average stability time" in r.stdout
+    assert main(["run", str(SCENARIOS / name), "--out", str(out)]) == 0  # in this process: 2 s less each
+    stdout = capsys.readouterr().out
+    assert "G10" in stdout and "average stability time" in stdout
     run = read_run_dir(out)
     sc = load_scenario(SCENARIOS / name)
     assert parse_scenario(run.scenario) == sc
