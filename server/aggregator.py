@@ -70,6 +70,9 @@ class AggregatorRole(Role):
             if spec != self.spec:
                 raise ValueError(f"{self.workdir / 'model.npz'} was trained for {spec}, the scenario wants {self.spec}")
             self.served_round = int(meta.get("rounds", 0))
+        else:
+            self.notes.append(f"no trained model in {self.workdir / 'model.npz'}: agents that need one will not get "
+                              "ready (train it first: testbed up/run without --remote, or --retrain)")
 
     # --- what is served -----------------------------------------------------------------------
 
