@@ -124,14 +124,10 @@ class AgentRole(Role):
             self.rejected += 1
             return []
         self._blocks.clear()
-        for j in range(n):  # the same bookkeeping as frame by frame
-            k = pmu.step + j
-            omega = float(pmu.body["omega"][j])
-            self.rocof = (omega - self.omega) / self.dt if k == self.k + 1 and self.k >= 0 else 0.0
-            self.k, self.delta, self.omega = k, float(pmu.body["delta"][j]), omega
-            if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
-                self.delta_star = self.delta
-            self.label = float(cmd.body["p_a"][j])
+        for j, (delta, omega, p_a) in enumerate(zip(pmu.body["delta"].tolist(), pmu.body["omega"].tolist(),
+                                                     cmd.body["p_a"].tolist())):
+            self._sample(pmu.step + j, delta, omega)
+            self.label = p_a
             self._record()
         return [Out(self.act_topic, "ack", {"gen": self.gen, "n": n}, pmu.step, pmu.step * self.dt)]
 
@@ -141,11 +137,7 @@ class AgentRole(Role):
             self.rejected += 1  # late or duplicate
             return []
         out = self._fallback() if self.waiting else []
-        omega = msg.body["omega"]
-        self.rocof = (omega - self.omega) / self.dt if k == self.k + 1 and self.k >= 0 else 0.0
-        self.k, self.delta, self.omega = k, msg.body["delta"], omega
-        if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
-            self.delta_star = self.delta
+        self._sample(k, msg.body["delta"], msg.body["omega"])
         if self.cmd_step == k:
             self._record()
         if k < self.k_act or self.mode == "none":
@@ -161,6 +153,14 @@ class AgentRole(Role):
         self.waiting = True
         self.deadline = now + self.command_deadline
         return out
+
+    def _sample(self, k: int, delta: float, omega: float) -> None:
+        """Take the PMU sample of step k: RoCoF by backward difference (0 after a gap), and
+        delta* at the set-point step."""
+        self.rocof = (omega - self.omega) / self.dt if k == self.k + 1 and self.k >= 0 else 0.0
+        self.k, self.delta, self.omega = k, delta, omega
+        if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
+            self.delta_star = self.delta
 
     def _on_cmd(self, msg) -> list[Out]:
         if msg.step <= self.cmd_step:

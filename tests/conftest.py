@@ -59,7 +59,6 @@ def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tupl
     import os
     import pty
     import select
-    import signal
     import time
 
     master, slave = pty.openpty()
@@ -81,12 +80,19 @@ def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tupl
             elif proc.poll() is not None:
                 break
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        proc.wait()
+        stop_with_sigint(proc)
         os.close(master)
     return proc.returncode, b"".join(chunks).decode(errors="replace")
+
+
+def stop_with_sigint(proc: subprocess.Popen, grace: float = 30) -> None:
+    """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``."""
+    import signal
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    proc.wait()

@@ -16,7 +16,7 @@ from testbed.inprocess import run_in_process
 from testbed.rundir import read_run_dir
 from testbed.scenario import parse_scenario
 
-from conftest import SCENARIOS, pid_alive, run_cli, cli_exe, wait_for, write_scenario
+from conftest import SCENARIOS, cli_exe, pid_alive, run_cli, stop_with_sigint, wait_for, write_scenario
 
 
 def start_up(scenario_file, out, *extra):
@@ -32,13 +32,7 @@ def stopped_at_exit(*procs):
         yield
     finally:
         for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            stop_with_sigint(p)
 
 
 def processes(out):
