@@ -6,14 +6,13 @@ data (``train_local``, seeded by scenario seed, generator and round, so a round'
 the same whenever it is computed), and sends the update on ``fl/update/<Gi>``. A global
 model of a round it already answered makes it send the same update again (a restarted
 aggregator may have lost it; the aggregator drops true duplicates). On the final model
-(``done = 1``) it keeps that model and leaves.
+(``done = 1``) it leaves: execution fetches the model again, like any (re)joining agent.
 """
 
 from __future__ import annotations
 
 import time
 
-import numpy as np
 
 from agents.policy import ModelSpec, new_network
 from agents.training import LocalData, TrainSettings, get_params, set_params, train_local
@@ -47,7 +46,6 @@ class FLClientRole(Role):
         self.trained_round = 0
         self.last_update: Out | None = None
         self.last_loss: float | None = None
-        self.final: dict[str, np.ndarray] | None = None
         self.final_round = 0
         self.query_at: float | None = None
         self.problem = ""
@@ -80,7 +78,7 @@ class FLClientRole(Role):
             return []
         self.query_at = None
         if msg.body["done"]:
-            self.final, self.final_round = params, r
+            self.final_round = r
             self.done = True
             return []
         if r < self.trained_round or r == 0:

@@ -32,7 +32,6 @@ class CollectPlantRole(PlantRole):
         super().__init__(scenario, model, "lockstep", peers)
         self.subscriptions = ("ctl/ready", "act/*")
         self.block = -1
-        self.step_done = -1  # the last step every live agent acknowledged
         # simulated now, before the handshake: the first block's deadline must not include it
         self.blocks: list[tuple[int, int, int]] = []  # (first step, end step, topology version)
         self._simulate()
@@ -84,8 +83,7 @@ class CollectPlantRole(PlantRole):
         t = a * self.scenario.plant.dt
         out.append(Out("pdc_block", "pdc_block", {"delta": tr.delta[a:b], "omega": tr.omega[a:b], "topo": version},
                        step=a, t=t)._replace(topic="pdc"))
-        for g in AGENT_GENS:
-            i = AGENT_GENS.index(g) + 1
+        for i, g in enumerate(AGENT_GENS, start=1):
             out.append(Out(f"pmu/{g}", "pmu_block", {"gen": g, "delta": tr.delta[a:b, i].copy(),
                                                       "omega": tr.omega[a:b, i].copy(), "topo": version}, step=a, t=t))
         self.pending = {g for g, name in AGENT_OF.items() if name in self.alive}
@@ -125,7 +123,6 @@ class CollectPlantRole(PlantRole):
         while True:  # a loop: with no live agent every block goes out at once
             self.pending = set()
             a, b, _ = self.blocks[self.block]
-            self.step_done = b - 1
             self.plant.k = b - 1  # progress for telemetry
             if self.block == len(self.blocks) - 1:
                 self.done = True

@@ -10,7 +10,6 @@ scenario with the agents deploying it. Phase outputs in the run directory: ``tra
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +25,6 @@ from testbed.scenario import Scenario
 class PipelineResult:
     plant: object  # the execution's plant role (trajectory, events)
     model_source: str | None = None  # "trained", "cache" or None (no model)
-    wall_s: dict[str, float] = field(default_factory=dict)  # per phase
     notes: list[tuple[str, str]] = field(default_factory=list)
 
 
@@ -64,7 +62,6 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             result.model_source = "cache"
             say(f"global model from the cache ({cached.name}): collection and training skipped")
         else:
-            t0 = time.perf_counter()
             say(f"collect: training run {scenario.training_scenario().name} "
                 f"({scenario.training.horizon:g} s, CPFL at every generator)")
             roles, _ = run_phase(scenario, "collect", model, workdir=out)
@@ -72,7 +69,6 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             for name, role in roles.items():
                 if name.startswith("agent/"):
                     role.dataset().save(data_path(out, role.gen))
-            t1 = time.perf_counter()
             say(f"train: {scenario.federation.rounds} rounds of {scenario.federation.strategy}")
             for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
                 (out / stale).unlink(missing_ok=True)
@@ -82,9 +78,6 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
                 say(line)
             model_cache.store(out, scenario)
             result.model_source = "trained"
-            result.wall_s.update(collect=t1 - t0, train=time.perf_counter() - t1)
-    t2 = time.perf_counter()
     roles, _ = run_phase(scenario, "execute", model, workdir=out)
-    result.wall_s["execute"] = time.perf_counter() - t2
     result.plant = roles["plant"]
     return result
