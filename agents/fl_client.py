@@ -7,6 +7,10 @@ the same whenever it is computed), and sends the update on ``fl/update/<Gi>``. A
 model of a round it already answered makes it send the same update again (a restarted
 aggregator may have lost it; the aggregator drops true duplicates). On the final model
 (``done = 1``) it leaves: execution fetches the model again, like any (re)joining agent.
+
+Emulated links: a global model lost on ``aggregator->Gi`` (its fate is a hash of round and
+broadcast attempt, the envelope's ``step``) is dropped; the update carries the attempt of
+the model it answers, so the aggregator can tell its fate on ``Gi->aggregator``.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 from agents.policy import ModelSpec, new_network
 from agents.training import LocalData, TrainSettings, get_params, set_params, train_local
 from plant.trajectory import GEN_INDEX
+from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 
@@ -50,6 +55,7 @@ class FLClientRole(Role):
         self.query_at: float | None = None
         self.problem = ""
         self.train_s = 0.0  # wall time spent in local training (a measurement, for `bench fl`)
+        self.links = Links(scenario.network, scenario.seed)
 
     def start(self, now):
         return self._ask(now)
@@ -71,6 +77,8 @@ class FLClientRole(Role):
             self.rejected += 1
             return []
         params, r = msg.body["params"], msg.body["round"]
+        if not msg.body["done"] and not self.links.fate("aggregator", self.gen, "fl_global", msg.step, None, r):
+            return []  # lost on its emulated link (counted in the ledger)
         problem = self.spec.check(params)
         if problem:
             self.problem = problem[:200]
@@ -85,7 +93,7 @@ class FLClientRole(Role):
             self.rejected += 1  # stale
             return []
         if r == self.trained_round:
-            return [self.last_update]
+            return [self.last_update._replace(step=msg.step)]
         set_params(self.net, params)
         t0 = time.perf_counter()
         self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen, r))
@@ -93,9 +101,10 @@ class FLClientRole(Role):
         self.trained_round = r
         self.last_update = Out(f"fl/update/{self.gen}", "fl_update",
                                {"gen": self.gen, "round": r, "params": get_params(self.net),
-                                "n_samples": len(self.x), "loss": self.last_loss})
+                                "n_samples": len(self.x), "loss": self.last_loss}, step=msg.step)
         return [self.last_update]
 
     def stats(self) -> dict:
         return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,
-                "final_round": self.final_round, "rejected": self.rejected, "problem": self.problem}
+                "final_round": self.final_round, "rejected": self.rejected, "problem": self.problem,
+                **self.links.stats()}

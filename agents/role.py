@@ -9,6 +9,12 @@ An agent that needs the learned model (``nn``, or the ``nn`` fallback) asks the 
 for the global model (``get fl/model``) and answers the plant's ``sync`` only once it has
 one: stepping starts with every model in place, and from then on the agent is fully local.
 
+Emulated links (``testbed.netem``): a command lost or late on ``center->Gi`` is not waited
+for; the agent uses its fallback for that step at once (and drops the command if it comes).
+An agent restarted mid-run (its first PMU frame is past the set-point step) asks the plant
+for delta* (``get grid``) and sets its ESS to 0 ("none") until it has delta* and, if it
+needs one, the model.
+
 With ``record=True`` (the training run) it keeps its own samples from activation on: its
 PMU (omega, delta - delta*), the RoCoF from its consecutive PMU samples, t, and the label
 ``P_a,i`` of the center's command for the same step. Nothing else reaches it. In a block
@@ -24,10 +30,13 @@ from agents.policy import LearnedPolicy, ModelSpec
 from agents.features import LocalData
 from plant.laws import dpfl, feedback_linearizing
 from plant.trajectory import step_index
+from plant.trajectory import GEN_INDEX
+from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 
 MODEL_QUERY_RETRY_S = 0.5  # wall s between asks for the global model
+GRID_QUERY_RETRY_S = 0.5  # wall s between asks for delta* after a restart
 
 
 class AgentRole(Role):
@@ -65,6 +74,11 @@ class AgentRole(Role):
         self.act_topic = f"act/{gen}"
         self.steps_by_source: dict[str, int] = {"none": 0, "dpfl": 0, "cpfl": 0, "nn": 0}
         self.fallbacks = 0
+        self.links = Links(scenario.network, scenario.seed)
+        self._cmd_fates: dict[int, list[int]] = {}
+        self.setpoint_known = False
+        self.grid_query_at: float | None = None
+        self.unready_steps = 0  # steps acted "none" after a restart, before delta* and the model were in
 
     # --- the global model -------------------------------------------------------------------
 
@@ -98,6 +112,8 @@ class AgentRole(Role):
     def handle(self, topic, msg, now):
         if msg.kind == "fl_global" and topic == "fl/model":
             return self._on_model(msg)
+        if msg.kind == "grid" and msg.src == "plant":
+            return self._on_grid(msg)
         if msg.body.get("gen") != self.gen or msg.step is None:
             self.rejected += 1
             return []
@@ -142,13 +158,15 @@ class AgentRole(Role):
             self._record()
         if k < self.k_act or self.mode == "none":
             return out + [self._act(0.0, "none")]
+        if not self.setpoint_known or (self.mode == "nn" and self.policy is None):
+            return out + self._unready(now)
         if self.mode == "dpfl":
             return out + [self._act(self._p_d(), "dpfl")]
         if self.mode == "nn":
             return out + [self._act(self._p_nn(), "nn")]
         if self.cmd_step == k:
             return out + [self._act(self.cmd_p_u, "cpfl")]
-        if not self.center_alive:
+        if not self.center_alive or not self._cmd_on_time(k):
             return out + self._fallback()
         self.waiting = True
         self.deadline = now + self.command_deadline
@@ -161,8 +179,42 @@ class AgentRole(Role):
         self.k, self.delta, self.omega = k, delta, omega
         if (k == 0 and self.setpoint == "pre_fault") or (k == self.k_act and self.setpoint == "activation"):
             self.delta_star = self.delta
+            self.setpoint_known = True
+        elif k < self.k_act and self.setpoint == "activation":
+            self.setpoint_known = True  # delta* is set at activation, before which nothing is controlled
+
+    def _unready(self, now) -> list[Out]:
+        """Restarted mid-run without delta* or the model: ESS at 0 while asking for them."""
+        self.unready_steps += 1
+        out = [self._act(0.0, "none")]
+        if not self.setpoint_known and (self.grid_query_at is None or now >= self.grid_query_at):
+            self.grid_query_at = now + GRID_QUERY_RETRY_S
+            out.append(Out("grid", "get", {}))
+        return out
+
+    def _on_grid(self, msg) -> list[Out]:
+        """The plant's answer to ``get grid``: delta* in force (once it is fixed)."""
+        if msg.step is None or (self.setpoint == "activation" and msg.step < self.k_act):
+            return []
+        if not self.setpoint_known:
+            self.delta_star = float(msg.body["delta_star"][GEN_INDEX[self.gen]])
+            self.setpoint_known = True
+        return []
+
+    def _cmd_on_time(self, k: int) -> bool:
+        """Whether the command of step k arrives on time over the emulated ``center->Gi``
+        link (its fate is looked up once per step, so the ledger counts it once)."""
+        copies = self._cmd_fates.get(k)
+        if copies is None:
+            copies = self._cmd_fates[k] = self.links.fate("center", self.gen, "cmd", k, k * self.dt)
+            if len(self._cmd_fates) > 8:
+                for old in [s for s in self._cmd_fates if s < k - 4]:
+                    del self._cmd_fates[old]
+        return bool(copies) and copies[0] == 0
 
     def _on_cmd(self, msg) -> list[Out]:
+        if self.links.emulator is not None and not self._cmd_on_time(msg.step):
+            return []  # lost or late on its emulated link (counted in the ledger)
         if msg.step <= self.cmd_step:
             self.rejected += 1
             return []
@@ -230,5 +282,5 @@ class AgentRole(Role):
     def stats(self) -> dict:
         return {"step": self.k, "mode": self.mode, "fallbacks": self.fallbacks, "rejected": self.rejected,
                 "omega": self.omega, "rocof": self.rocof, "label_p_a": self.label, "model_round": self.model_round,
-                "recorded": len(self._rows), "model_problem": self.model_problem,
-                **{f"steps_{s}": n for s, n in self.steps_by_source.items()}}
+                "recorded": len(self._rows), "model_problem": self.model_problem, "unready_steps": self.unready_steps,
+                **{f"steps_{s}": n for s, n in self.steps_by_source.items()}, **self.links.stats()}

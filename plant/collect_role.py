@@ -67,9 +67,12 @@ class CollectPlantRole(PlantRole):
             version += 1
             self.plant = scratch
             self.topo_version = version
+            if k >= self.k_act and self.scenario.plant.setpoint == "activation":
+                self.delta_star = self.trajectory.delta[self.k_act].copy()
             bodies[k] = self._grid_body()
         self.plant = real
         self.topo_version = 0
+        self.delta_star = self.model.machines.delta0.copy()
         return bodies
 
     def _begin_step(self, now: float) -> list[Out]:

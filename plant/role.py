@@ -11,9 +11,19 @@ then integrate to t_{k+1} with them held.
   one deadline, not one per step).
 - realtime: the step ends at its wall slot ``t0 + (k+1) dt / speed``; an action that
   arrives late applies from the next step (each ESS holds its last set-point).
+
+Emulated links (``scenario.network``, ``testbed.netem``): the plant is the phasor data
+concentrator's network too, so the PMU link ``Gi->center`` decides each entry of the
+``pdc`` frame (lost: ``valid = 0``; d steps late: the measurement of step k - d with
+``age = d``). On the field wiring a lost PMU frame (``pmu_loss``) or set-point
+(``actuator_loss``) is not waited for: that ESS gets set-point 0 for the step. A lost
+``cmd/G1`` makes G1 fall back at once. The plant answers ``get grid`` with the breaker
+state and delta* in force, for a center or agent that (re)starts mid-run.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -21,6 +31,7 @@ from plant.laws import dpfl
 from plant.model import GridModel
 from plant.simulator import Plant
 from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, Trajectory, step_index
+from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 
@@ -36,9 +47,12 @@ def agent_name(gen: str) -> str:
 
 AGENT_OF = {g: agent_name(g) for g in AGENT_GENS}
 MISSING = SOURCE_CODE["missing"]
+NO_AGE = np.zeros(10, dtype=np.int64)
+PLANT = "plant"
 
 class PlantRole(Role):
     name = "plant"
+    queryable = "grid"
 
     def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None,
                  peers: set[str] | None = None):
@@ -74,6 +88,15 @@ class PlantRole(Role):
         self.t0_wall: float | None = None
         self.missing_actions = 0
         self.late_actions = 0
+        self.links = Links(scenario.network, scenario.seed)
+        self.emulated = self.links.emulator is not None
+        depth = 1 + sum(f.steps + (f.kind == "reorder") for f in scenario.network)
+        self.history: deque = deque(maxlen=depth)  # (delta, omega) of the last steps, newest last
+        self.lost_here: set[str] = set()  # generators whose action (or G1's command) is lost this step
+
+    def answer(self, topic: str) -> list[Out]:
+        """``get grid``: the breaker state and delta* in force now."""
+        return [Out("grid", "grid", self._grid_body(), step=self.plant.k, t=self.plant.t)]
 
     # --- life cycle ---------------------------------------------------------------------------
 
@@ -139,6 +162,8 @@ class PlantRole(Role):
         if self.state != "stepping" or topic[4:] != gen:  # act/<Gi> or cmd/<Gi>
             self.rejected += 1
             return []
+        if gen in self.lost_here and msg.step == self.plant.k:
+            return []  # lost on its emulated link: counted there, not waited for
         if msg.kind == "cmd":  # the center's command for G1
             if gen != "G1" or self.g1_mode != "cpfl":
                 self.rejected += 1
@@ -204,22 +229,34 @@ class PlantRole(Role):
         out: list[Out] = []
         switched = plant.switch()
         t = plant.t
+        if k == self.k_act and self.scenario.plant.setpoint == "activation":
+            self.delta_star = plant.delta.copy()
         if switched:
             self.topo_version += 1
             for ev in switched:
                 self.events.append(self._event(ev.kind, ev.describe()))
             out.append(Out("grid", "grid", self._grid_body(), step=k, t=t))
         if k == self.k_act:
-            if self.scenario.plant.setpoint == "activation":
-                self.delta_star = plant.delta.copy()
             self.events.append(self._event("control_on", "controllers active"))
         topo = self.topo_version
-        out.append(Out("pdc", "pdc", {"delta": plant.delta.copy(), "omega": plant.omega.copy(), "valid": ALL_VALID,
-                                      "topo": topo}, step=k, t=t))
-        for g, topic, d, w in zip(AGENT_GENS, PMU_TOPICS, plant.delta[1:].tolist(), plant.omega[1:].tolist()):
-            out.append(Out(topic, "pmu", {"gen": g, "delta": d, "omega": w, "topo": topo}, step=k, t=t))
         alive, unresponsive = self.alive, self.unresponsive
         self.pending = {g for g, name in AGENT_OF.items() if name in alive and g not in unresponsive}
+        if self.emulated:
+            out.append(self._pdc_emulated(k, t, topo))
+            self.lost_here = set()
+        else:
+            out.append(Out("pdc", "pdc", {"delta": plant.delta.copy(), "omega": plant.omega.copy(), "valid": ALL_VALID,
+                                          "age": NO_AGE, "topo": topo}, step=k, t=t))
+        links = self.links
+        for g, topic, d, w in zip(AGENT_GENS, PMU_TOPICS, plant.delta[1:].tolist(), plant.omega[1:].tolist()):
+            if self.emulated and g in self.pending:
+                if not links.fate(PLANT, g, "pmu", k, t):  # the agent gets no frame, so no action
+                    self.pending.discard(g)
+                    continue
+                if not links.fate(g, PLANT, "act", k, t):
+                    self.pending.discard(g)
+                    self.lost_here.add(g)
+            out.append(Out(topic, "pmu", {"gen": g, "delta": d, "omega": w, "topo": topo}, step=k, t=t))
         self.p_u = np.zeros(10)
         self.src = np.full(10, MISSING, dtype=np.int8)
         if len(self.pending) < len(AGENT_GENS):
@@ -233,10 +270,31 @@ class PlantRole(Role):
             self.deadline = now + self.scenario.runtime.step_deadline_s
         return out
 
+    def _pdc_emulated(self, k: int, t: float, topo: int) -> Out:
+        """The PDC frame as the center receives it over the emulated PMU links."""
+        plant = self.plant
+        self.history.append((plant.delta.copy(), plant.omega.copy()))
+        delta, omega = plant.delta.copy(), plant.omega.copy()
+        valid = np.ones(10, dtype=np.uint8)
+        age = np.zeros(10, dtype=np.int64)
+        for i, g in enumerate(GEN_NAMES):
+            copies = self.links.fate(g, "center", "pmu", k, t)
+            if not copies or copies[0] >= len(self.history):
+                valid[i] = 0
+            elif copies[0]:
+                age[i] = copies[0]
+                old_delta, old_omega = self.history[-1 - copies[0]]
+                delta[i], omega[i] = old_delta[i], old_omega[i]
+        return Out("pdc", "pdc", {"delta": delta, "omega": omega, "valid": valid, "age": age, "topo": topo}, step=k, t=t)
+
     def _g1_local(self) -> None:
         """G1's set-point when the plant computes it (dpfl, none, or cpfl without a center)."""
         i = 0
-        if self.g1_mode == "cpfl" and "center" in self.alive and "G1" not in self.unresponsive:
+        g1_cmd_lost = (self.emulated and self.g1_mode == "cpfl" and self.plant.k >= self.k_act
+                       and self.links.fate("center", "G1", "cmd", self.plant.k, self.plant.t) != [0])
+        if g1_cmd_lost:
+            self.lost_here.add("G1")
+        if self.g1_mode == "cpfl" and "center" in self.alive and "G1" not in self.unresponsive and not g1_cmd_lost:
             self.pending.add("G1")  # waited for every step, so that the center keeps the lockstep too
         elif self.plant.k < self.k_act or self.g1_mode == "none":
             self.p_u[i], self.src[i] = 0.0, SOURCE_CODE["none"]
@@ -304,8 +362,9 @@ class PlantRole(Role):
                            dtype=np.int64).reshape(-1, 2)
         faults = np.array([[case.bus_ids[bus], 0.0 if z is None else z.real, 0.0 if z is None else z.imag]
                            for bus, z in topo.faults], dtype=np.float64).reshape(-1, 3)
-        return {"version": self.topo_version, "tripped": tripped, "faults": faults}
+        return {"version": self.topo_version, "tripped": tripped, "faults": faults, "delta_star": self.delta_star.copy()}
 
     def stats(self) -> dict:
         return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
-                "missing_actions": self.missing_actions, "late_actions": self.late_actions, "rejected": self.rejected}
+                "missing_actions": self.missing_actions, "late_actions": self.late_actions, "rejected": self.rejected,
+                **self.links.stats()}

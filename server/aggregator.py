@@ -11,6 +11,13 @@ model with ``done = 1`` and leaves. The working directory gets ``fl_rounds.jsonl
 continues from the checkpoint there; without it an existing checkpoint is an error, so
 that no run silently continues another one.
 
+Emulated links (``testbed.netem``): every broadcast of a round is an attempt (its number
+travels as the envelope's ``step``); the fate of the model on ``aggregator->Gi`` and of
+the answer on ``Gi->aggregator`` is a hash of round and attempt, so the aggregator knows
+which clients can answer and closes the round as soon as they all have (with at least
+``min_participants``), without waiting for the timeout; an update lost on its link is
+dropped and counted. Only the timeout itself (too few can answer) costs wall time.
+
 Execution (``phase="execute"``): serves the trained model (``model.npz``) to agents that
 (re)join. Both phases answer ``get fl/model`` with the current global model.
 """
@@ -25,6 +32,7 @@ from agents.policy import ModelSpec, initial_params, load_model, save_model
 from plant.network import load_ieee39
 from server.rounds import FederatedRounds
 from server.strategies import ClientUpdate, make_strategy
+from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
 
@@ -47,6 +55,11 @@ class AggregatorRole(Role):
         self.resent_in_round = 0  # duplicates ignored since the last round closed (logged with it)
         self.started = self.opened = 0.0
         self.train_wall_s: float | None = None  # from the first broadcast to the final model
+        self.attempt = 0  # broadcasts of the open round so far, minus one
+        self.reachable: set[str] = set()  # clients whose model and answer get through this attempt
+        self.lost_in_round: set[str] = set()
+        self.partial_rounds = 0
+        self.links = Links(scenario.network if scenario is not None else (), scenario.seed if scenario is not None else 0)
         if scenario is None or scenario.training is None:
             return
         self.workdir = Path(workdir or ".")
@@ -80,7 +93,7 @@ class AggregatorRole(Role):
         if self.rounds is not None:
             r = self.rounds
             return Out("fl/global", "fl_global", {"round": min(r.current, r.rounds), "params": r.global_params,
-                                                   "done": int(r.done)})
+                                                   "done": int(r.done)}, step=self.attempt)
         return Out("fl/global", "fl_global", {"round": self.served_round, "params": self.params, "done": 1})
 
     def answer(self, topic: str) -> list[Out]:
@@ -97,6 +110,14 @@ class AggregatorRole(Role):
             return []
         if self.rounds.done:
             return self._finish()
+        return self._broadcast(now)
+
+    def _broadcast(self, now) -> list[Out]:
+        """The open round's model, as attempt ``self.attempt``; which clients can answer it."""
+        r = self.rounds
+        links, rnd, a = self.links, r.current, self.attempt
+        self.reachable = {c for c in r.expected if links.peek("aggregator", c, "fl_global", a, None, rnd)
+                          and links.peek(c, "aggregator", "fl_update", a, None, rnd)}
         self.deadline = now + self.timeout
         return [self._global()]
 
@@ -108,6 +129,20 @@ class AggregatorRole(Role):
             return []
         b = msg.body
         gen, rnd = b["gen"], b["round"]
+        copies = self.links.fate(gen, "aggregator", "fl_update", msg.step, None, rnd)
+        if not copies:
+            self.lost_in_round.add(gen)
+            return []  # lost on its emulated link (counted in the ledger)
+        out = []
+        for _ in copies:
+            out += self._on_update(gen, rnd, b, now)
+        return out
+
+    def _on_update(self, gen: str, rnd: int, b: dict, now) -> list[Out]:
+        r = self.rounds
+        if r.done:
+            self.rejected += 1
+            return []
         if (rnd == r.current and gen in r.updates) or (rnd <= len(r.history) and gen in r.history[rnd - 1].participants):
             self.resent += 1  # agents re-send when they see a round's model again: already counted
             self.resent_in_round += 1
@@ -117,7 +152,8 @@ class AggregatorRole(Role):
             self.rejected += 1
             self.notes.append(f"rejected the update of {gen} for round {rnd}: {reason}")
             return []
-        return self._close(now) if r.complete() else []
+        everyone_reachable = self.reachable <= r.updates.keys() and len(r.updates) >= r.min_participants
+        return self._close(now) if r.complete() or everyone_reachable else []
 
     def on_timer(self, now):
         if self.deadline is None or now < self.deadline or self.rounds is None:
@@ -130,21 +166,25 @@ class AggregatorRole(Role):
         self.waits += 1
         self.notes.append(f"round {r.current}: {len(r.updates)} of at least {r.min_participants} updates after "
                         f"{self.timeout:g} s; waiting again")
-        self.deadline = now + self.timeout
-        return [self._global()]
+        self.attempt += 1
+        return self._broadcast(now)
 
     def _close(self, now) -> list[Out]:
         record = self.rounds.close()
         if record is None:
             return []
         dup = f", {self.resent_in_round} re-sent duplicates ignored" if self.resent_in_round else ""
+        missing = sorted(set(self.rounds.expected) - set(record.participants))
+        if missing:
+            self.partial_rounds += 1
+            lost = sorted(set(missing) & (self.lost_in_round | (set(self.rounds.expected) - self.reachable)))
+            dup += f", without {', '.join(missing)}" + (f" ({', '.join(lost)} lost on emulated links)" if lost else "")
         self.notes.append(f"round {record.round}: {len(record.participants)} updates, mean local loss "
                           f"{record.mean_local_loss:.3e}, checkpoint written ({now - self.opened:.2f} s){dup}")
-        self.opened, self.resent_in_round = now, 0
+        self.opened, self.resent_in_round, self.attempt, self.lost_in_round = now, 0, 0, set()
         if self.rounds.done:
             return self._finish(now)
-        self.deadline = now + self.timeout
-        return [self._global()]
+        return self._broadcast(now)
 
     def _finish(self, now: float | None = None) -> list[Out]:
         r = self.rounds
@@ -161,7 +201,8 @@ class AggregatorRole(Role):
 
     def stats(self) -> dict:
         r = self.rounds
-        out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent}
+        out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
+               "partial_rounds": self.partial_rounds, **self.links.stats()}
         if r is not None:
             out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
                        last_loss=r.history[-1].mean_local_loss if r.history else None)

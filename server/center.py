@@ -6,7 +6,12 @@ state that frame was taken under, it sends each generator under ``cpfl`` (the ot
 listen) its CPFL set-point ``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on
 ``cmd/<Gi>``. Before activation
 the set-point is 0 and the label is still sent. A PMU missing from a frame (``valid = 0``)
-is replaced by its last value, and the command says how old that value is (``stale``, steps).
+is replaced by its last value, a late one (``age > 0``) is the measurement of its own step,
+and the command says how old the value used is (``stale``, steps); telemetry counts the
+stale generators of the last frame and the oldest value in use.
+
+On start it asks the plant for the breaker state and delta* in force (``get grid``): a
+center restarted mid-run continues with the right topology and set-point.
 
 Block collection: a ``pdc_block`` (steps ``step .. step + n - 1``, one breaker state) is
 labelled the same way, step by step, and answered with one ``cmd_block`` per agent.
@@ -52,9 +57,14 @@ class CenterRole(Role):
         self.commands = 0
         self.stale_commands = 0
         self.block = None  # a pdc_block waiting for its breaker state
+        self.stale_pmus = 0  # generators whose value in the last frame is not of its step
+        self.max_pmu_age = 0  # steps: the oldest value used for the last command
         # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
         self.cmd_to = [i for i, g in enumerate(GEN_NAMES) if scenario.deployment.get(g) == "cpfl"]
         control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
+
+    def start(self, now):
+        return [Out("grid", "get", {})]
 
     def handle(self, topic, msg, now):
         if msg.kind == "pdc" and msg.step is not None:
@@ -105,11 +115,12 @@ class CenterRole(Role):
             self.rejected += 1  # late or duplicate
             return []
         out = self._compute() if self.waiting_topo is not None and self.block is None else []  # never got its breaker state
-        valid = msg.body["valid"].astype(bool)
+        measured = msg.step - msg.body["age"]
+        valid = msg.body["valid"].astype(bool) & (measured > self.measured_step)  # never older than what it has
         self.k = msg.step
         self.delta[valid] = msg.body["delta"][valid]
         self.omega[valid] = msg.body["omega"][valid]
-        self.measured_step[valid] = msg.step
+        self.measured_step[valid] = measured[valid]
         if msg.body["topo"] > self.version:
             self.waiting_topo = msg.body["topo"]
             self.deadline = now + GRID_WAIT_S
@@ -126,10 +137,15 @@ class CenterRole(Role):
         except KeyError:
             self.rejected += 1
             return []
-        if msg.body["version"] <= self.version:
+        version = msg.body["version"]
+        if version < self.version:
             self.rejected += 1
             return []
-        self.version = msg.body["version"]
+        if msg.step is not None and msg.step >= self.k_act:  # delta* is fixed: take the plant's
+            self.delta_star = np.array(msg.body["delta_star"])
+        if version == self.version:
+            return []  # e.g. the answer to get grid at a normal start
+        self.version = version
         self.c_mat, self.s_mat = self.model.coupling(Topology(tripped, faults))
         if self.waiting_topo is not None and self.version >= self.waiting_topo:
             return self._label_block() if self.block is not None else self._compute()
@@ -155,7 +171,9 @@ class CenterRole(Role):
             p_u = np.zeros(10)
         age = k - self.measured_step
         self.commands += 1
-        self.stale_commands += int(age.max() > 0)
+        self.stale_pmus = int(np.count_nonzero(age))
+        self.max_pmu_age = int(age.max())
+        self.stale_commands += int(self.max_pmu_age > 0)
         t = k * self.dt
         p_u, p_a, age = p_u.tolist(), p_a.tolist(), age.tolist()
         return [Out(CMD_TOPICS[i], "cmd", {"gen": GEN_NAMES[i], "p_u": p_u[i], "p_a": p_a[i], "stale": age[i]}, step=k, t=t)
@@ -163,4 +181,5 @@ class CenterRole(Role):
 
     def stats(self) -> dict:
         return {"step": self.k, "commands": self.commands, "stale_commands": self.stale_commands,
+                "stale_pmus": self.stale_pmus, "max_pmu_age": self.max_pmu_age,
                 "topology_version": self.version, "rejected": self.rejected}

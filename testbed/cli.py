@@ -80,6 +80,10 @@ def cmd_run(args) -> int:
     scenario = _load_or_report(args.file)
     if scenario is None:
         return EXIT_USAGE
+    if scenario.outages:
+        print(f"{args.file}: its outages kill and pause real processes, which testbed run (one process) "
+              "does not have: use testbed up", file=sys.stderr)
+        return EXIT_USAGE
     model = GridModel.ieee39()
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
     write_scenario(out, scenario.to_dict())
@@ -90,7 +94,7 @@ def cmd_run(args) -> int:
                              for role, line in result.notes]
     if result.model_source:
         events.insert(0, {"t": 0.0, "step": 0, "kind": "model", "what": f"global model: {result.model_source}"})
-    metrics = finish_run_dir(out, scenario, model.case, events)
+    metrics = finish_run_dir(out, scenario, model.case, events, result.stats)
     print_summary(scenario.name, metrics, out)
     return EXIT_OK
 

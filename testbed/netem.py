@@ -12,11 +12,20 @@ acts inside a window of simulated seconds (execution) or a range of rounds (trai
 | ``jitter`` | between 0 and ``steps`` late (uniform) |
 | ``duplicate`` | with probability ``p``, a second copy arrives with the first |
 | ``reorder`` | with probability ``p``, one step late (so it arrives after its successor) |
+| ``pmu_loss`` | field wiring ``plant->Gi`` (the PMU frame to the agent): lost with probability ``p`` |
+| ``actuator_loss`` | field wiring ``Gi->plant`` (the ESS set-point): lost with probability ``p`` |
+
+Endpoints are ``G1`` .. ``G10``, ``center``, ``aggregator`` and ``plant``. The WAN kinds
+never touch the field wiring (a link with ``plant`` at one end), and the field kinds touch
+nothing else: a wildcard cannot take a generator's local wiring down by accident.
 
 Every random choice is a hash of (seed, fault, link, kind, step, round), never of arrival
 order or of a shell's sequence numbers: the same scenario and seed decide the same fate for
-the same message under ``testbed run`` and ``testbed up``. Status: built and tested here;
-the scenario section and the shells' use of it come with the communication-failures issue.
+the same message under ``testbed run`` and ``testbed up``.
+
+The roles apply it (``Links``): the receiving role drops a lost message and counts it, and a
+role that waits for a message looks its fate up instead of waiting for a deadline, so an
+emulated loss costs no wall time.
 """
 
 from __future__ import annotations
@@ -25,7 +34,10 @@ import fnmatch
 import hashlib
 from dataclasses import dataclass
 
-FAULT_KINDS = ("link_down", "loss", "latency", "jitter", "duplicate", "reorder")
+WAN_KINDS = ("link_down", "loss", "latency", "jitter", "duplicate", "reorder")
+FIELD_KINDS = ("pmu_loss", "actuator_loss")
+FAULT_KINDS = WAN_KINDS + FIELD_KINDS
+PLANT = "plant"  # the plant's end of every generator's field wiring
 
 
 @dataclass(frozen=True)
@@ -46,6 +58,8 @@ class LinkFault:
             raise ValueError(f"a link is 'A<->B' or 'A->B', not {self.link!r}")
 
     def matches(self, src: str, dst: str) -> bool:
+        if (PLANT in (src, dst)) != (self.kind in FIELD_KINDS):
+            return False
         a, b, both = parse_link(self.link)
         forward = fnmatch.fnmatchcase(src, a) and fnmatch.fnmatchcase(dst, b)
         return forward or (both and fnmatch.fnmatchcase(src, b) and fnmatch.fnmatchcase(dst, a))
@@ -77,6 +91,14 @@ class LinkEmulator:
     def __init__(self, faults: list[LinkFault], seed: int):
         self.faults = list(faults)
         self.seed = seed
+        self._on_link: dict[tuple[str, str], list[int]] = {}
+
+    def faults_on(self, src: str, dst: str) -> list[int]:
+        """Indices of the faults that name the link ``src -> dst`` (cached)."""
+        found = self._on_link.get((src, dst))
+        if found is None:
+            found = self._on_link[(src, dst)] = [i for i, f in enumerate(self.faults) if f.matches(src, dst)]
+        return found
 
     def _uniform(self, i: int, src: str, dst: str, kind: str, step, rnd, salt: str) -> float:
         h = hashlib.blake2b(f"{self.seed}|{i}|{src}|{dst}|{kind}|{step}|{rnd}|{salt}".encode(), digest_size=8)
@@ -87,11 +109,12 @@ class LinkEmulator:
         """How late (in steps) each arriving copy of one message from ``src`` to ``dst`` is:
         ``[]`` lost, ``[0]`` on time, ``[0, 0]`` duplicated, ``[3]`` three steps late."""
         delay, copies = 0, 1
-        for i, f in enumerate(self.faults):
-            if not (f.matches(src, dst) and f.active(t, rnd)):
+        for i in self.faults_on(src, dst):
+            f = self.faults[i]
+            if not f.active(t, rnd):
                 continue
             u = self._uniform(i, src, dst, kind, step, rnd, f.kind)
-            if f.kind == "link_down" or (f.kind == "loss" and u < f.p):
+            if f.kind == "link_down" or (f.kind in ("loss", "pmu_loss", "actuator_loss") and u < f.p):
                 return []
             if f.kind == "latency":
                 delay += f.steps
@@ -102,3 +125,59 @@ class LinkEmulator:
             elif f.kind == "duplicate" and u < f.p:
                 copies += 1
         return [delay] * copies
+
+
+ON_TIME = [0]
+OUTCOMES = ("sent", "delivered", "late", "dropped", "duplicated")
+
+
+class Links:
+    """One role's view of the emulated links: the fate of each message it sends or waits
+    for, and a ledger per link and kind of what became of them (only links that a fault
+    names are counted; every other message is delivered on time)."""
+
+    def __init__(self, faults: list[LinkFault] | tuple = (), seed: int = 0):
+        self.emulator = LinkEmulator(list(faults), seed) if faults else None
+        self.ledger: dict[tuple[str, str], dict[str, int]] = {}
+
+    def fate(self, src: str, dst: str, kind: str, step: int | None = None, t: float | None = None,
+             rnd: int | None = None) -> list[int]:
+        """``deliveries`` of the emulator, counted once in the ledger (call it once per message)."""
+        em = self.emulator
+        if em is None or not em.faults_on(src, dst):
+            return ON_TIME
+        copies = em.deliveries(src, dst, kind, step, t, rnd)
+        row = self.ledger.get((f"{src}->{dst}", kind))
+        if row is None:
+            row = self.ledger[(f"{src}->{dst}", kind)] = dict.fromkeys(OUTCOMES, 0)
+        row["sent"] += 1
+        if not copies:
+            row["dropped"] += 1
+        else:
+            row["late" if copies[0] else "delivered"] += 1
+            row["duplicated"] += len(copies) - 1
+        return copies
+
+    def peek(self, src: str, dst: str, kind: str, step: int | None = None, t: float | None = None,
+             rnd: int | None = None) -> list[int]:
+        """The same fate as ``fate``, not counted (for a role that plans on a message the
+        other end will send)."""
+        em = self.emulator
+        return ON_TIME if em is None or not em.faults_on(src, dst) else em.deliveries(src, dst, kind, step, t, rnd)
+
+    def stats(self) -> dict[str, int]:
+        """Flat counters for telemetry: ``link:<src>-><dst>:<kind>:<outcome>`` (non-zero only)."""
+        return {f"link:{link}:{kind}:{o}": n for (link, kind), row in self.ledger.items() for o, n in row.items() if n}
+
+
+def merge_ledgers(stats: list[dict]) -> dict[str, dict[str, dict[str, int]]]:
+    """The ``link:...`` counters of several roles' stats as ``{link: {kind: {outcome: n}}}``."""
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for st in stats:
+        for name, n in st.items():
+            if not name.startswith("link:") or not isinstance(n, int):
+                continue
+            _, link, kind, outcome = name.split(":")
+            row = out.setdefault(link, {}).setdefault(kind, dict.fromkeys(OUTCOMES, 0))
+            row[outcome] = row.get(outcome, 0) + n
+    return out

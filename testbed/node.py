@@ -51,6 +51,7 @@ class ZenohShell:
         self.started_wall: float | None = None  # when the role began stepping (plant), wall clock
         self._kinds: dict[str, frozenset[str]] = {}
         self.received_by_topic: Counter[str] = Counter()
+        self.malformed_by_topic: Counter[str] = Counter()
 
     # --- I/O ------------------------------------------------------------------------------------
 
@@ -106,6 +107,7 @@ class ZenohShell:
 
     def reject(self, topic: str, reason: str, detail: str) -> None:
         self.rejects[reason] += 1
+        self.malformed_by_topic[topic] += 1
         n = self.rejects[reason]
         if n <= LOG_FIRST_REJECTS or n % 1000 == 0:
             self.log.warning("rejected message on %s: %s (%s, %d so far)", topic, reason, detail[:120], n)
@@ -196,6 +198,7 @@ class ZenohShell:
                       "started_wall": self.started_wall})
         stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
         stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})
+        stats.update({f"malformed:{t}": n for t, n in self.malformed_by_topic.items()})
         self.send([_telemetry(self.role.name, stats)])
 
 

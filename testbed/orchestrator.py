@@ -18,6 +18,13 @@ stopped by its own PID: SIGTERM, then SIGKILL after a grace period. Outcomes:
   carries on without it (it notices through liveliness) and the exit is recorded as an event.
   In the train phase a killed aggregator is restarted with ``--resume`` (up to
   ``MAX_AGGREGATOR_RESTARTS`` times) and continues after its last checkpointed round.
+
+The scenario's ``outages`` are carried out here, with real signals (``testbed.outages``):
+SIGKILL and a restart (an aggregator with ``--resume``), or SIGSTOP and SIGCONT. Execution
+outages are timed by the simulated time of the plant's ``pdc`` frames (the orchestrator
+listens to them; an action lands within a poll, ~50 ms of wall time, after its time),
+training outages by the rounds in ``fl_rounds.jsonl``. Each action is an event
+(``process_killed``, ``process_restarted``, ``process_paused``, ``process_resumed``).
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from testbed.bus import free_port, key, open_client, port_accepts
+from testbed.outages import OutagePlan
 from testbed.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
 from testbed.progress import Progress
 from testbed.scenario import Scenario
@@ -82,8 +90,11 @@ class Group:
             time.sleep(0.05)
 
     def stop_all(self, grace: float = STOP_GRACE_S) -> None:
-        """SIGTERM every live child (router last), then SIGKILL what is left; reap all."""
+        """SIGTERM every live child (router last), then SIGKILL what is left; reap all. A
+        paused child (SIGSTOP) is continued first, so that it can leave."""
         roles = [n for n in self.procs if n != "router"]
+        for name in roles:
+            _signal(self.procs[name], signal.SIGCONT)
         for batch in (roles, [n for n in self.procs if n == "router"]):
             for name in batch:
                 _signal(self.procs[name], signal.SIGTERM)
@@ -148,6 +159,8 @@ class Run:
     router: Group
     events: list[dict] = field(default_factory=list)
     group: Group | None = None  # the running phase's processes
+    plan: OutagePlan | None = None
+    sim_step: int | None = None  # the step of the last pdc frame seen (execution with outages)
 
     def argv(self, name: str, phase: str, resume: bool = False) -> list[str]:
         tail = ["--run-id", self.run_id, "--connect", self.endpoint, "--scenario", str(self.out / "scenario.yaml"),
@@ -183,7 +196,9 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         except Exception as exc:  # zenoh raises its own ZError
             raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
         session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, progress, telemetry))
-        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router)
+        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)))
+        if any(o.phase == "execute" for o in scenario.outages):
+            session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
         labelled = len(phases(scenario)) > 1
         if scenario.training is not None:
             cached = None if retrain else model_cache.lookup(out, scenario)
@@ -236,7 +251,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
 
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
-        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + run.events)
+        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + run.events, telemetry)
     return result
 
 
@@ -275,13 +290,70 @@ def _run_phase(run: Run, phase: str) -> None:
     run.group = None
 
 
+def _on_pdc(sample, run: Run) -> None:
+    import msgpack
+
+    try:
+        step = msgpack.unpackb(sample.payload.to_bytes(), raw=False).get("step")
+    except Exception:  # not ours to judge: the center rejects and counts bad frames
+        return
+    if isinstance(step, int):
+        run.sim_step = step
+
+
+def _sim_time(run: Run) -> float | None:
+    return None if run.sim_step is None else run.sim_step * run.scenario.plant.dt
+
+
+def _rounds_done(run: Run) -> int:
+    try:
+        return (run.out / "fl_rounds.jsonl").read_bytes().count(b"\n")
+    except OSError:
+        return 0
+
+
+def _apply_outages(run: Run, group: Group, phase: str) -> None:
+    """Carry out the scripted outages that are due (see the module docstring)."""
+    plan = run.plan
+    if plan is None or not any(o.phase == phase for o in plan.outages):
+        return
+    t = _sim_time(run) if phase == "execute" else None
+    for action in plan.due(phase, t, _rounds_done(run) if phase == "train" else None, time.monotonic()):
+        name, proc = action.process, group.procs.get(action.process)
+        if proc is None:
+            continue  # a remote role: not ours to signal
+        if action.do == "kill":
+            _signal(proc, signal.SIGKILL)
+            kind, what = "process_killed", f"{name} killed (SIGKILL): {action.outage.describe()}"
+        elif action.do == "stop":
+            _signal(proc, signal.SIGSTOP)
+            kind, what = "process_paused", f"{name} paused (SIGSTOP): {action.outage.describe()}"
+        elif action.do == "cont":
+            _signal(proc, signal.SIGCONT)
+            kind, what = "process_resumed", f"{name} resumed (SIGCONT)"
+        else:
+            proc.wait()
+            group.exited.pop(name, None)
+            group.start(name, run.argv(name, phase, resume=name == "aggregator" and phase == "train"))
+            _write_processes(run, phase)
+            kind, what = "process_restarted", f"{name} restarted" + (" with --resume" if name == "aggregator" and phase == "train" else "")
+        t_now = _sim_time(run) if phase == "execute" else None
+        run.events.append({"t": t_now, "step": run.sim_step if phase == "execute" else None, "kind": kind, "what": what,
+                           "process": name, "phase": phase, "wall_time": time.time(),
+                           **({"round": _rounds_done(run)} if phase == "train" else {})})
+        run.progress.say(what)
+
+
 def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
     """Watch the phase's processes until ``main`` exits 0 (then return); apply the rules of
     the module docstring to every other exit. Raises PhaseFailed."""
     restarts = 0
     while True:
+        _apply_outages(run, group, phase)
         for name, rc in group.poll():
             t_sim = (run.progress.last or {}).get("t")
+            if run.plan is not None and run.plan.is_down(name) and rc < 0:
+                continue  # the scripted outage itself (recorded as process_killed)
             if name == main:
                 run.progress.tick(force=True)
                 if rc == 0:

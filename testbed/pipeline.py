@@ -26,6 +26,7 @@ class PipelineResult:
     plant: object  # the execution's plant role (trajectory, events)
     model_source: str | None = None  # "trained", "cache" or None (no model)
     notes: list[tuple[str, str]] = field(default_factory=list)
+    stats: dict[str, dict] = field(default_factory=dict)  # every role's counters (train/<role> for training)
 
 
 def write_collect_outputs(out: Path, scenario: Scenario, plant_role) -> None:
@@ -72,7 +73,8 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             say(f"train: {scenario.federation.rounds} rounds of {scenario.federation.strategy}")
             for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
                 (out / stale).unlink(missing_ok=True)
-            _, shell = _train_single_threaded(scenario, model, out)
+            train_roles, shell = _train_single_threaded(scenario, model, out)
+            result.stats.update({f"train/{name}": role.stats() for name, role in train_roles.items()})
             result.notes += shell.notes
             for _, line in shell.notes:
                 say(line)
@@ -80,4 +82,5 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             result.model_source = "trained"
     roles, _ = run_phase(scenario, "execute", model, workdir=out)
     result.plant = roles["plant"]
+    result.stats.update({name: role.stats() for name, role in roles.items()})
     return result

@@ -96,13 +96,20 @@ def read_run_dir(path: str | Path) -> RunDir:
                   _json_restore(json.loads((path / "metrics.json").read_text())), read_events(path / "events.jsonl"))
 
 
-def finish_run_dir(path: Path, scenario, case, events: list[dict]) -> dict:
-    """Compute the metrics from the stored trajectory; write ``metrics.json`` and
+def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None) -> dict:
+    """Compute the metrics from the stored trajectory (with ``communication``, from the
+    processes' counters ``stats``, see ``testbed.accounting``); write ``metrics.json`` and
     ``events.jsonl`` (events sorted by simulated time). Returns the metrics."""
+    from plant.trajectory import step_index
+    from testbed.accounting import communication, control_steps
     from testbed.run_metrics import run_metrics
 
     with np.load(path / "trajectory.npz") as npz:
         metrics = run_metrics(npz["t"], npz["delta"], npz["omega"], npz["p_u"], scenario, case)
+        k_act = step_index(scenario.activation_time, scenario.plant.dt)
+        metrics["control_steps"] = control_steps(npz["source"], npz["gens"], k_act)
+    clients = scenario.federation.clients if scenario.federation is not None else ()
+    metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients)
     write_metrics(path, metrics)
     write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
     return metrics

@@ -18,6 +18,8 @@ import yaml
 from plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
 from plant.network import Case, load_ieee39
 from plant.trajectory import GEN_NAMES
+from testbed.netem import FAULT_KINDS, FIELD_KINDS, LinkFault, parse_link
+from testbed.outages import ACTIONS, EXECUTE_PROCESSES, Outage
 
 INVALID = object()  # returned by a parser when it recorded a problem
 
@@ -131,6 +133,19 @@ def choice(*options: str) -> Parser:
             problems.append(Problem(path, "one of " + " | ".join(options), describe(v)))
             return INVALID
         return v
+    return parse
+
+
+def interval(lo: float, what: str, integral: bool = False) -> Parser:
+    """``[a, b]`` with lo <= a < b (``integral``: whole numbers, a <= b)."""
+    def parse(v, path, problems):
+        kinds = (int,) if integral else (int, float)
+        ok = (isinstance(v, list) and len(v) == 2 and all(isinstance(x, kinds) and not isinstance(x, bool)
+                                                         and math.isfinite(x) for x in v))
+        if not ok or v[0] < lo or (v[0] > v[1] if integral else v[0] >= v[1]):
+            problems.append(Problem(path, what, describe(v)))
+            return INVALID
+        return (int(v[0]), int(v[1])) if integral else (float(v[0]), float(v[1]))
     return parse
 
 
@@ -299,6 +314,29 @@ FEDERATION_FIELDS = {
 }
 
 
+NETWORK_FIELDS = {
+    "kind": Field(choice(*FAULT_KINDS), REQUIRED, "", "link_down | loss | latency | jitter | duplicate | reorder (WAN links); pmu_loss | actuator_loss (a generator's field wiring)"),
+    "link": Field(text, None, "", "WAN kinds: 'A<->B' (both ways) or 'A->B'; A, B among G1..G10, center, aggregator, shell wildcards allowed ('*<->aggregator')"),
+    "gen": Field(text, None, "", "field kinds: the generator(s), G2..G10 or a wildcard"),
+    "window": Field(interval(0.0, "[t0, t1] in simulated seconds, 0 <= t0 < t1"), None, "s", "active for t0 <= t < t1 of the execution (links to the center, the PMUs, field wiring)"),
+    "rounds": Field(interval(1, "[r0, r1], whole rounds, 1 <= r0 <= r1", integral=True), None, "rounds", "active in rounds r0..r1 of the training (links to the aggregator)"),
+    "p": Field(number(0.0, hi=1.0, what="a probability, 0 <= p <= 1"), None, "", "probability per message (loss, duplicate, reorder, pmu_loss, actuator_loss)"),
+    "steps": Field(integer(1, "a whole number of steps >= 1"), None, "steps", "latency: every message this many steps late; jitter: 0..steps late, uniform"),
+}
+NEEDS_P = ("loss", "duplicate", "reorder") + FIELD_KINDS
+NEEDS_STEPS = ("latency", "jitter")
+ENDPOINTS = tuple(GEN_NAMES) + ("center", "aggregator")
+
+OUTAGE_FIELDS = {
+    "process": Field(choice(*EXECUTE_PROCESSES), REQUIRED, "", "center | aggregator | agent/G2 .. agent/G10 (the plant is the clock: it cannot be taken down)"),
+    "action": Field(choice(*ACTIONS), REQUIRED, "", "kill: SIGKILL, then a restart; pause: SIGSTOP, then SIGCONT (a hung host)"),
+    "at": Field(number(0.0, what="a time >= 0 in seconds"), None, "s", "simulated time of the outage in the execution"),
+    "after_round": Field(integer(1, "a round >= 1"), None, "rounds", "training: the outage begins once this many rounds are complete"),
+    "back_at": Field(number(0.0, what="a time >= 0 in seconds"), None, "s", "simulated time it comes back (with at)"),
+    "back_after_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), None, "wall s", "it comes back this long after the outage began; neither back_at nor this: it stays down"),
+}
+
+
 def deployment_fields() -> dict[str, Field]:
     modes = choice("cpfl", "dpfl", "none", "nn")  # "nn" needs a training section: see parse_scenario
     fields = {"default": Field(modes, "cpfl", "", "mode of G2..G10 not listed")}
@@ -394,6 +432,8 @@ class Scenario:
     runtime: RuntimeSettings = RuntimeSettings()
     training: TrainingSettings | None = None  # with federation: the run first makes a model
     federation: FederationSettings | None = None
+    network: tuple[LinkFault, ...] = ()  # emulated link faults (testbed.netem)
+    outages: tuple[Outage, ...] = ()  # scripted process outages (testbed.outages), under testbed up
 
     def training_scenario(self) -> "Scenario":
         """The training run: the training fault, its horizon, CPFL at every generator."""
@@ -434,7 +474,28 @@ class Scenario:
             fed = asdict(self.federation)
             fed["clients"] = list(self.federation.clients)
             out.update(training=tr, federation=fed)
+        if self.network:
+            out["network"] = [_link_fault_out(f) for f in self.network]
+        if self.outages:
+            out["outages"] = [{k: v for k, v in asdict(o).items() if v is not None} for o in self.outages]
         return out
+
+
+def _link_fault_out(f: LinkFault) -> dict:
+    out: dict[str, Any] = {"kind": f.kind}
+    if f.kind in FIELD_KINDS:
+        out["gen"] = f.link.split("->")[1 if f.kind == "pmu_loss" else 0]
+    else:
+        out["link"] = f.link
+    if f.window is not None:
+        out["window"] = list(f.window)
+    if f.rounds is not None:
+        out["rounds"] = list(f.rounds)
+    if f.kind in NEEDS_P:
+        out["p"] = f.p
+    if f.kind in NEEDS_STEPS:
+        out["steps"] = f.steps
+    return out
 
 
 def _fault_out(f: "FaultRef") -> dict:
@@ -503,6 +564,8 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
         "runtime": Field(lambda v, p, pr: v, {}, "", "how the processes run"),
         "training": Field(lambda v, p, pr: v, None, "", "make a learned model first (see TRAINING_FIELDS)"),
         "federation": Field(lambda v, p, pr: v, None, "", "federated rounds (see FEDERATION_FIELDS)"),
+        "network": Field(lambda v, p, pr: v, [], "", "emulated link faults (see NETWORK_FIELDS)"),
+        "outages": Field(lambda v, p, pr: v, [], "", "scripted process outages under testbed up (see OUTAGE_FIELDS)"),
     }, problems)
     if top is None:
         raise ScenarioError(problems, source)
@@ -520,12 +583,105 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
                 problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' deploys the learned model: add a training section)", describe(mode)))
         if runtime is not None and runtime["fallback"] == "nn":
             problems.append(Problem("runtime.fallback", "dpfl | none ('nn' needs a training section)", describe("nn")))
+    network = _parse_network(top["network"], plant, federation, problems)
+    outages = _parse_outages(top["outages"], plant, federation, problems)
     if problems:
         raise ScenarioError(problems, source)
     if runtime["fallback"] is None:
         runtime["fallback"] = "nn" if training is not None else "dpfl"
     return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
-                    deployment, RuntimeSettings(**runtime), training, federation)
+                    deployment, RuntimeSettings(**runtime), training, federation, network, outages)
+
+
+def _items(raw: Any, path: str, problems: list) -> list:
+    if not isinstance(raw, list):
+        problems.append(Problem(path, "a list", describe(raw)))
+        return []
+    return raw
+
+
+def _endpoint_problem(side: str) -> bool:
+    import fnmatch
+
+    return side == "plant" or not any(fnmatch.fnmatchcase(e, side) for e in ENDPOINTS)
+
+
+def _parse_network(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
+    out = []
+    for i, item in enumerate(_items(raw, "network", problems)):
+        path = f"network[{i}]"
+        f = parse_mapping(item, path, NETWORK_FIELDS, problems)
+        if f is None or INVALID in f.values():
+            continue
+        kind = f["kind"]
+        n = len(problems)
+        field_kind = kind in FIELD_KINDS
+        if field_kind:
+            if f["link"] is not None:
+                problems.append(Problem(f"{path}.link", f"nothing ({kind} acts on a generator's field wiring: name it with gen)", describe(f["link"])))
+            if f["gen"] is None or _endpoint_problem(f["gen"]) or f["gen"] in ("center", "aggregator"):
+                problems.append(Problem(f"{path}.gen", "a generator G2..G10 or a wildcard over them", describe(f["gen"])))
+            link = f"plant->{f['gen']}" if kind == "pmu_loss" else f"{f['gen']}->plant"
+        else:
+            parsed = parse_link(f["link"]) if isinstance(f["link"], str) else None
+            if f["gen"] is not None:
+                problems.append(Problem(f"{path}.gen", f"nothing ({kind} acts on a WAN link: name it with link)", describe(f["gen"])))
+            if parsed is None or any(_endpoint_problem(side) for side in parsed[:2]):
+                problems.append(Problem(f"{path}.link", "'A<->B' or 'A->B' with A, B among G1..G10, center, aggregator (wildcards allowed)", describe(f["link"])))
+                continue
+            link = f["link"]
+            fl = "aggregator" in parsed[:2]
+            if fl and f["window"] is not None:
+                problems.append(Problem(f"{path}.window", "rounds (links to the aggregator act in training rounds)", describe(list(f["window"]))))
+            if not fl and f["rounds"] is not None:
+                problems.append(Problem(f"{path}.rounds", "a window (control links act in simulated seconds)", describe(list(f["rounds"]))))
+            if fl and kind in ("latency", "jitter", "reorder"):
+                problems.append(Problem(f"{path}.kind", "link_down | loss | duplicate on a link to the aggregator (rounds are not time-stepped, so latency is not modelled there)", describe(kind)))
+        if field_kind and f["rounds"] is not None:
+            problems.append(Problem(f"{path}.rounds", "a window (the field wiring acts in simulated seconds)", describe(list(f["rounds"]))))
+        if (f["p"] is None) == (kind in NEEDS_P):
+            problems.append(Problem(f"{path}.p", f"a probability (required for {', '.join(NEEDS_P)}, not allowed otherwise)", describe(f["p"])))
+        if (f["steps"] is None) == (kind in NEEDS_STEPS):
+            problems.append(Problem(f"{path}.steps", "a number of steps (required for latency and jitter, not allowed otherwise)", describe(f["steps"])))
+        if f["rounds"] is not None and fed is not None and f["rounds"][0] > fed.rounds:
+            problems.append(Problem(f"{path}.rounds", f"rounds within federation.rounds ({fed.rounds})", describe(list(f["rounds"]))))
+        if f["window"] is not None and plant is not None and f["window"][0] >= plant.horizon:
+            problems.append(Problem(f"{path}.window", f"a window that starts before the horizon ({plant.horizon:g} s)", describe(list(f["window"]))))
+        if len(problems) == n:
+            out.append(LinkFault(kind, link, f["window"], f["rounds"], 1.0 if f["p"] is None else f["p"], f["steps"] or 0))
+    return tuple(out)
+
+
+def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
+    out = []
+    for i, item in enumerate(_items(raw, "outages", problems)):
+        path = f"outages[{i}]"
+        o = parse_mapping(item, path, OUTAGE_FIELDS, problems)
+        if o is None or INVALID in o.values():
+            continue
+        n = len(problems)
+        if (o["at"] is None) == (o["after_round"] is None):
+            problems.append(Problem(path, "exactly one of at (simulated s, execution) and after_round (training)", "both" if o["at"] is not None else "neither"))
+        if o["back_at"] is not None and o["back_after_s"] is not None:
+            problems.append(Problem(f"{path}.back_at", "one of back_at and back_after_s", "both"))
+        if o["after_round"] is not None:
+            if fed is None:
+                problems.append(Problem(f"{path}.after_round", "a scenario with federated training", describe(o["after_round"])))
+            elif o["after_round"] >= fed.rounds:
+                problems.append(Problem(f"{path}.after_round", f"a round before the last ({fed.rounds})", describe(o["after_round"])))
+            if o["process"] == "center":
+                problems.append(Problem(f"{path}.process", "aggregator or an agent (the center takes no part in training)", "center"))
+            if o["back_at"] is not None:
+                problems.append(Problem(f"{path}.back_at", "back_after_s (training has no simulated time)", describe(o["back_at"])))
+            if o["process"] == "aggregator" and o["action"] == "kill" and o["back_after_s"] is None:
+                problems.append(Problem(f"{path}.back_after_s", "a delay (training cannot finish without its aggregator)", "nothing"))
+        if o["at"] is not None and plant is not None and o["at"] >= plant.horizon:
+            problems.append(Problem(f"{path}.at", f"a time before the horizon ({plant.horizon:g} s)", describe(o["at"])))
+        if o["back_at"] is not None and o["at"] is not None and o["back_at"] <= o["at"]:
+            problems.append(Problem(f"{path}.back_at", f"a time after at ({o['at']:g} s)", describe(o["back_at"])))
+        if len(problems) == n:
+            out.append(Outage(**o))
+    return tuple(out)
 
 
 def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, plant: PlantSettings | None, problems: list):

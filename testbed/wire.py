@@ -149,12 +149,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # plant -> agent Gi: the PMU at Gi for step k (topo: the topology version)
     "pmu": {"gen": GEN, "delta": FloatField(), "omega": FloatField(), "topo": IntField()},
     # plant (phasor data concentrator) -> center: every PMU of step k, aligned; valid[i] = 0
-    # where the PMU of generator i did not arrive
+    # where the PMU of generator i did not arrive, age[i] > 0 where it arrived that many
+    # steps late (the entry is then the measurement of step k - age[i])
     "pdc": {"delta": ArrayField("float64", (10,)), "omega": ArrayField("float64", (10,)),
-            "valid": ArrayField("uint8", (10,)), "topo": IntField()},
-    # plant -> center: the breaker state after a switching event, version-numbered
+            "valid": ArrayField("uint8", (10,)), "age": ArrayField("int64", (10,)), "topo": IntField()},
+    # plant -> center: the breaker state after a switching event, version-numbered, and the
+    # set-point delta* in force (also the answer to ``get grid``, for a (re)started process)
     "grid": {"version": IntField(), "tripped": ArrayField("int64", (None, 2)),
-             "faults": ArrayField("float64", (None, 3))},
+             "faults": ArrayField("float64", (None, 3)), "delta_star": ArrayField("float64", (10,))},
     # center -> agent Gi (and the plant for G1): the CPFL set-point and the label P_a,i
     "cmd": {"gen": GEN, "p_u": FloatField(), "p_a": FloatField(), "stale": IntField()},
     # agent Gi -> plant: the ESS set-point for step k and who computed it

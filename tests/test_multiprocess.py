@@ -136,11 +136,12 @@ def malformed_payloads():
     yield "wrong kind", wire.encode("telemetry", "x", 1, 1, 0.0, {"role": "x", "stats": {}})
     yield "unknown kind", msgpack.packb({"v": 1, "kind": "boom", "src": "x", "seq": 1, "step": 1, "t": 0.0, "body": {}})
     yield "wrong array shape", wire.encode("pdc", "plant", 1, 3, 0.0, {"delta": np.zeros(3), "omega": np.zeros(10),
-                                                                      "valid": np.ones(10, np.uint8), "topo": 0})
+                                                                      "valid": np.ones(10, np.uint8), "age": np.zeros(10, np.int64), "topo": 0})
     yield "array instead of scalar", wire.encode("pmu", "plant", 1, 3, 0.0, {**good_pmu, "omega": np.zeros(3)})
     yield "NaN", wire.encode("act", "agent/G6", 1, 3, 0.0, {"gen": "G6", "p_u": float("nan"), "source": "dpfl"})
     yield "NaN in array", wire.encode("grid", "plant", 1, 3, 0.0, {"version": 5, "tripped": np.zeros((1, 2), np.int64),
-                                                                  "faults": np.full((1, 3), np.nan)})
+                                                                  "faults": np.full((1, 3), np.nan),
+                                                                  "delta_star": np.zeros(10)})
     yield "oversize", b"\x00" * (wire.MAX_PAYLOAD_BYTES + 1)
     yield "not a map", msgpack.packb([1, 2, 3])
 

@@ -17,8 +17,10 @@ def params():
 
 VALID = [
     ("pmu/G3", "pmu", {"gen": "G3", "delta": 0.1, "omega": -0.2, "topo": 1}),
-    ("pdc", "pdc", {"delta": np.arange(10.0), "omega": np.zeros(10), "valid": np.ones(10, np.uint8), "topo": 0}),
-    ("grid", "grid", {"version": 2, "tripped": np.array([[10, 11]], np.int64), "faults": np.zeros((0, 3))}),
+    ("pdc", "pdc", {"delta": np.arange(10.0), "omega": np.zeros(10), "valid": np.ones(10, np.uint8),
+                     "age": np.zeros(10, np.int64), "topo": 0}),
+    ("grid", "grid", {"version": 2, "tripped": np.array([[10, 11]], np.int64), "faults": np.zeros((0, 3)),
+                      "delta_star": np.zeros(10)}),
     ("cmd/G4", "cmd", {"gen": "G4", "p_u": 1.5, "p_a": -0.5, "stale": 0}),
     ("act/G5", "act", {"gen": "G5", "p_u": 0.25, "source": "dpfl"}),
     ("fl/global", "fl_global", {"round": 3, "params": params(), "done": 0}),
