@@ -213,8 +213,16 @@ class AgentRole(Role):
         return bool(copies) and copies[0] == 0
 
     def _on_cmd(self, msg) -> list[Out]:
-        if self.links.emulator is not None and not self._cmd_on_time(msg.step):
+        if self.links.emulator is None:
+            return self._take_cmd(msg)
+        if not self._cmd_on_time(msg.step):
             return []  # lost or late on its emulated link (counted in the ledger)
+        out = []
+        for _ in self._cmd_fates[msg.step]:  # a duplicated command arrives twice (the second is rejected)
+            out += self._take_cmd(msg)
+        return out
+
+    def _take_cmd(self, msg) -> list[Out]:
         if msg.step <= self.cmd_step:
             self.rejected += 1
             return []

@@ -2,11 +2,13 @@
 
 The key hashes (sha256 of canonical JSON): the training and federation sections, the seed,
 the plant settings the training run uses (dt, damping, gains, activation, set-point, fault
-impedance), the network data files, and ``MODEL_FORMAT`` (bumped when the training code
+impedance), the emulated faults of the aggregator's links (they decide who takes part in
+which round), the network data files, and ``MODEL_FORMAT`` (bumped when the training code
 changes what it makes). A second run with the same settings finds the model and skips
 collection and training; ``--retrain`` ignores the cache. The cache is
 ``<run dir parent>/cache/models/<key>/`` (``logs/cache/models/`` by default) and holds
-``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed).
+``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed). A scenario with
+process outages in training is never looked up: those runs exist to watch the training.
 """
 
 from __future__ import annotations
@@ -33,8 +35,12 @@ def key_material(scenario: Scenario) -> dict:
     data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(resources.files(DATA_PACKAGE).iterdir(), key=lambda p: p.name)
             if p.name.endswith((".csv", ".txt"))}
-    return {"format": MODEL_FORMAT, "seed": scenario.seed, "training": td["training"],
-            "federation": td["federation"], "plant": plant, "data": data}
+    out = {"format": MODEL_FORMAT, "seed": scenario.seed, "training": td["training"],
+           "federation": td["federation"], "plant": plant, "data": data}
+    fl_faults = [raw for f, raw in zip(scenario.network, td.get("network", [])) if f.rounds is not None]
+    if fl_faults:
+        out["fl_network"] = fl_faults
+    return out
 
 
 def model_key(scenario: Scenario) -> str:
@@ -47,7 +53,9 @@ def cache_root(run_dir: Path) -> Path:
 
 
 def lookup(run_dir: Path, scenario: Scenario) -> Path | None:
-    """The cached model's directory, or None."""
+    """The cached model's directory, or None (always for a scenario with training outages)."""
+    if any(o.phase == "train" for o in scenario.outages):
+        return None
     d = cache_root(run_dir) / model_key(scenario)
     return d if all((d / f).exists() for f in CACHED_FILES) else None
 
