@@ -72,6 +72,7 @@ class PlantRole(Role):
         self.expected = set(peers) if peers is not None else {"center", "aggregator", *(agent_name(g) for g in AGENT_GENS)}
         self.ready: set[str] = set()
         self.alive: set[str] = set()
+        self.lost: set[str] = set()  # peers seen gone (a restart comes back as peer_back)
         self.state = "syncing"
         self.failure: str | None = None
         self.trajectory = Trajectory.empty(self.n_steps, ps.dt)
@@ -200,11 +201,15 @@ class PlantRole(Role):
         if peer not in self.expected:
             return []
         if alive:
+            if peer in self.lost:
+                self.lost.discard(peer)
+                self.events.append(self._event("peer_back", f"{peer} is back (liveliness)", peer=peer))
             self.alive.add(peer)
             return []
         if peer not in self.alive:
             return []
         self.alive.discard(peer)
+        self.lost.add(peer)
         self.events.append(self._event("peer_lost", f"{peer} is gone (liveliness)", peer=peer))
         if self.state != "stepping":
             return []

@@ -5,7 +5,11 @@ activation (a fallback shows up as ``nn`` or ``dpfl`` steps of a ``cpfl`` genera
 outage as ``none`` or ``missing`` steps). From the roles' counters (their last telemetry
 under ``testbed up``, the roles themselves under ``testbed run``): per emulated link and
 message kind, the messages sent, delivered on time, late, dropped and duplicated; per
-process and topic, the messages rejected as malformed; the agents' fallbacks. From
+process and topic, the messages rejected as malformed. The fallbacks per generator are the
+steps the plant applied a set-point from another source than the generator's deployed
+mode (not counting ``missing``): what happened at the machine, the same under either
+shell (an agent's own ``fallbacks`` counter, in telemetry, also counts fallbacks whose
+set-point was then lost or late). From
 ``fl_rounds.jsonl``: the rounds that closed with partial participation. From the events:
 the process outages.
 """
@@ -44,21 +48,26 @@ def training_rounds(rounds_file: Path, clients) -> dict | None:
             "contiguous": [r["round"] for r in rows] == list(range(1, len(rows) + 1))}
 
 
-def communication(stats: dict[str, dict], events: list[dict], rounds_file: Path, clients) -> dict:
-    """``stats``: the counters of every process by name (``train/<role>`` for the training)."""
+def fallbacks(control: dict[str, dict[str, int]], deployment: dict[str, str]) -> dict[str, int]:
+    return {g: sum(n for src, n in counts.items() if src not in (deployment.get(g), "missing"))
+            for g, counts in control.items()}
+
+
+def communication(stats: dict[str, dict], events: list[dict], rounds_file: Path, clients,
+                  control: dict[str, dict[str, int]], deployment: dict[str, str]) -> dict:
+    """``stats``: the counters of every process by name (``train/<role>`` for the training);
+    ``control``: ``control_steps``."""
     malformed: dict[str, dict[str, int]] = {}
     for name, st in stats.items():
         for key, n in st.items():
             if key.startswith("malformed:") and n:
                 malformed.setdefault(name, {})[key[len("malformed:"):]] = n
-    fallbacks = {name.split("/")[-1]: st.get("fallbacks", 0) for name, st in sorted(stats.items())
-                 if name.startswith("agent/")}
     return {
         "links": merge_ledgers(list(stats.values())),
         "malformed": malformed,
-        "fallbacks": fallbacks,
+        "fallbacks": fallbacks(control, deployment),
         "training": training_rounds(rounds_file, clients),
         "outages": [e for e in events if e.get("kind") in OUTAGE_KINDS],
         "units": {"links": "messages per link and kind: sent, delivered (on time), late, dropped, duplicated",
-                  "fallbacks": "steps an agent's controller used its fallback for a missing command"},
+                  "fallbacks": "steps after activation under another source than the deployed mode (not missing)"},
     }

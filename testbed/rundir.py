@@ -109,7 +109,8 @@ def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[s
         k_act = step_index(scenario.activation_time, scenario.plant.dt)
         metrics["control_steps"] = control_steps(npz["source"], npz["gens"], k_act)
     clients = scenario.federation.clients if scenario.federation is not None else ()
-    metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients)
+    metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients,
+                                             metrics["control_steps"], scenario.deployment)
     write_metrics(path, metrics)
     write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
     return metrics
