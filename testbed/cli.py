@@ -74,8 +74,8 @@ def _load_or_report(path: str):
 
 def cmd_run(args) -> int:
     from plant.model import GridModel
-    from testbed.pipeline import run_pipeline
-    from testbed.rundir import default_run_dir, finish_run_dir, write_scenario, write_trajectory
+    from testbed.pipeline import run_to_dir
+    from testbed.rundir import default_run_dir
 
     scenario = _load_or_report(args.file)
     if scenario is None:
@@ -84,19 +84,23 @@ def cmd_run(args) -> int:
         print(f"{args.file}: its outages kill and pause real processes, which testbed run (one process) "
               "does not have: use testbed up", file=sys.stderr)
         return EXIT_USAGE
-    model = GridModel.ieee39()
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
-    write_scenario(out, scenario.to_dict())
-    result = run_pipeline(scenario, out, model, retrain=args.retrain, say=print)
-    plant = result.plant
-    write_trajectory(out, plant.trajectory)
-    events = plant.events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
-                             for role, line in result.notes]
-    if result.model_source:
-        events.insert(0, {"t": 0.0, "step": 0, "kind": "model", "what": f"global model: {result.model_source}"})
-    metrics = finish_run_dir(out, scenario, model.case, events, result.stats)
+    metrics = run_to_dir(scenario, out, GridModel.ieee39(), retrain=args.retrain, say=print)
     print_summary(scenario.name, metrics, out)
     return EXIT_OK
+
+
+def cmd_experiment(args) -> int:
+    from testbed.experiment import ExperimentError, run_experiment
+
+    try:
+        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print)
+    except ExperimentError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    print(summary.markdown)
+    print(f"summary: {summary.out / 'summary.md'} and summary.json")
+    return EXIT_OK if summary.ok else 1
 
 
 def cmd_up(args) -> int:
@@ -201,6 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
     n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     n.set_defaults(func=cmd_node)
+    e = sub.add_parser("experiment", help="run a set of scenarios (a file or a directory of them) and tabulate them")
+    e.add_argument("target", help="a scenario file or a directory of scenario files")
+    e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
+    e.set_defaults(func=cmd_experiment)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["plant", "transport", "fl"])
     b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")

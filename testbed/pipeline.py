@@ -17,7 +17,7 @@ from plant.model import GridModel
 from testbed import model_cache
 from testbed.inprocess import run_phase
 from testbed.roles import data_path
-from testbed.rundir import write_events, write_scenario, write_trajectory
+from testbed.rundir import finish_run_dir, write_events, write_scenario, write_trajectory
 from testbed.scenario import Scenario
 
 
@@ -84,3 +84,18 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
     result.plant = roles["plant"]
     result.stats.update({name: role.stats() for name, role in roles.items()})
     return result
+
+
+def run_to_dir(scenario: Scenario, out: Path, model: GridModel | None = None, retrain: bool = False,
+               say=lambda line: None) -> dict:
+    """``testbed run``: the pipeline, then the run directory completed; returns the metrics."""
+    model = model or GridModel.ieee39()
+    out = Path(out)
+    write_scenario(out, scenario.to_dict())
+    result = run_pipeline(scenario, out, model, retrain=retrain, say=say)
+    write_trajectory(out, result.plant.trajectory)
+    events = result.plant.events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
+                                    for role, line in result.notes]
+    if result.model_source:
+        events.insert(0, {"t": 0.0, "step": 0, "kind": "model", "what": f"global model: {result.model_source}"})
+    return finish_run_dir(out, scenario, model.case, events, result.stats)

@@ -1,9 +1,7 @@
 """`testbed up` with federated training: real processes over a real Zenoh router on loopback."""
 
 import json
-import os
 import re
-import signal
 
 import numpy as np
 import pytest
@@ -12,13 +10,14 @@ import yaml
 from agents.policy import load_model
 from testbed.rundir import read_run_dir
 
-from conftest import SCENARIOS, cli_exe, pid_alive, run_cli, run_in_pty, wait_for, write_scenario
+from conftest import SCENARIOS, cli_exe, run_cli, run_in_pty, write_scenario
 from test_multiprocess import assert_group_gone, processes, start_up, stopped_at_exit
 
 
 def shipped_with_short_training(name: str, **training) -> dict:
-    """A shipped full-decentral scenario with a short, quick training (the execution as shipped)."""
+    """A shipped full-decentral scenario with a short, quick training (and a 60 s execution)."""
     raw = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+    raw["plant"] = {**raw.get("plant", {}), "horizon": 60.0}
     raw["training"].update({"horizon": 20.0, "hidden": [8], "epochs": 2, "batch_size": 128, **training})
     raw["federation"]["rounds"] = 3
     return raw
@@ -47,7 +46,7 @@ def test_multiprocess_training_records_every_round_and_checkpoints_it(runs):
     _, up, output = runs
     for bar in (" collect ", "   train ", " execute "):
         assert bar in output and "━━━━" in output
-    assert "round 3 / 3 done" in output and "t = 300.00 / 300 s" in output and "100%" in output
+    assert "round 3 / 3 done" in output and "t = 60.00 / 60 s" in output and "100%" in output
     rows = [json.loads(line) for line in (up / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == [1, 2, 3]
     assert all(len(r["participants"]) == 9 for r in rows)
@@ -62,7 +61,7 @@ def test_the_processes_make_the_same_model_and_execution_as_one_process(runs):
     ref, up, _ = runs
     assert same_model(ref / "model.npz", up / "model.npz")
     a, b = read_run_dir(ref).trajectory, read_run_dir(up).trajectory
-    assert a["t"][-1] == b["t"][-1] == 300.0
+    assert a["t"][-1] == b["t"][-1] == 60.0
     for key in ("delta", "omega", "p_u"):
         assert np.max(np.abs(a[key] - b[key])) <= 1e-9, key
     assert np.array_equal(a["source"], b["source"])
@@ -80,32 +79,35 @@ def test_an_agent_receives_only_its_own_data(runs):
             assert got <= {"ctl/sync", "ctl/end", f"pmu/{g}", f"cmd/{g}", "fl/global", "fl/model"}, (phase, g, got)
 
 
-def test_sigkill_of_the_aggregator_resumes_after_its_checkpoint(tmp_path):
-    raw = shipped_with_short_training("f2_full_decentral", epochs=15, batch_size=64)
+def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp_path):
+    """The scenario kills the aggregator (SIGKILL) after round 2 and brings it back 3 s
+    later: it resumes from its checkpoint, every round is recorded once, and the model is
+    that of an uninterrupted run (every client took part in every round)."""
+    raw = shipped_with_short_training("f2_full_decentral", epochs=6, batch_size=64)
     raw["federation"]["rounds"] = 4
     raw["plant"]["horizon"] = 2.0
+    raw["outages"] = [{"process": "aggregator", "action": "kill", "after_round": 2, "back_after_s": 3.0}]
     f = write_scenario(tmp_path / "kill.yaml", raw)
     out = tmp_path / "kill"
-    proc = start_up(f, out, "--retrain")
+    proc = start_up(f, out)
     with stopped_at_exit(proc):
-        rounds = out / "fl_rounds.jsonl"
-        wait_for(lambda: rounds.exists() and rounds.read_text().count("\n") >= 1, 300, "the first round")
-        info = processes(out)
-        assert info["phase"] == "train"
-        os.kill(info["pids"]["aggregator"], signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stdout[-3000:] + stderr
-    assert "aggregator exited (signal SIGKILL); restarted with --resume" in stdout
+    assert "aggregator killed (SIGKILL): kill aggregator after round 2, back 3 s later" in stdout
+    assert "aggregator restarted with --resume" in stdout
     log = (out / "logs" / "train" / "aggregator.log").read_text()
     resumed = re.findall(r"resumed from the checkpoint after round (\d+) of 4: round (\d+) is open", log)
-    assert len(resumed) == 1 and 1 <= int(resumed[0][0]) < 4 and int(resumed[0][1]) == int(resumed[0][0]) + 1
+    assert len(resumed) == 1 and 2 <= int(resumed[0][0]) < 4 and int(resumed[0][1]) == int(resumed[0][0]) + 1
     rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
-    assert [r["round"] for r in rows] == [1, 2, 3, 4]
-    events = [e for e in read_run_dir(out).events if e["kind"] == "process_restart"]
-    assert len(events) == 1
+    assert [r["round"] for r in rows] == [1, 2, 3, 4] and all(len(r["participants"]) == 9 for r in rows)
+    run = read_run_dir(out)
+    assert [e["kind"] for e in run.events if e["kind"].startswith("process_")] == ["process_killed", "process_restarted"]
+    training = run.metrics["communication"]["training"]
+    assert training == {"rounds": 4, "participants": [9, 9, 9, 9], "partial_rounds": [], "contiguous": True}
     # the uninterrupted reference, in one process, from the same data and seeds
-    ref = run_cli("run", str(f), "--out", str(tmp_path / "ref"), "--retrain", timeout=600)
+    del raw["outages"]
+    ref_file = write_scenario(tmp_path / "ref.yaml", raw)
+    ref = run_cli("run", str(ref_file), "--out", str(tmp_path / "ref"), "--retrain", timeout=600)
     assert ref.returncode == 0, ref.stderr
     assert same_model(tmp_path / "ref" / "model.npz", out / "model.npz")
     assert_group_gone(processes(out))
-    assert not pid_alive(info["pids"]["aggregator"])

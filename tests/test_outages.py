@@ -4,7 +4,6 @@ One short training is made once (`testbed run`, which fills the model cache next
 directories); every run here then finds that model and executes only.
 """
 
-import json
 
 import numpy as np
 import pytest

@@ -1,0 +1,39 @@
+"""`testbed experiment`: a directory of scenarios run one after another, one summary table."""
+
+import json
+
+from conftest import run_cli, write_scenario
+
+
+def small(name, **extra):
+    return {"name": name, "plant": {"horizon": 6.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}, **extra}
+
+
+def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "a_links.yaml", small("a_links", network=[{"kind": "link_down", "link": "G6<->center",
+                                                                  "window": [1.0, 3.0]}]))
+    write_scenario(d / "b_center.yaml", small("b_center", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"), timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    rows = json.loads((tmp_path / "out" / "summary.json").read_text())["rows"]
+    assert [(row["scenario"], row["engine"], row["status"]) for row in rows] == [("a_links", "run", "ok"),
+                                                                             ("b_center", "up", "ok")]
+    a, b = rows
+    assert a["messages_dropped"] == 400 and a["fell_back"] == "G6" and a["fallback_steps"] == 200
+    assert a["outages"] == 0 and a["rounds"] is None
+    assert b["outages"] == 1 and b["fallback_steps"] > 9 * 400  # every agent on DPFL after 1 s, to the end
+    md = (tmp_path / "out" / "summary.md").read_text()
+    assert "| a_links | run |" in md and "| b_center | up |" in md
+    assert (tmp_path / "out" / "a_links" / "metrics.json").exists() and (tmp_path / "out" / "b_center" / "metrics.json").exists()
+
+
+def test_a_bad_file_in_the_set_stops_it_before_anything_runs(tmp_path):
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "good.yaml", small("good"))
+    write_scenario(d / "bad.yaml", small("bad", outages=[{"process": "plant", "action": "kill", "at": 1.0}]))
+    r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "outages[0].process" in r.stderr
+    assert not (tmp_path / "out").exists()
