@@ -77,13 +77,13 @@ class FLClientRole(Role):
             self.rejected += 1
             return []
         params, r = msg.body["params"], msg.body["round"]
-        if not msg.body["done"] and not self.links.fate("aggregator", self.gen, "fl_global", msg.step, None, r):
-            return []  # lost on its emulated link (counted in the ledger)
         problem = self.spec.check(params)
         if problem:
             self.problem = problem[:200]
             self.rejected += 1
             return []
+        if not msg.body["done"] and not self.links.fate("aggregator", self.gen, "fl_global", msg.step, None, r):
+            return []  # lost on its emulated link (counted in the ledger)
         self.query_at = None
         if msg.body["done"]:
             self.final_round = r

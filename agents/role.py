@@ -110,7 +110,7 @@ class AgentRole(Role):
     # --- grid messages ----------------------------------------------------------------------
 
     def handle(self, topic, msg, now):
-        if msg.kind == "fl_global" and topic == "fl/model":
+        if msg.kind == "fl_global" and topic == "fl/model" and msg.src == "aggregator":
             return self._on_model(msg)
         if msg.kind == "grid" and msg.src == "plant":
             return self._on_grid(msg)
@@ -128,17 +128,20 @@ class AgentRole(Role):
         return []
 
     def _on_block(self, msg) -> list[Out]:
-        if msg.step <= self.k:
-            self.rejected += 1
+        b = msg.body
+        length = len(b["omega"]) if msg.kind == "pmu_block" else len(b["p_a"])
+        other = self._blocks.get("cmd_block" if msg.kind == "pmu_block" else "pmu_block")
+        if (msg.step <= self.k or (msg.kind == "pmu_block" and len(b["delta"]) != length)
+                or (msg.kind == "cmd_block" and len(b["p_u"]) != length)
+                or (other is not None and other.step == msg.step
+                    and len(other.body["omega" if other.kind == "pmu_block" else "p_a"]) != length)):
+            self.rejected += 1  # stale, or the halves of a block do not match
             return []
         self._blocks[msg.kind] = msg
         pmu, cmd = self._blocks.get("pmu_block"), self._blocks.get("cmd_block")
         if pmu is None or cmd is None or pmu.step != cmd.step:
             return []
-        n = len(pmu.body["omega"])
-        if len(cmd.body["p_a"]) != n:
-            self.rejected += 1
-            return []
+        n = length
         self._blocks.clear()
         for j, (delta, omega, p_a) in enumerate(zip(pmu.body["delta"].tolist(), pmu.body["omega"].tolist(),
                                                      cmd.body["p_a"].tolist())):
@@ -213,7 +216,7 @@ class AgentRole(Role):
         return bool(copies) and copies[0] == 0
 
     def _on_cmd(self, msg) -> list[Out]:
-        if self.links.emulator is None:
+        if self.links.emulator is None or msg.step <= self.cmd_step:
             return self._take_cmd(msg)
         if not self._cmd_on_time(msg.step):
             return []  # lost or late on its emulated link (counted in the ledger)

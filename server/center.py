@@ -67,6 +67,9 @@ class CenterRole(Role):
         return [Out("grid", "get", {})]
 
     def handle(self, topic, msg, now):
+        if msg.src != "plant":  # frames and breaker states come from the plant (the PDC) only
+            self.rejected += 1
+            return []
         if msg.kind == "pdc" and msg.step is not None:
             return self._on_frame(msg, now)
         if msg.kind == "grid":
@@ -145,8 +148,13 @@ class CenterRole(Role):
             self.delta_star = np.array(msg.body["delta_star"])
         if version == self.version:
             return []  # e.g. the answer to get grid at a normal start
+        try:
+            coupling = self.model.coupling(Topology(tripped, faults))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a breaker state the network cannot take
+            self.rejected += 1
+            return []
         self.version = version
-        self.c_mat, self.s_mat = self.model.coupling(Topology(tripped, faults))
+        self.c_mat, self.s_mat = coupling
         if self.waiting_topo is not None and self.version >= self.waiting_topo:
             return self._label_block() if self.block is not None else self._compute()
         return []
