@@ -94,6 +94,15 @@ class PlantRole(Role):
         depth = 1 + sum(f.steps + (f.kind == "reorder") for f in scenario.network)
         self.history: deque = deque(maxlen=depth)  # (delta, omega) of the last steps, newest last
         self.lost_here: set[str] = set()  # generators whose action (or G1's command) is lost this step
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the integrator once on a copy, so that loading its compiled code does not eat
+        into the first step's deadline."""
+        from plant.dynamics import rk4_step
+
+        p = self.plant
+        rk4_step(p.delta.copy(), p.omega.copy(), np.zeros(10), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m, p.dt)
 
     def answer(self, topic: str) -> list[Out]:
         """``get grid``: the breaker state and delta* in force now."""
@@ -353,6 +362,9 @@ class PlantRole(Role):
             plant.step(self.p_u)
             out += self._begin_step(now)
             if self.clock == "realtime" or self.pending:
+                return out
+            if any(AGENT_OF.get(g, "center") in self.alive for g in self.unresponsive):
+                self.deadline = now  # hung, not gone: let the shell read its inbox (it may be back) every step
                 return out
 
     # --- helpers ------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """The README's scenario reference names every key of the schema."""
 
-from testbed.scenario import FEDERATION_FIELDS, PLANT_FIELDS, RUNTIME_FIELDS, TRAINING_FIELDS, fault_fields
+from testbed.scenario import (FEDERATION_FIELDS, NETWORK_FIELDS, OUTAGE_FIELDS, PLANT_FIELDS, RUNTIME_FIELDS,
+                              TRAINING_FIELDS, fault_fields)
 from plant.network import load_ieee39
 
 from conftest import ROOT, run_cli
@@ -11,6 +12,7 @@ def test_readme_documents_every_scenario_key():
     keys = [f"plant.{k}" for k in PLANT_FIELDS] + [f"grid.fault.{k}" for k in fault_fields(load_ieee39())]
     keys += [f"runtime.{k}" for k in RUNTIME_FIELDS]
     keys += [f"training.{k}" for k in TRAINING_FIELDS] + [f"federation.{k}" for k in FEDERATION_FIELDS]
+    keys += [f"network[].{k}" for k in NETWORK_FIELDS] + [f"outages[].{k}" for k in OUTAGE_FIELDS]
     keys += ["deployment.default", "deployment.G1", "grid.events[].t", "grid.events[].kind", "name", "seed"]
     missing = [k for k in keys if f"`{k}`" not in readme]
     assert not missing

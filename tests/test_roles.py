@@ -62,6 +62,35 @@ def test_a_hung_agent_costs_one_deadline_then_zero_setpoint(model):
     assert plant.state == "done"
 
 
+class SlowStart(Role):
+    """An agent (any role, wrapped) that ignores the first ``n`` messages after ready: a hung host."""
+
+    def __init__(self, inner, n):
+        super().__init__()
+        self.inner, self.n = inner, n
+        self.name, self.subscriptions = inner.name, inner.subscriptions
+
+    def on_message(self, topic, msg, now):
+        if msg.kind not in ("sync", "end") and self.n > 0:
+            self.n -= 1
+            return []
+        return self.inner.on_message(topic, msg, now)
+
+
+def test_when_every_peer_hangs_at_once_the_plant_steps_on_and_takes_them_back(model):
+    sc = parse_scenario({"name": "allhung", "plant": {"horizon": 2.0}, "grid": {"fault": "F2"},
+                         "deployment": {"default": "dpfl"}, "runtime": {"step_deadline_s": 1.0}})
+    roles = [build_role(n, sc, model) for n in ROLE_NAMES]
+    roles = roles[:1] + [SlowStart(r, 3) if r.name.startswith("agent/") or r.name == "center" else r for r in roles[1:]]
+    shell = InProcessShell(roles)
+    shell.run(roles[0])
+    plant = roles[0]
+    assert [e["gen"] for e in plant.events if e["kind"] == "action_timeout"] == ["G1", *(f"G{i}" for i in range(2, 11))]
+    assert sorted(e["gen"] for e in plant.events if e["kind"] == "peer_back") == sorted(f"G{i}" for i in range(1, 11))
+    src = plant.trajectory.source
+    assert np.all(src[100:, 1:] == 1) and np.all(src[100:, 0] == 2)  # everyone controls again
+
+
 def test_a_dead_center_makes_cpfl_agents_fall_back_to_dpfl(model):
     sc = parse_scenario({"name": "nocenter", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}})
     roles = [build_role(n, sc, model) for n in ROLE_NAMES]
