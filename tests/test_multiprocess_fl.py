@@ -80,13 +80,15 @@ def test_an_agent_receives_only_its_own_data(runs):
 
 
 def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp_path):
-    """The scenario kills the aggregator (SIGKILL) after round 2 and brings it back 3 s
-    later: it resumes from its checkpoint, every round is recorded once, and the model is
-    that of an uninterrupted run (every client took part in every round)."""
+    """The scenario kills agent G4 after round 1 (back 1 s later: it fetches the current
+    model and answers the open round) and the aggregator after round 2 (back 3 s later: it
+    resumes from its checkpoint). Every round is recorded once, and the model is that of an
+    uninterrupted run (every client took part in every round)."""
     raw = shipped_with_short_training("f2_full_decentral", epochs=6, batch_size=64)
     raw["federation"]["rounds"] = 4
     raw["plant"]["horizon"] = 2.0
-    raw["outages"] = [{"process": "aggregator", "action": "kill", "after_round": 2, "back_after_s": 3.0}]
+    raw["outages"] = [{"process": "agent/G4", "action": "kill", "after_round": 1, "back_after_s": 1.0},
+                      {"process": "aggregator", "action": "kill", "after_round": 2, "back_after_s": 3.0}]
     f = write_scenario(tmp_path / "kill.yaml", raw)
     out = tmp_path / "kill"
     proc = start_up(f, out)
@@ -101,7 +103,11 @@ def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp
     rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == [1, 2, 3, 4] and all(len(r["participants"]) == 9 for r in rows)
     run = read_run_dir(out)
-    assert [e["kind"] for e in run.events if e["kind"].startswith("process_")] == ["process_killed", "process_restarted"]
+    outages = [(e["kind"], e["process"]) for e in run.events if e["kind"].startswith("process_")]
+    assert sorted(outages) == [("process_killed", "agent/G4"), ("process_killed", "aggregator"),
+                               ("process_restarted", "agent/G4"), ("process_restarted", "aggregator")]
+    g4 = (out / "logs" / "train" / "agent_G4.log").read_text()
+    assert g4.count("agent/G4 up:") == 2  # the restarted client rejoined and finished
     training = run.metrics["communication"]["training"]
     assert training == {"rounds": 4, "participants": [9, 9, 9, 9], "partial_rounds": [], "contiguous": True}
     # the uninterrupted reference, in one process, from the same data and seeds

@@ -114,14 +114,15 @@ def test_link_faults_give_the_same_run_under_up_and_run(runs):
 
 
 def test_a_paused_agent_is_a_hung_host_the_plant_steps_on_and_takes_it_back(runs):
-    outages = [{"process": "agent/G5", "action": "pause", "at": 2.0, "back_after_s": 3.0}]
-    _, out, stdout = up(runs, "pause", outages=outages, plant={"horizon": 30.0})
+    outages = [{"process": "agent/G5", "action": "pause", "at": 2.0, "back_after_s": 2.0}]
+    _, out, stdout = up(runs, "pause", outages=outages, plant={"horizon": 15.0})
     run = read_run_dir(out)
     src = run.trajectory["source"][:, 4]
-    assert run.trajectory["t"][-1] == 30.0
+    assert run.trajectory["t"][-1] == 15.0
     assert [e["kind"] for e in run.events if e["kind"].startswith("process_")] == ["process_paused", "process_resumed"]
     paused = next(e for e in run.events if e["kind"] == "process_paused")
     k = paused["step"]
     assert SRC["missing"] in src[k:k + 400]  # no set-point from the hung agent
-    assert np.all(src[-500:] == SRC["cpfl"])  # and it controls again once it runs
+    back = next(e for e in run.events if e["kind"] in ("peer_back", "process_resumed") and e["step"] > k)
+    assert np.all(src[back["step"] + 50:] == SRC["cpfl"])  # and it controls again once it runs
     assert "agent/G5 paused (SIGSTOP)" in stdout
