@@ -189,6 +189,9 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
     run: Run | None = None
     result = UpResult(1, out)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C stops the run even when it was started with SIGINT ignored (e.g. `testbed up ... &`
+    # from a script, which a later `kill -INT` should still stop)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         endpoint = connect or _start_router(router)
         try:
@@ -237,6 +240,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         result.code, result.reason = 1, str(exc)
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
         progress.close()
         try:
             if run is not None and run.group is not None:

@@ -20,12 +20,18 @@ SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.yaml") if load_scenario(p).tr
 def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
     from testbed.cli import main
 
+    import yaml
+
+    raw = yaml.safe_load((SCENARIOS / name).read_text())
+    raw["plant"].update(horizon=60.0, metrics_window=60.0)  # the first minute: the same code, 5x faster
+    f = tmp_path / name
+    f.write_text(yaml.safe_dump(raw))
     out = tmp_path / "run"
-    assert main(["run", str(SCENARIOS / name), "--out", str(out)]) == 0  # in this process: 2 s less each
+    assert main(["run", str(f), "--out", str(out)]) == 0  # in this process: 2 s less each
     stdout = capsys.readouterr().out
     assert "G10" in stdout and "average stability time" in stdout
     run = read_run_dir(out)
-    sc = load_scenario(SCENARIOS / name)
+    sc = load_scenario(f)
     assert parse_scenario(run.scenario) == sc
     tr = run.trajectory
     n = sc.plant.n_steps + 1
@@ -38,7 +44,8 @@ def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
         assert set(run.metrics["generators"][g]) == {"nadir", "stability_time_s", "df_percent", "hops"}
     # the stored metrics are those of the stored trajectory
     again = run_metrics(tr["t"], tr["delta"], tr["omega"], tr["p_u"], sc, model.case)
-    assert again == run.metrics
+    assert {k: run.metrics[k] for k in again} == again
+    assert run.metrics["communication"]["links"] == {} and run.metrics["communication"]["outages"] == []
     kinds = [e["kind"] for e in run.events]
     assert kinds[:5] == ["start", "fault", "clear", "trip", "control_on"] and kinds[-1] == "end"
     if sc.deployment["G2"] == "none":

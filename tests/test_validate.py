@@ -69,6 +69,35 @@ BAD = [
     ("training fault after its horizon", {**GOOD, "training": {"horizon": 0.6}}, "training.fault.t_clear"),
     ("unknown training key", {**GOOD, "training": {"epoch": 3}}, "training.epoch"),
     ("G1 under nn", {**GOOD, "training": {}, "deployment": {"G1": "nn"}}, "deployment.G1"),
+    ("unknown link fault", {**GOOD, "network": [{"kind": "blackhole", "link": "G3<->center"}]}, "network[0].kind"),
+    ("unknown endpoint", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->pdc"}]}, "network[0].link"),
+    ("not a link", {**GOOD, "network": [{"kind": "link_down", "link": "G3"}]}, "network[0].link"),
+    ("WAN fault on the field wiring", {**GOOD, "network": [{"kind": "link_down", "link": "plant->G3"}]}, "network[0].link"),
+    ("loss without p", {**GOOD, "network": [{"kind": "loss", "link": "G3<->center"}]}, "network[0].p"),
+    ("p above 1", {**GOOD, "network": [{"kind": "loss", "link": "G3<->center", "p": 1.5}]}, "network[0].p"),
+    ("latency without steps", {**GOOD, "network": [{"kind": "latency", "link": "G3->center"}]}, "network[0].steps"),
+    ("empty window", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->center", "window": [5, 5]}]}, "network[0].window"),
+    ("window after the horizon", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->center", "window": [20, 30]}]},
+     "network[0].window"),
+    ("rounds on a control link", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->center", "rounds": [1, 2]}]},
+     "network[0].rounds"),
+    ("window on an FL link", {**GOOD, "network": [{"kind": "link_down", "link": "*<->aggregator", "window": [1, 2]}]},
+     "network[0].window"),
+    ("latency on an FL link", {**GOOD, "training": {}, "network": [{"kind": "latency", "link": "G3->aggregator", "steps": 2}]},
+     "network[0].kind"),
+    ("field fault without gen", {**GOOD, "network": [{"kind": "pmu_loss", "p": 0.1}]}, "network[0].gen"),
+    ("network not a list", {**GOOD, "network": {"kind": "loss"}}, "network"),
+    ("outage of the plant", {**GOOD, "outages": [{"process": "plant", "action": "kill", "at": 1.0}]}, "outages[0].process"),
+    ("outage without a time", {**GOOD, "outages": [{"process": "center", "action": "kill"}]}, "outages[0]"),
+    ("outage after the horizon", {**GOOD, "outages": [{"process": "center", "action": "kill", "at": 10.0}]}, "outages[0].at"),
+    ("back before the outage", {**GOOD, "outages": [{"process": "center", "action": "kill", "at": 5.0, "back_at": 2.0}]},
+     "outages[0].back_at"),
+    ("training outage without training", {**GOOD, "outages": [{"process": "aggregator", "action": "kill", "after_round": 2,
+                                                               "back_after_s": 1.0}]}, "outages[0].after_round"),
+    ("aggregator killed for good in training", {**GOOD, "training": {}, "outages": [{"process": "aggregator", "action": "kill",
+                                                                                     "after_round": 2}]},
+     "outages[0].back_after_s"),
+    ("unknown outage action", {**GOOD, "outages": [{"process": "center", "action": "reboot", "at": 1.0}]}, "outages[0].action"),
 ]
 
 
@@ -120,7 +149,7 @@ def test_cli_rejects_broken_yaml_and_duplicate_keys(tmp_path):
 
 
 def test_cli_accepts_every_shipped_scenario():
-    files = sorted(str(p) for p in SCENARIOS.glob("*.yaml"))
+    files = sorted(str(p) for p in SCENARIOS.glob("**/*.yaml"))
     assert len(files) >= 11
     r = run_cli("validate", *files)
     assert r.returncode == 0, r.stderr
@@ -128,7 +157,7 @@ def test_cli_accepts_every_shipped_scenario():
 
 
 def test_resolved_scenario_round_trips():
-    for path in SCENARIOS.glob("*.yaml"):
+    for path in SCENARIOS.glob("**/*.yaml"):
         sc = load_scenario(path)
         again = parse_scenario(yaml.safe_load(yaml.safe_dump(sc.to_dict())))
         assert again == sc
