@@ -94,6 +94,17 @@ class PlantRole(Role):
         depth = 1 + sum(f.steps + (f.kind == "reorder") for f in scenario.network)
         self.history: deque = deque(maxlen=depth)  # (delta, omega) of the last steps, newest last
         self.lost_here: set[str] = set()  # generators whose action (or G1's command) is lost this step
+        self.network_events: dict[int, list[tuple[str, str]]] = {}  # step -> (kind, what): link faults on / off
+        for f in scenario.network:
+            if f.rounds is not None:
+                continue  # training only
+            what = f"{f.kind} on {f.link}" + (f" (p = {f.p:g})" if f.kind in ("loss", "duplicate", "reorder", "pmu_loss",
+                                                                                "actuator_loss") else "") \
+                + (f" ({f.steps} steps)" if f.steps else "")
+            t0, t1 = f.window if f.window is not None else (0.0, None)
+            self.network_events.setdefault(step_index(t0, ps.dt), []).append(("link_fault", what))
+            if t1 is not None and step_index(t1, ps.dt) <= self.n_steps:
+                self.network_events.setdefault(step_index(t1, ps.dt), []).append(("link_restored", f"{what} ends"))
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -252,6 +263,8 @@ class PlantRole(Role):
             out.append(Out("grid", "grid", self._grid_body(), step=k, t=t))
         if k == self.k_act:
             self.events.append(self._event("control_on", "controllers active"))
+        for kind, what in self.network_events.get(k, ()):
+            self.events.append(self._event(kind, what))
         topo = self.topo_version
         alive, unresponsive = self.alive, self.unresponsive
         self.pending = {g for g, name in AGENT_OF.items() if name in alive and g not in unresponsive}
