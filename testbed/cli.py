@@ -87,6 +87,28 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
     metrics = run_to_dir(scenario, out, GridModel.ieee39(), retrain=args.retrain, say=print)
     print_summary(scenario.name, metrics, out)
+    _report(out)
+    return EXIT_OK
+
+
+def _report(out: Path) -> None:
+    """The run's report and figures; a failure to draw them is said, not fatal (the run stands)."""
+    from testbed.report import make_report
+
+    try:
+        print(f"report: {make_report(out)}")
+    except Exception as exc:  # matplotlib or a damaged run directory: the run itself is complete
+        print(f"no report for {out}: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
+def cmd_report(args) -> int:
+    from testbed.report import make_report
+
+    out = Path(args.run_dir)
+    if not (out / "metrics.json").exists():
+        print(f"{out}: not a finished run directory (no metrics.json)", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"report: {make_report(out)}")
     return EXIT_OK
 
 
@@ -129,6 +151,7 @@ def cmd_up(args) -> int:
     print_summary(scenario.name, result.metrics, result.out)
     if result.steps_per_s:
         print(f"{result.steps_per_s:.0f} steps/s; start-up {result.startup_s:.1f} s")
+    _report(result.out)
     return EXIT_OK
 
 
@@ -205,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
     n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     n.set_defaults(func=cmd_node)
+    rp = sub.add_parser("report", help="write report.md and figures/*.png for a finished run directory")
+    rp.add_argument("run_dir")
+    rp.set_defaults(func=cmd_report)
     e = sub.add_parser("experiment", help="run a set of scenarios (a file or a directory of them) and tabulate them")
     e.add_argument("target", help="a scenario file or a directory of scenario files")
     e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")

@@ -152,6 +152,12 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
             rows.append({"scenario": sc.name, "engine": engine, "status": f"{type(exc).__name__}: {exc}"})
             continue
         rows.append(row_of(sc, metrics, engine, time.perf_counter() - t0))
+        try:
+            from testbed.report import make_report
+
+            make_report(run_dir)
+        except Exception as exc:  # the run stands without its figures
+            say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")
     table = markdown_table(rows)
     text = f"# Experiment {target}\n\nOne row per scenario; run directories under `{out}`.\n\n{table}\n"
     (out / "summary.md").write_text(text)

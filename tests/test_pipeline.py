@@ -48,6 +48,12 @@ def test_the_rounds_are_recorded_and_checkpointed(trained):
     spec, params, meta = load_model(out / "model.npz")
     assert spec.widths == (4, 8, 1) and meta["rounds"] == 3
     assert all(np.array_equal(params[k], final[k]) for k in params)
+    # the report draws the rounds too
+    from test_report import png_size
+    from testbed.report import FIGURE_PX
+
+    assert png_size(out / "figures" / "fl_loss.png") == FIGURE_PX
+    assert "## Federated training" in (out / "report.md").read_text()
 
 
 def test_each_agent_recorded_exactly_its_own_measurements_and_labels(trained, model):

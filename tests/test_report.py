@@ -1,0 +1,35 @@
+"""`testbed report`: report.md and non-empty figures of the expected size for a finished run."""
+
+import struct
+
+from testbed.report import FIGURE_PX
+
+from conftest import run_cli, write_scenario
+
+
+def png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_run_writes_a_report_with_figures_of_the_expected_size(tmp_path):
+    raw = {"name": "rep", "plant": {"horizon": 8.0}, "grid": {"fault": "F2"},
+           "network": [{"kind": "link_down", "link": "G6<->center", "window": [1.0, 3.0]}]}
+    f = write_scenario(tmp_path / "rep.yaml", raw)
+    r = run_cli("run", str(f), "--out", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr
+    assert f"report: {tmp_path / 'run' / 'report.md'}" in r.stdout
+    figs = tmp_path / "run" / "figures"
+    for name in ("omega", "delta", "p_u", "sources"):
+        png = figs / f"{name}.png"
+        assert png.stat().st_size > 10_000, name  # drawn, not blank
+        assert png_size(png) == FIGURE_PX, name
+    md = (tmp_path / "run" / "report.md").read_text()
+    assert "# rep" in md and "| G10 |" in md and "![omega](figures/omega.png)" in md
+    assert "| G6->center | pmu | 801 | 601 | 0 | 200 | 0 |" in md  # the link ledger
+    # again from the command, on the finished directory
+    (tmp_path / "run" / "report.md").unlink()
+    r = run_cli("report", str(tmp_path / "run"))
+    assert r.returncode == 0 and (tmp_path / "run" / "report.md").exists()
+    assert run_cli("report", str(tmp_path)).returncode == 2  # not a run directory
