@@ -22,14 +22,19 @@ def _fmt(x, digits=2) -> str:
 
 
 def cmd_validate(args) -> int:
+    from testbed.experiment import ExperimentError, is_experiment_file, load_experiment
     from testbed.scenario import ScenarioError, load_scenario
 
     status = EXIT_OK
     for path in args.files:
         try:
-            load_scenario(path)
-            print(f"{path}: ok")
-        except ScenarioError as exc:
+            if is_experiment_file(Path(path)):
+                n = len(load_experiment(Path(path)).cells)
+                print(f"{path}: ok (experiment, {n} scenarios)")
+            else:
+                load_scenario(path)
+                print(f"{path}: ok")
+        except (ScenarioError, ExperimentError) as exc:
             print(str(exc), file=sys.stderr)
             status = EXIT_USAGE
     return status
@@ -202,7 +207,7 @@ def cmd_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="fedgrid: federated-learning grid-control testbed")
     sub = p.add_subparsers(dest="command", required=True)
-    v = sub.add_parser("validate", help="check scenario files (exit 2 on problems)")
+    v = sub.add_parser("validate", help="check scenario and experiment files (exit 2 on problems)")
     v.add_argument("files", nargs="+")
     v.set_defaults(func=cmd_validate)
     r = sub.add_parser("run", help="run a scenario in one process and write its run directory")
@@ -231,8 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="write report.md and figures/*.png for a finished run directory")
     rp.add_argument("run_dir")
     rp.set_defaults(func=cmd_report)
-    e = sub.add_parser("experiment", help="run a set of scenarios (a file or a directory of them) and tabulate them")
-    e.add_argument("target", help="a scenario file or a directory of scenario files")
+    e = sub.add_parser("experiment", help="run an experiment file, a scenario, or a directory of scenarios, and tabulate")
+    e.add_argument("target", help="an experiment file (grid of variants and tables), a scenario file, or a directory of them")
     e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
     e.set_defaults(func=cmd_experiment)
     b = sub.add_parser("bench", help="benchmarks")

@@ -30,6 +30,10 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
     spread = metrics.angle_spread_from_coi(delta, case.inertia_s)
     controlled = np.array([GEN_NAMES.index(g) for g in CONTROLLED])
     avg = metrics.system_stability_time(st[controlled])
+    zones = None
+    if scenario.fault is not None:  # the IIWFedAvg weight budget of G2..G10 by distance to the fault (Table IV)
+        w = metrics.inertia_weights({g: float(h) for g, h in zip(case.gen_names, case.inertia_s) if g in CONTROLLED})
+        zones = {z: 100.0 * v for z, v in metrics.weight_zones({g: hops[g] for g in w}, w).items()}
     return {
         "generators": {
             g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g]}
@@ -39,8 +43,10 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
         "stabilized": bool(math.isfinite(avg)),
         "max_angle_spread_rad": float(spread.max()),
         "synchronous": bool(spread.max() < math.pi),
+        "weight_zones_percent": zones,
         "activation_time_s": t_act,
         "window_s": float(t[-1]),
         "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
-                  "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|"},
+                  "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
+                  "weight_zones_percent": "% of the IIWFedAvg weight of G2..G10 within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }

@@ -37,3 +37,34 @@ def test_a_bad_file_in_the_set_stops_it_before_anything_runs(tmp_path):
     r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "outages[0].process" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_table4_experiment_reproduces_the_paper_exactly(tmp_path):
+    from conftest import SCENARIOS
+
+    r = run_cli("experiment", str(SCENARIOS / "experiments" / "table4.yaml"), "--out", str(tmp_path / "t4"), timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    tables = json.loads((tmp_path / "t4" / "summary.json").read_text())["tables"]
+    hops, zones = tables
+    assert hops["columns"] == ["F1", "F2", "F3", "F4", "F5"] and len(hops["rows"]) == 9
+    assert all(c["here"] == c["paper"] for line in hops["cells"] for c in line)  # all 45 hop counts
+    assert all(round(c["here"], 1) == c["paper"] for line in zones["cells"] for c in line)  # the 15 zone weights
+    md = (tmp_path / "t4" / "summary.md").read_text()
+    assert "| G6 | 4 / 4 | 8 / 8 | 1 / 1 | 7 / 7 | 7 / 7 |" in md and "| W_far | 23.4 / 23.4 |" in md
+
+
+def test_every_shipped_experiment_expands_to_valid_scenarios():
+    from conftest import SCENARIOS
+    from testbed.experiment import load_experiment
+
+    sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}
+    assert sizes == {"strategies": 12, "table3": 16, "table4": 5, "table5": 5}
+
+
+def test_a_bad_experiment_file_names_its_problem(tmp_path):
+    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": small("b"),
+                                             "variants": {"fault": {"F2": {"grid": {"fault": "F9"}}}},
+                                             "tables": [{"rows": "fault", "columns": "nothing", "value": "x"}]})
+    r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "grid.fault.name" in r.stderr
+    assert not (tmp_path / "out").exists()

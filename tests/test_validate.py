@@ -158,6 +158,8 @@ def test_cli_accepts_every_shipped_scenario():
 
 def test_resolved_scenario_round_trips():
     for path in SCENARIOS.glob("**/*.yaml"):
+        if path.parent.name == "experiments":
+            continue
         sc = load_scenario(path)
         again = parse_scenario(yaml.safe_load(yaml.safe_dump(sc.to_dict())))
         assert again == sc

@@ -1,0 +1,32 @@
+# The paper's Table III: average stability time (s) over G2..G10 under the unseen faults
+# F2..F5 for CPFL, DPFL (G1 keeps CPFL, the DESIGN convention) and IIWFedAvg trained on F1
+# without and with RoCoF, at 100 % decentralized deployment. The two IIWFedAvg models are
+# trained once each (the model cache) and used for all four faults.
+experiment: table3
+description: Average stability times (s) under unseen faults, CPFL / DPFL / IIWFedAvg w/o and w/ RoCoF (paper Table III)
+base: ../f2_full_decentral.yaml
+variants:
+  fault:
+    F2: {grid: {fault: F2}}
+    F3: {grid: {fault: F3}}
+    F4: {grid: {fault: F4}}
+    F5: {grid: {fault: F5}}
+  controller:
+    CPFL: {deployment: {default: cpfl}, training: null, federation: null}
+    DPFL: {deployment: {default: dpfl}, training: null, federation: null}
+    IIW_noRoCoF: {training: {rocof: false}}
+    IIW_RoCoF: {}
+tables:
+  - title: Average stability time (s), G2..G10, 300 s window
+    rows: fault
+    columns: controller
+    value: average_stability_time_s
+    paper:
+      F2: [11.5, 87.9, 82.4, 8.7]
+      F3: [14.9, inf, inf, inf]
+      F4: [8.7, inf, 64.7, 2.9]
+      F5: [12.5, 75.8, 85.4, 38.9]
+  - title: Synchronous (max angle spread from the centre of inertia below pi; the paper's metric does not see pole slips)
+    rows: fault
+    columns: controller
+    value: synchronous
