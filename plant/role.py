@@ -30,7 +30,7 @@ import numpy as np
 from plant.laws import dpfl
 from plant.model import GridModel
 from plant.simulator import Plant
-from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, Trajectory, step_index
+from plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, SOURCES, Trajectory, step_index
 from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
@@ -394,7 +394,29 @@ class PlantRole(Role):
                            for bus, z in topo.faults], dtype=np.float64).reshape(-1, 3)
         return {"version": self.topo_version, "tripped": tripped, "faults": faults, "delta_star": self.delta_star.copy()}
 
+    def wan_state(self, gen: str) -> str:
+        """``down``, ``degraded`` or ``ok``: the emulated link between ``gen`` and the center now."""
+        em, t = self.links.emulator, self.plant.t
+        if em is None:
+            return "ok"
+        active = [em.faults[i] for i in em.faults_on(gen, "center") + em.faults_on("center", gen) if em.faults[i].active(t, None)]
+        return "down" if any(f.kind == "link_down" for f in active) else "degraded" if active else "ok"
+
+    def snapshot(self) -> dict:
+        """Per generator, for observers (the monitor): omega (rad/s), delta - delta* (rad), the
+        last set-point P_u (pu) and its source, and the state of its WAN link."""
+        p, k = self.plant, max(self.plant.k - 1, 0)
+        tr = self.trajectory
+        out = {}
+        for i, g in enumerate(GEN_NAMES):
+            out[f"w:{g}"] = float(p.omega[i])
+            out[f"dev:{g}"] = float(p.delta[i] - self.delta_star[i])
+            out[f"pu:{g}"] = float(tr.p_u[k, i])
+            out[f"src:{g}"] = SOURCES[int(tr.source[k, i])]
+            out[f"wan:{g}"] = self.wan_state(g)
+        return out
+
     def stats(self) -> dict:
         return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
                 "missing_actions": self.missing_actions, "late_actions": self.late_actions, "rejected": self.rejected,
-                **self.links.stats()}
+                **self.links.stats(), **self.snapshot()}

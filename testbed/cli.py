@@ -117,6 +117,24 @@ def cmd_report(args) -> int:
     return EXIT_OK
 
 
+def cmd_monitor(args) -> int:
+    from testbed.monitor import find_run, run_monitor
+
+    endpoint, run_id = args.connect, args.run
+    if endpoint is None or run_id is None:
+        try:
+            found_endpoint, run_id = find_run(Path(args.logs), run_id)
+        except LookupError as exc:
+            print(str(exc), file=sys.stderr)
+            return EXIT_USAGE
+        endpoint = endpoint or found_endpoint
+    try:
+        return run_monitor(endpoint, run_id)
+    except Exception as exc:  # zenoh's own errors: a router that is not there
+        print(f"cannot monitor run {run_id} at {endpoint}: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+
+
 def cmd_experiment(args) -> int:
     from testbed.experiment import ExperimentError, run_experiment
 
@@ -233,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
     n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
     n.set_defaults(func=cmd_node)
+    mo = sub.add_parser("monitor", help="a live read-only view of a running testbed (q or Ctrl-C to leave)")
+    mo.add_argument("--connect", help="the run's Zenoh router (default: from the run's processes.json)")
+    mo.add_argument("--run", help="the run id (default: the newest running testbed under --logs)")
+    mo.add_argument("--logs", default="logs", help="where run directories are (default logs/)")
+    mo.set_defaults(func=cmd_monitor)
     rp = sub.add_parser("report", help="write report.md and figures/*.png for a finished run directory")
     rp.add_argument("run_dir")
     rp.set_defaults(func=cmd_report)

@@ -52,6 +52,7 @@ class ZenohShell:
         self._kinds: dict[str, frozenset[str]] = {}
         self.received_by_topic: Counter[str] = Counter()
         self.malformed_by_topic: Counter[str] = Counter()
+        self.events_sent = 0  # the role's events published on ``events`` so far (the plant has them)
 
     # --- I/O ------------------------------------------------------------------------------------
 
@@ -60,7 +61,7 @@ class ZenohShell:
 
         pub = self._publishers.get(topic)
         if pub is None:
-            cc = zenoh.CongestionControl.DROP if topic.startswith("telemetry/") else zenoh.CongestionControl.BLOCK
+            cc = zenoh.CongestionControl.DROP if topic.startswith("telemetry/") or topic == "events" else zenoh.CongestionControl.BLOCK
             # express=True (no batching) measured slower here: 308-325 vs 347-369 steps/s
             pub = self.session.declare_publisher(key(self.run_id, topic), congestion_control=cc,
                                                  allowed_destination=zenoh.Locality.REMOTE)
@@ -82,6 +83,14 @@ class ZenohShell:
             for line in self.role.notes:
                 self.log.info("%s", line)
             self.role.notes.clear()
+        events = getattr(self.role, "events", None)
+        if events is not None and len(events) > self.events_sent:
+            from testbed.protocol import Out
+
+            new, self.events_sent = events[self.events_sent:], len(events)
+            for ev in new:
+                self._publisher("events").put(self._encode(Out("events", "event", {"kind": ev["kind"], "what": ev["what"][:400]},
+                                                               ev.get("step"), ev.get("t"))))
 
     def _on_sample(self, sample) -> None:
         self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))

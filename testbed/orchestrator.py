@@ -161,6 +161,41 @@ class Run:
     group: Group | None = None  # the running phase's processes
     plan: OutagePlan | None = None
     sim_step: int | None = None  # the step of the last pdc frame seen (execution with outages)
+    publisher: object = None  # Zenoh publisher of ``events``: observers (the monitor) see them live
+    status: object = None  # Zenoh publisher of ``telemetry/orchestrator``: the phase, for observers that attach late
+    _status_at: float = 0.0
+
+    def publish_status(self, phase: str) -> None:
+        """Twice a second: the phase and the processes' PIDs on ``telemetry/orchestrator``."""
+        now = time.monotonic()
+        if self.status is None or now - self._status_at < 0.5:
+            return
+        self._status_at = now
+        from testbed import wire
+
+        try:
+            self.status.put(wire.encode("telemetry", "orchestrator", 0, None, None,
+                                        {"role": "orchestrator", "stats": {"phase": phase, "pid": os.getpid()}}))
+        except Exception:  # an observer's channel must never stop the run
+            pass
+
+    def event(self, ev: dict, record: bool = True) -> None:
+        """Record an event of the run (``events.jsonl``) and publish it on ``events``."""
+        if record:
+            self.events.append(ev)
+        if self.progress.monitor is not None:
+            self.progress.monitor.on_event(ev["kind"], ev["what"], ev.get("t"))
+        if self.publisher is not None:
+            from testbed import wire
+
+            try:
+                self.publisher.put(wire.encode("event", "orchestrator", len(self.events), ev.get("step"), ev.get("t"),
+                                               {"kind": ev["kind"], "what": ev["what"][:400]}))
+            except Exception:  # an observer's channel must never stop the run
+                pass
+
+    def phase(self, phase: str) -> None:
+        self.event({"t": None, "step": None, "kind": "phase", "what": phase}, record=False)  # for observers only
 
     def argv(self, name: str, phase: str, resume: bool = False) -> list[str]:
         tail = ["--run-id", self.run_id, "--connect", self.endpoint, "--scenario", str(self.out / "scenario.yaml"),
@@ -202,13 +237,23 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)))
         if any(o.phase == "execute" for o in scenario.outages):
             session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
+        import zenoh
+
+        remote_drop = {"congestion_control": zenoh.CongestionControl.DROP, "allowed_destination": zenoh.Locality.REMOTE}
+        run.publisher = session.declare_publisher(key(run_id, "events"), **remote_drop)
+        run.status = session.declare_publisher(key(run_id, "telemetry/orchestrator"), **remote_drop)
+        if progress.monitor is not None:  # the live view under the bars: the plant's events and the liveliness
+            session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, progress.monitor))
+            session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress.monitor),
+                                                    history=True)
+            progress.monitor.run_id = run_id
         labelled = len(phases(scenario)) > 1
         if scenario.training is not None:
             cached = None if retrain else model_cache.lookup(out, scenario)
             if cached is not None:
                 model_cache.restore(cached, out)
                 result.model_source = "cache"
-                run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
+                run.event({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
                 progress.say(f"global model from the cache ({cached.name}): collection and training skipped")
             else:
                 for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
@@ -216,15 +261,17 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 for phase in ("collect", "train"):
                     t0 = time.perf_counter()
                     progress.start_phase(phase, labelled)
+                    run.phase(phase)
                     _run_phase(run, phase)
                     result.wall_s[phase] = time.perf_counter() - t0
                 _finish_collect(out, scenario)
                 model_cache.store(out, scenario)
                 result.model_source = "trained"
-                run.events.append({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
+                run.event({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
         t0 = time.perf_counter()
         t_execute = time.time()
         progress.start_phase("execute", labelled)
+        run.phase("execute")
         _run_phase(run, "execute")
         result.wall_s["execute"] = time.perf_counter() - t0
         result.code = 0
@@ -342,7 +389,7 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
             _write_processes(run, phase)
             kind, what = "process_restarted", f"{name} restarted" + (" with --resume" if name == "aggregator" and phase == "train" else "")
         t_now = _sim_time(run) if phase == "execute" else None
-        run.events.append({"t": t_now, "step": run.sim_step if phase == "execute" else None, "kind": kind, "what": what,
+        run.event({"t": t_now, "step": run.sim_step if phase == "execute" else None, "kind": kind, "what": what,
                            "process": name, "phase": phase, "wall_time": time.time(),
                            **({"round": _rounds_done(run)} if phase == "train" else {})})
         run.progress.say(what)
@@ -354,6 +401,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
     restarts = 0
     while True:
         _apply_outages(run, group, phase)
+        run.publish_status(phase)
         for name, rc in group.poll():
             t_sim = (run.progress.last or {}).get("t")
             if run.plan is not None and run.plan.is_down(name) and rc < 0:
@@ -365,7 +413,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
                 if name == "aggregator" and rc < 0 and restarts < MAX_AGGREGATOR_RESTARTS:
                     restarts += 1
                     what = f"aggregator exited (signal {signal.Signals(-rc).name}); restarted with --resume"
-                    run.events.append({"t": None, "step": None, "kind": "process_restart", "what": what,
+                    run.event({"t": None, "step": None, "kind": "process_restart", "what": what,
                                        "process": name, "returncode": rc, "wall_time": time.time()})
                     run.progress.say(what)
                     group.exited.pop(name)
@@ -381,7 +429,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
             if rc == 0:
                 continue  # a role leaves with 0 only when told to (end of run)
             what = f"{name} exited (signal {signal.Signals(-rc).name})"
-            run.events.append({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
+            run.event({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
                                "returncode": rc, "wall_time": time.time()})
             run.progress.say(what + "; the run goes on without it")
         router = run.router.procs.get("router")
@@ -429,6 +477,23 @@ def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
     role = msg.body["role"]
     telemetry[role if progress.phase == "execute" else f"{progress.phase}/{role}"] = msg.body["stats"]
     progress.on_telemetry(msg.body["role"], msg.body["stats"])
+
+
+def _on_event(sample, monitor) -> None:
+    from testbed import wire
+
+    try:
+        msg = wire.decode(sample.payload.to_bytes(), frozenset({"event"}))
+    except wire.DecodeError:
+        return
+    monitor.on_event(msg.body["kind"], msg.body["what"], msg.t)
+
+
+def _on_alive(sample, run_id: str, monitor) -> None:
+    import zenoh
+
+    name = str(sample.key_expr)[len(key(run_id, "alive/")):]
+    monitor.on_alive(name, sample.kind == zenoh.SampleKind.PUT)
 
 
 def _write_processes(run: Run, phase: str) -> None:

@@ -29,21 +29,33 @@ class Progress:
     _last_line: str | None = None
     _bars: object = None
     _tasks: dict = field(default_factory=dict)
+    monitor: object = None  # on a terminal: the live view (testbed.monitor) drawn under the bars
 
     def __post_init__(self):
         if getattr(self.stream, "isatty", lambda: False)():
             from rich.console import Console
             from rich.progress import BarColumn, Progress as Bars, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-            self._bars = Bars(TextColumn("{task.description:>8}"), BarColumn(), TaskProgressColumn(),
-                              TimeElapsedColumn(), TextColumn("{task.fields[detail]}"),
-                              console=Console(file=self.stream), refresh_per_second=4)
+            from testbed.monitor import MonitorState, render
+
+            monitor = self.monitor = MonitorState()
+
+            class BarsAndMonitor(Bars):
+                def get_renderables(self):
+                    yield self.make_tasks_table(self.tasks)
+                    yield render(monitor)
+
+            self._bars = BarsAndMonitor(TextColumn("{task.description:>8}"), BarColumn(), TaskProgressColumn(),
+                                        TimeElapsedColumn(), TextColumn("{task.fields[detail]}"),
+                                        console=Console(file=self.stream), refresh_per_second=4)
             self._bars.start()
 
     # --- input --------------------------------------------------------------------------------
 
     def start_phase(self, phase: str, labelled: bool) -> None:
         self.phase, self.prefix = phase, f"[{phase}] " if labelled else ""
+        if self.monitor is not None:
+            self.monitor.on_event("phase", phase, None)
         self.last = self.first_stepping = self.fl = None
         self._last_line = None
         if self._bars is not None:
@@ -53,6 +65,8 @@ class Progress:
             self._tasks[phase] = self._bars.add_task(phase, total=total, detail="starting")
 
     def on_telemetry(self, role: str, stats: dict) -> None:
+        if self.monitor is not None:
+            self.monitor.on_telemetry(role, stats)
         if role == "aggregator":
             self.fl = stats
         elif role == "plant":

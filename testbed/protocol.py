@@ -21,6 +21,7 @@ Topics are relative to ``tb/<run_id>/``:
 | ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator: its locally trained model |
 | ``fl/model`` | fl_global | queryable of the aggregator: the current global model, for (re)joining agents |
 | ``telemetry/<role>`` | telemetry | any -> observers |
+| ``events`` | event | plant, orchestrator -> observers: each event of the run as it happens |
 | ``alive/<role>`` | (liveliness token) | every process |
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
@@ -69,7 +70,7 @@ def kinds_for_topic(topic: str) -> frozenset[str]:
 
 _KINDS = {"pmu": frozenset({"pmu", "pmu_block"}), "pdc": frozenset({"pdc", "pdc_block"}), "grid": frozenset({"grid"}),
           "cmd": frozenset({"cmd", "cmd_block"}), "act": frozenset({"act", "ack"}),
-          "telemetry": frozenset({"telemetry"})}
+          "telemetry": frozenset({"telemetry"}), "events": frozenset({"event"})}
 
 
 class Role:

@@ -179,6 +179,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                   "loss": FloatField()},
     # any process -> observers: counters and state, numbers only
     "telemetry": {"role": StrField(), "stats": StatsField()},
+    # plant and orchestrator -> observers: an event of the run as it happens (events.jsonl's lines)
+    "event": {"kind": StrField(max_len=40), "what": StrField(max_len=400)},
 }
 
 

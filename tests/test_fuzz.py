@@ -190,8 +190,9 @@ def primed(tmp_path_factory):
     return roles
 
 
-# counters and diagnostics of what was turned away, the link ledger (it counts what the network
-# delivered, including what the role then rejects) and its memo of pure fates
+# counters, logs and diagnostics of what was turned away (also the round's record of rejected
+# updates), the link ledger (it counts what the network delivered, including what the role
+# then rejects) and its memo of pure fates
 EXCLUDED = {"rejected", "notes", "late_actions", "problem", "model_problem", "links", "_cmd_fates"}
 
 
@@ -211,8 +212,8 @@ def same(a, b, depth=0) -> bool:
         return len(a) == len(b) and all(same(x, y, depth + 1) for x, y in zip(a, b))
     if isinstance(a, float) and math.isnan(a):
         return isinstance(b, float) and math.isnan(b)
-    if hasattr(a, "__dict__") and not callable(a):
-        return type(a) is type(b) and same(vars(a), vars(b), depth + 1)
+    if hasattr(a, "__dict__") and not callable(a):  # an object inside the role: its own rejection log aside too
+        return type(a) is type(b) and same(state(a), state(b), depth + 1)
     try:
         return bool(a == b)
     except Exception:
