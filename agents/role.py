@@ -29,8 +29,7 @@ import numpy as np
 from agents.policy import LearnedPolicy, ModelSpec
 from agents.features import LocalData
 from plant.laws import dpfl, feedback_linearizing
-from plant.trajectory import step_index
-from plant.trajectory import GEN_INDEX
+from plant.trajectory import GEN_INDEX, step_index
 from testbed.netem import Links
 from testbed.protocol import Out, Role
 from testbed.scenario import Scenario
@@ -141,14 +140,13 @@ class AgentRole(Role):
         pmu, cmd = self._blocks.get("pmu_block"), self._blocks.get("cmd_block")
         if pmu is None or cmd is None or pmu.step != cmd.step:
             return []
-        n = length
         self._blocks.clear()
         for j, (delta, omega, p_a) in enumerate(zip(pmu.body["delta"].tolist(), pmu.body["omega"].tolist(),
                                                      cmd.body["p_a"].tolist())):
             self._sample(pmu.step + j, delta, omega)
             self.label = p_a
             self._record()
-        return [Out(self.act_topic, "ack", {"gen": self.gen, "n": n}, pmu.step, pmu.step * self.dt)]
+        return [Out(self.act_topic, "ack", {"gen": self.gen, "n": length}, pmu.step, pmu.step * self.dt)]
 
     def _on_pmu(self, msg, now) -> list[Out]:
         k = msg.step

@@ -125,7 +125,7 @@ class StatsField:
     """A small map of names to scalars (telemetry counters)."""
 
     def check(self, v):
-        if not isinstance(v, dict) or len(v) > 256:
+        if not isinstance(v, dict) or len(v) > 512:
             raise DecodeError("wrong_type", "stats must be a small map")
         for key, val in v.items():
             if not isinstance(key, str) or not (val is None or isinstance(val, (int, float, str, bool))):
