@@ -277,7 +277,8 @@ def table_markdown(table: dict) -> str:
     for r, line in zip(table["rows"], table["cells"]):
         cells = [c["here_text"] + ("" if c["paper"] is None else f" / {c['paper']}") for c in line]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n\nEach cell: here / paper.\n"
+    has_paper = any(c["paper"] is not None for line in table["cells"] for c in line)
+    return "\n".join(lines) + ("\n\nEach cell: here / paper.\n" if has_paper else "\n")
 
 
 def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
