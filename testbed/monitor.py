@@ -108,7 +108,7 @@ def render(state: MonitorState):
     from rich.table import Table
     from rich.text import Text
 
-    p, a = state.plant, state.aggregator
+    p, a = dict(state.plant), dict(state.aggregator)
     head = f"fedgrid run {state.run_id}   phase: {PHASE_LABEL.get(state.phase, state.phase)}"
     if state.phase == "train" and a.get("rounds"):
         head += f", round {min(a.get('round', 0) + 1, a['rounds'])} of {a['rounds']} ({a.get('round', 0)} done)"
@@ -133,7 +133,8 @@ def render(state: MonitorState):
         parts.append(Text(f"FL: round {a.get('round', 0)} / {a.get('rounds', '?')} done, participants "
                           f"{a.get('participants', '-')}, updates in {a.get('updates_in', 0)}, mean local loss "
                           f"{'-' if loss is None else f'{loss:.3e}'}" + (f"\n    weights: {weights}" if weights else "")))
-    parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in state.events) or "  (none yet)")))
+    events = list(state.events)  # one copy: under testbed up, Zenoh threads append while this draws
+    parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in events) or "  (none yet)")))
     parts.append(Text("q or Ctrl-C: leave", style="dim"))
     return Group(*parts)
 
