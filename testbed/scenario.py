@@ -593,11 +593,16 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
                     deployment, RuntimeSettings(**runtime), training, federation, network, outages)
 
 
-def _items(raw: Any, path: str, problems: list) -> list:
+def _entries(raw: Any, section: str, fields: dict[str, Field], problems: list):
+    """(path, values) of each well-formed mapping of a list section (the others are problems)."""
     if not isinstance(raw, list):
-        problems.append(Problem(path, "a list", describe(raw)))
-        return []
-    return raw
+        problems.append(Problem(section, "a list", describe(raw)))
+        return
+    for i, item in enumerate(raw):
+        path = f"{section}[{i}]"
+        values = parse_mapping(item, path, fields, problems)
+        if values is not None and INVALID not in values.values():
+            yield path, values
 
 
 def _endpoint_problem(side: str) -> bool:
@@ -608,11 +613,7 @@ def _endpoint_problem(side: str) -> bool:
 
 def _parse_network(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
     out = []
-    for i, item in enumerate(_items(raw, "network", problems)):
-        path = f"network[{i}]"
-        f = parse_mapping(item, path, NETWORK_FIELDS, problems)
-        if f is None or INVALID in f.values():
-            continue
+    for path, f in _entries(raw, "network", NETWORK_FIELDS, problems):
         kind = f["kind"]
         n = len(problems)
         field_kind = kind in FIELD_KINDS
@@ -654,11 +655,7 @@ def _parse_network(raw: Any, plant: PlantSettings | None, fed: FederationSetting
 
 def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
     out = []
-    for i, item in enumerate(_items(raw, "outages", problems)):
-        path = f"outages[{i}]"
-        o = parse_mapping(item, path, OUTAGE_FIELDS, problems)
-        if o is None or INVALID in o.values():
-            continue
+    for path, o in _entries(raw, "outages", OUTAGE_FIELDS, problems):
         n = len(problems)
         if (o["at"] is None) == (o["after_round"] is None):
             problems.append(Problem(path, "exactly one of at (simulated s, execution) and after_round (training)", "both" if o["at"] is not None else "neither"))
