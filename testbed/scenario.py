@@ -322,6 +322,7 @@ NETWORK_FIELDS = {
     "rounds": Field(interval(1, "[r0, r1], whole rounds, 1 <= r0 <= r1", integral=True), None, "rounds", "active in rounds r0..r1 of the training (links to the aggregator)"),
     "p": Field(number(0.0, hi=1.0, what="a probability, 0 <= p <= 1"), None, "", "probability per message (loss, duplicate, reorder, pmu_loss, actuator_loss)"),
     "steps": Field(integer(1, "a whole number of steps >= 1"), None, "steps", "latency: every message this many steps late; jitter: 0..steps late, uniform"),
+    "ms": Field(number(0.0, lo_open=True, what="a positive time in milliseconds"), None, "wall ms", "latency, jitter under runtime.clock realtime, instead of steps: whole steps of dt / speed wall time each, rounded up"),
 }
 NEEDS_P = ("loss", "duplicate", "reorder") + FIELD_KINDS
 NEEDS_STEPS = ("latency", "jitter")
@@ -583,7 +584,7 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
                 problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' deploys the learned model: add a training section)", describe(mode)))
         if runtime is not None and runtime["fallback"] == "nn":
             problems.append(Problem("runtime.fallback", "dpfl | none ('nn' needs a training section)", describe("nn")))
-    network = _parse_network(top["network"], plant, federation, problems)
+    network = _parse_network(top["network"], plant, runtime, federation, problems)
     outages = _parse_outages(top["outages"], plant, federation, problems)
     if problems:
         raise ScenarioError(problems, source)
@@ -611,7 +612,14 @@ def _endpoint_problem(side: str) -> bool:
     return side == "plant" or not any(fnmatch.fnmatchcase(e, side) for e in ENDPOINTS)
 
 
-def _parse_network(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
+def latency_steps(ms: float, dt: float, speed: float) -> int:
+    """A wall-time delay (ms) under the realtime clock as whole steps: each step lasts
+    ``dt / speed`` wall seconds, and a message that misses a step's slot waits for the next."""
+    return max(1, math.ceil(ms * 1e-3 * speed / dt - 1e-9))
+
+
+def _parse_network(raw: Any, plant: PlantSettings | None, runtime: dict | None, fed: FederationSettings | None,
+                   problems: list) -> tuple:
     out = []
     for path, f in _entries(raw, "network", NETWORK_FIELDS, problems):
         kind = f["kind"]
@@ -642,14 +650,22 @@ def _parse_network(raw: Any, plant: PlantSettings | None, fed: FederationSetting
             problems.append(Problem(f"{path}.rounds", "a window (the field wiring acts in simulated seconds)", describe(list(f["rounds"]))))
         if (f["p"] is None) == (kind in NEEDS_P):
             problems.append(Problem(f"{path}.p", f"a probability (required for {', '.join(NEEDS_P)}, not allowed otherwise)", describe(f["p"])))
-        if (f["steps"] is None) == (kind in NEEDS_STEPS):
-            problems.append(Problem(f"{path}.steps", "a number of steps (required for latency and jitter, not allowed otherwise)", describe(f["steps"])))
+        steps = f["steps"]
+        if f["ms"] is not None:
+            if kind not in NEEDS_STEPS or steps is not None:
+                problems.append(Problem(f"{path}.ms", "nothing (ms replaces steps for latency and jitter)", describe(f["ms"])))
+            elif runtime is None or runtime["clock"] != "realtime":
+                problems.append(Problem(f"{path}.ms", "steps (ms is wall time: it needs runtime.clock realtime)", describe(f["ms"])))
+            elif plant is not None:
+                steps = latency_steps(f["ms"], plant.dt, runtime["speed"])
+        elif (steps is None) == (kind in NEEDS_STEPS):
+            problems.append(Problem(f"{path}.steps", "a number of steps or ms (required for latency and jitter, not allowed otherwise)", describe(steps)))
         if f["rounds"] is not None and fed is not None and f["rounds"][0] > fed.rounds:
             problems.append(Problem(f"{path}.rounds", f"rounds within federation.rounds ({fed.rounds})", describe(list(f["rounds"]))))
         if f["window"] is not None and plant is not None and f["window"][0] >= plant.horizon:
             problems.append(Problem(f"{path}.window", f"a window that starts before the horizon ({plant.horizon:g} s)", describe(list(f["window"]))))
         if len(problems) == n:
-            out.append(LinkFault(kind, link, f["window"], f["rounds"], 1.0 if f["p"] is None else f["p"], f["steps"] or 0))
+            out.append(LinkFault(kind, link, f["window"], f["rounds"], 1.0 if f["p"] is None else f["p"], steps or 0))
     return tuple(out)
 
 

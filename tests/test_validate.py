@@ -76,6 +76,13 @@ BAD = [
     ("loss without p", {**GOOD, "network": [{"kind": "loss", "link": "G3<->center"}]}, "network[0].p"),
     ("p above 1", {**GOOD, "network": [{"kind": "loss", "link": "G3<->center", "p": 1.5}]}, "network[0].p"),
     ("latency without steps", {**GOOD, "network": [{"kind": "latency", "link": "G3->center"}]}, "network[0].steps"),
+    ("latency in ms on the lockstep clock", {**GOOD, "network": [{"kind": "latency", "link": "G3->center", "ms": 50}]},
+     "network[0].ms"),
+    ("latency with both steps and ms", {**GOOD, "runtime": {"clock": "realtime"},
+                                        "network": [{"kind": "latency", "link": "G3->center", "steps": 2, "ms": 50}]},
+     "network[0].ms"),
+    ("ms on a loss", {**GOOD, "runtime": {"clock": "realtime"}, "network": [{"kind": "loss", "link": "G3->center", "p": 0.1, "ms": 5}]},
+     "network[0].ms"),
     ("empty window", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->center", "window": [5, 5]}]}, "network[0].window"),
     ("window after the horizon", {**GOOD, "network": [{"kind": "link_down", "link": "G3<->center", "window": [20, 30]}]},
      "network[0].window"),
@@ -99,6 +106,15 @@ BAD = [
      "outages[0].back_after_s"),
     ("unknown outage action", {**GOOD, "outages": [{"process": "center", "action": "reboot", "at": 1.0}]}, "outages[0].action"),
 ]
+
+
+@pytest.mark.parametrize("ms,speed,steps", [(50, 1.0, 5), (10, 1.0, 1), (1, 1.0, 1), (15, 1.0, 2), (50, 4.0, 20), (30, 0.5, 2)])
+def test_latency_in_ms_on_the_realtime_clock_becomes_whole_steps(ms, speed, steps):
+    """Each step lasts dt / speed of wall time; a message that misses a slot waits for the next."""
+    sc = parse_scenario({**GOOD, "runtime": {"clock": "realtime", "speed": speed},
+                         "network": [{"kind": "latency", "link": "G3->center", "ms": ms},
+                                     {"kind": "jitter", "link": "G4->center", "ms": ms}]})
+    assert [(f.kind, f.steps) for f in sc.network] == [("latency", steps), ("jitter", steps)]
 
 
 def test_a_training_section_fills_its_defaults():
