@@ -19,6 +19,7 @@ same view under its progress bars when stdout is a terminal.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import sys
@@ -34,6 +35,20 @@ SPARK = "▁▂▃▄▅▆▇█"
 SOURCE_LABEL = {"cpfl": "CPFL", "nn": "NN", "dpfl": "DPFL", "none": "none", "missing": "missing"}
 PHASE_LABEL = {"collect": "data collection", "train": "federated training", "execute": "execution"}
 END_LINGER_S = 1.5
+TEXT_KEYS = ("state", "phase")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+
+
+def readable(stats: dict) -> dict:
+    """The telemetry entries the view can use: text where it reads text, finite numbers
+    elsewhere; anything else (a foreign or broken publisher) is left out, never drawn."""
+    out = {}
+    for k, v in stats.items():
+        if k in TEXT_KEYS or k.startswith(("src:", "wan:")):
+            if isinstance(v, str):
+                out[k] = v[:20]
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[k] = v
+    return out
 
 
 @dataclass
@@ -51,17 +66,18 @@ class MonitorState:
     _speed_ref: tuple[float, float] | None = None  # (wall s, sim s) at the first stepping telemetry
 
     def on_telemetry(self, role: str, stats: dict) -> None:
+        stats = readable(stats)
         if role == "plant":
             self.plant = stats
             if stats.get("state") == "stepping" and self._speed_ref is None:
                 self._speed_ref = (stats.get("wall_time", 0.0), stats.get("t", 0.0))
-            if "w:G1" in stats:
-                for g in GEN_NAMES:
+            for g in GEN_NAMES:
+                if f"w:{g}" in stats:
                     self.trend[g].append(stats[f"w:{g}"])
         elif role == "aggregator":
             self.aggregator = stats
-        elif role == "orchestrator" and stats.get("phase") != self.phase:
-            self.on_event("phase", str(stats.get("phase")), None)
+        elif role == "orchestrator" and stats.get("phase", self.phase) != self.phase:
+            self.on_event("phase", stats["phase"], None)
 
     def on_event(self, kind: str, what: str, t: float | None) -> None:
         if kind == "phase":
@@ -83,7 +99,7 @@ class MonitorState:
     def speed(self) -> float | None:
         """Simulated seconds per wall second since stepping began."""
         s, ref = self.plant, self._speed_ref
-        if ref is None or not s or s.get("wall_time", 0.0) <= ref[0]:
+        if ref is None or "t" not in s or s.get("wall_time", 0.0) <= ref[0]:
             return None
         return (s["t"] - ref[1]) / (s["wall_time"] - ref[0])
 

@@ -111,6 +111,33 @@ def test_the_orchestrator_listeners_ignore_what_they_cannot_read(case):
     orchestrator._on_telemetry(Sample(case[1]), Progress(parse_scenario({"name": "p"}), io.StringIO()), telemetry)
 
 
+MONITOR_KEYS = ["state", "phase", "t", "horizon", "wall_time", "round", "rounds", "participants", "updates_in",
+                "last_loss", "w:G1", "w:G4", "dev:G4", "pu:G4", "src:G4", "wan:G4", "weight:G4", "x"]
+stat_values = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**63 - 1),
+                        st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=30))
+
+
+@FUZZ
+@given(st.lists(st.tuples(st.sampled_from(["plant", "aggregator", "orchestrator", "agent/G4", ""]),
+                          st.dictionaries(st.sampled_from(MONITOR_KEYS), stat_values, max_size=10)), max_size=6),
+       st.lists(st.tuples(st.text(max_size=40), st.text(max_size=60), st.one_of(st.none(), st.floats(-1e9, 1e9))), max_size=4))
+def test_the_monitor_draws_whatever_wire_valid_telemetry_and_events_it_gets(telemetry, events):
+    """Any telemetry the wire lets through (scalars of any kind under any name) and any event:
+    the monitor's state takes it and the view draws, without an exception."""
+    import io
+
+    from rich.console import Console
+
+    from testbed.monitor import MonitorState, render
+
+    state = MonitorState("fuzz")
+    for role, stats in telemetry:
+        state.on_telemetry(role, wire.StatsField().check(stats))
+    for kind, what, t in events:
+        state.on_event(kind, what, t)
+    Console(file=io.StringIO(), width=140).print(render(state))
+
+
 scenario_values = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-5, 2000), st.floats(), st.text(max_size=8)),
                                lambda inner: st.one_of(st.lists(inner, max_size=3),
                                                        st.dictionaries(st.text(max_size=8), inner, max_size=3)),
