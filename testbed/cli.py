@@ -108,12 +108,13 @@ def _report(out: Path) -> None:
 
 def cmd_report(args) -> int:
     from testbed.report import make_report
+    from testbed.rundir import RunDirError
 
-    out = Path(args.run_dir)
-    if not (out / "metrics.json").exists():
-        print(f"{out}: not a finished run directory (no metrics.json)", file=sys.stderr)
+    try:
+        print(f"report: {make_report(Path(args.run_dir))}")
+    except RunDirError as exc:
+        print(exc, file=sys.stderr)
         return EXIT_USAGE
-    print(f"report: {make_report(out)}")
     return EXIT_OK
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,12 +89,34 @@ class RunDir:
     events: list[dict]
 
 
+TRAJECTORY_KEYS = ("t", "delta", "omega", "p_u", "rocof", "source", "gens")
+
+
+class RunDirError(ValueError):
+    """A run directory that is incomplete or damaged; the message names the file."""
+
+
 def read_run_dir(path: str | Path) -> RunDir:
     path = Path(path)
-    with np.load(path / "trajectory.npz") as npz:
-        traj = {k: npz[k] for k in npz.files}
-    return RunDir(path, yaml.safe_load((path / "scenario.yaml").read_text()), traj,
-                  _json_restore(json.loads((path / "metrics.json").read_text())), read_events(path / "events.jsonl"))
+    parts = {}
+    readers = {"trajectory.npz": _read_trajectory, "scenario.yaml": lambda f: yaml.safe_load(f.read_text()),
+               "metrics.json": lambda f: _json_restore(json.loads(f.read_text())), "events.jsonl": read_events}
+    for name, read in readers.items():
+        try:
+            parts[name] = read(path / name)
+        except FileNotFoundError:
+            raise RunDirError(f"{path}: not a finished run directory (no {name})") from None
+        except (OSError, ValueError, KeyError, yaml.YAMLError, zipfile.BadZipFile, EOFError) as exc:
+            raise RunDirError(f"{path / name}: unreadable ({type(exc).__name__}: {exc})") from None
+    missing = sorted(set(TRAJECTORY_KEYS) - set(parts["trajectory.npz"]))
+    if missing:
+        raise RunDirError(f"{path / 'trajectory.npz'}: unreadable (no {', '.join(missing)})")
+    return RunDir(path, parts["scenario.yaml"], parts["trajectory.npz"], parts["metrics.json"], parts["events.jsonl"])
+
+
+def _read_trajectory(file: Path) -> dict[str, np.ndarray]:
+    with np.load(file) as npz:
+        return {k: npz[k] for k in npz.files}
 
 
 def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None) -> dict:

@@ -33,3 +33,16 @@ def test_run_writes_a_report_with_figures_of_the_expected_size(tmp_path):
     r = run_cli("report", str(tmp_path / "run"))
     assert r.returncode == 0 and (tmp_path / "run" / "report.md").exists()
     assert run_cli("report", str(tmp_path)).returncode == 2  # not a run directory
+
+
+def test_a_damaged_run_directory_gets_one_line_naming_the_file(tmp_path):
+    f = write_scenario(tmp_path / "rep.yaml", {"name": "rep", "plant": {"horizon": 2.0}, "grid": {"fault": "F2"}})
+    run = tmp_path / "run"
+    assert run_cli("run", str(f), "--out", str(run)).returncode == 0
+    for name, damage in (("metrics.json", b"{"), ("trajectory.npz", b"PK\x03\x04 truncated"), ("events.jsonl", b"[1,\n")):
+        good = (run / name).read_bytes()
+        (run / name).write_bytes(damage)
+        r = run_cli("report", str(run))
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and name in r.stderr and "Traceback" not in r.stderr, r.stderr
+        (run / name).write_bytes(good)
+    assert run_cli("report", str(run)).returncode == 0
