@@ -181,7 +181,10 @@ def load_experiment(path: Path) -> Experiment:
         problems.append(f"{path}: experiment: expected a name")
     base = raw.get("base", {})
     if isinstance(base, str):
-        base = yaml.safe_load((path.parent / base).read_text())
+        try:
+            base = yaml.safe_load((path.parent / base).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ExperimentError(f"{path}: base: cannot read the scenario {base!r} ({type(exc).__name__}: {exc})") from None
     variants = raw.get("variants") or {}
     if not isinstance(base, dict) or not isinstance(variants, dict) or not all(
             isinstance(labels, dict) and labels and all(isinstance(o, dict) for o in labels.values())

@@ -68,3 +68,11 @@ def test_a_bad_experiment_file_names_its_problem(tmp_path):
     r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "grid.fault.name" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_an_experiment_whose_base_file_is_missing_says_so_in_one_line(tmp_path):
+    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": "../nowhere.yaml",
+                                             "variants": {"fault": {"F2": {"grid": {"fault": "F2"}}}}})
+    r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "base" in r.stderr and "nowhere.yaml" in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "out").exists()
