@@ -47,6 +47,9 @@ def test_multiprocess_training_records_every_round_and_checkpoints_it(runs):
     for bar in (" collect ", "   train ", " execute "):
         assert bar in output and "━━━━" in output
     assert "round 3 / 3 done" in output and "t = 60.00 / 60 s" in output and "100%" in output
+    # the live monitor under the bars, through every phase
+    for shown in ("fedgrid run", "phase: data collection", "phase: federated training", "phase: execution", "FL: round"):
+        assert shown in output, shown
     rows = [json.loads(line) for line in (up / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == [1, 2, 3]
     assert all(len(r["participants"]) == 9 for r in rows)
