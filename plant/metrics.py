@@ -107,3 +107,16 @@ def angle_spread_from_coi(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     """``max_i |delta_i - delta_COI|`` per sample (rad); COI weighted by inertia."""
     coi = delta @ inertia / inertia.sum()
     return np.max(np.abs(delta - coi[:, None]), axis=1)
+
+
+def pole_slips(delta: np.ndarray, ref: int = 0) -> np.ndarray:
+    """Pole slips per machine against machine ``ref`` (G1, the equivalent of the external
+    system, H = 500 s): whole turns that ``delta_i - delta_ref`` gained or lost between the
+    first sample and the last, ``round(|change| / 2 pi)``.
+
+    A machine (or a group) that slipped and fell back into step one pole further on counts
+    1; one still slipping at the end counts the turns so far; a swing that comes back, even
+    from beyond pi, counts 0. Integers, 0 for ``ref``.
+    """
+    rel = delta - delta[:, [ref]]
+    return np.rint(np.abs(rel[-1] - rel[0]) / (2.0 * np.pi)).astype(int)

@@ -50,12 +50,15 @@ def summary_table(name: str, metrics: dict) -> Table:
 
 
 def summary_lines(metrics: dict) -> list[str]:
+    from testbed.run_metrics import slip_text
+
     return [
         f"average stability time G2..G10: {_fmt(metrics['average_stability_time_s'], 1)} s "
         f"(stabilized: {'yes' if metrics['stabilized'] else 'no'})",
-        f"max angle spread from the centre of inertia: {metrics['max_angle_spread_rad']:.2f} rad "
-        f"({'stays within' if metrics['synchronous'] else 'exceeds'} pi)",
+        f"pole slips against G1: {slip_text(metrics)}; max angle spread from the centre of inertia: "
+        f"{metrics['max_angle_spread_rad']:.2f} rad",
     ]
+
 
 
 def print_summary(name: str, metrics: dict, out) -> None:

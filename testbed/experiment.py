@@ -45,6 +45,7 @@ from pathlib import Path
 
 import yaml
 
+from testbed.run_metrics import slip_text
 from testbed.rundir import _json_safe, default_run_dir
 from testbed.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 
@@ -53,6 +54,7 @@ COLUMNS = (
     ("engine", "engine"),
     ("average_stability_time_s", "avg stability time (s)"),
     ("synchronous", "synchronous"),
+    ("pole_slips", "pole slips"),
     ("worst_nadir", "worst nadir (rad/s)"),
     ("fallback_steps", "fallback steps"),
     ("fell_back", "generators that fell back"),
@@ -106,6 +108,7 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
         "engine": engine,
         "average_stability_time_s": metrics["average_stability_time_s"],
         "synchronous": metrics["synchronous"],
+        "pole_slips": slip_text(metrics) if not metrics["synchronous"] else "-",
         "worst_nadir": max(gens[g]["nadir"] for g in gens if g != "G1"),
         "fallback_steps": sum(fallbacks.values()),
         "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",

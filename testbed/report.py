@@ -128,6 +128,7 @@ def _fmt(v) -> str:
 def make_report(run_dir: Path) -> Path:
     """Write ``report.md`` and ``figures/*.png`` into ``run_dir``; returns the report's path."""
     from plant.network import load_ieee39
+    from testbed.run_metrics import slip_text
 
     run_dir = Path(run_dir)
     run = read_run_dir(run_dir)
@@ -149,16 +150,17 @@ def make_report(run_dir: Path) -> Path:
         _fl_figure(figs / "fl_loss.png", rows, clients)
     lines = [f"# {sc['name']}", "", sc.get("description") or "", "",
              f"Average stability time over G2..G10: **{_fmt(m['average_stability_time_s'])} s**; "
-             f"synchronous: **{'yes' if m['synchronous'] else 'no'}** (max angle spread from the centre of inertia "
-             f"{m['max_angle_spread_rad']:.2f} rad); window {m['window_s']:g} s, control from {m['activation_time_s']:g} s.",
-             "", "| generator | deployment | nadir (rad/s) | stability time (s) | DF (%) | hops | steps by source |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             f"synchronous: **{'yes' if m['synchronous'] else 'no'}** (pole slips against G1: {slip_text(m)}; "
+             f"max angle spread from the centre of inertia {m['max_angle_spread_rad']:.2f} rad); "
+             f"window {m['window_s']:g} s, control from {m['activation_time_s']:g} s.",
+             "", "| generator | deployment | nadir (rad/s) | stability time (s) | DF (%) | hops | pole slips | steps by source |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     steps = m.get("control_steps", {})
     for g in gens:
         row = m["generators"][g]
         by_source = ", ".join(f"{s} {n}" for s, n in steps.get(g, {}).items())
         lines.append(f"| {g} | {sc['deployment'].get(g, '-')} | {_fmt(row['nadir'])} | {_fmt(row['stability_time_s'])} | "
-                     f"{_fmt(row['df_percent'])} | {_fmt(row['hops'])} | {by_source} |")
+                     f"{_fmt(row['df_percent'])} | {_fmt(row['hops'])} | {row.get('pole_slips', '-')} | {by_source} |")
     comm = m.get("communication", {})
     if comm.get("links"):
         lines += ["", "## Emulated links", "", "| link | kind | sent | delivered | late | dropped | duplicated |",

@@ -28,6 +28,7 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
     df = metrics.destabilizing_fraction(p_u, metrics.rocof(omega, ps.dt), ps.dt, ps.df_tau, k_act)
     hops = metrics.hop_distances(case, scenario.fault.bus) if scenario.fault else {g: None for g in GEN_NAMES}
     spread = metrics.angle_spread_from_coi(delta, case.inertia_s)
+    slips = metrics.pole_slips(delta)
     controlled = np.array([GEN_NAMES.index(g) for g in CONTROLLED])
     avg = metrics.system_stability_time(st[controlled])
     zones = None
@@ -36,17 +37,25 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
         zones = {z: 100.0 * v for z, v in metrics.weight_zones({g: hops[g] for g in w}, w).items()}
     return {
         "generators": {
-            g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g]}
+            g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g],
+                "pole_slips": int(slips[i])}
             for i, g in enumerate(GEN_NAMES)
         },
         "average_stability_time_s": avg,
         "stabilized": bool(math.isfinite(avg)),
         "max_angle_spread_rad": float(spread.max()),
-        "synchronous": bool(spread.max() < math.pi),
+        "synchronous": bool(not slips.any()),
         "weight_zones_percent": zones,
         "activation_time_s": t_act,
         "window_s": float(t[-1]),
         "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
+                  "pole_slips": "whole turns of delta_i - delta_G1 between t = 0 and the end of the window; synchronous: none",
                   "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
                   "weight_zones_percent": "% of the IIWFedAvg weight of G2..G10 within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }
+
+
+def slip_text(metrics: dict) -> str:
+    """``none`` or ``G9 37, G2 1`` (the generators that slipped poles, and how many)."""
+    slips = {g: m.get("pole_slips", 0) for g, m in metrics["generators"].items()}
+    return ", ".join(f"{g} {n}" for g, n in slips.items() if n) or "none"

@@ -49,6 +49,15 @@ def test_cpfl_feedback_linearizes_every_step_and_stabilizes(fault, model):
     m = run_metrics(tr.t, tr.delta, tr.omega, tr.p_u, sc, model.case)
     assert m["stabilized"] and math.isfinite(m["average_stability_time_s"])
     assert abs(tr.omega[-1]).max() < ps.stability_band
+    assert m["synchronous"]  # no pole slips, though under F4 G9 swings beyond pi from its start and back
+
+
+def test_dpfl_with_g1_on_cpfl_settles_f2_after_the_nine_machines_slip_one_pole_together(model):
+    sc = load_scenario(SCENARIOS / "f2_dpfl.yaml")
+    tr = run_scenario(sc, model).trajectory
+    m = run_metrics(tr.t, tr.delta, tr.omega, tr.p_u, sc, model.case)
+    assert m["stabilized"] and not m["synchronous"]
+    assert [m["generators"][g]["pole_slips"] for g in sc.deployment] == [0] + [1] * 9
 
 
 def _max_spread(sc, model):

@@ -46,3 +46,14 @@ def test_destabilizing_fraction():
 def test_angle_spread_from_coi():
     d = np.array([[0.0, 0.0], [1.0, -1.0]])
     assert np.allclose(metrics.angle_spread_from_coi(d, np.array([1.0, 1.0])), [0.0, 1.0])
+
+
+def test_pole_slips_count_whole_turns_against_g1():
+    t = np.linspace(0.0, 1.0, 101)[:, None]
+    swing_back = 4.0 * np.sin(np.pi * t)  # beyond pi and back: no slip
+    one_pole = 2.0 * np.pi * t + 0.3 * np.sin(9 * t)  # one turn ahead, in step again
+    group = np.hstack([-0.2 * 2 * np.pi * t, *([0.8 * 2 * np.pi * t] * 2)])  # two machines slip together vs G1
+    d = np.hstack([np.zeros_like(t), swing_back, one_pole, 37.4 * 2 * np.pi * t])
+    assert metrics.pole_slips(d).tolist() == [0, 0, 1, 37]
+    assert metrics.pole_slips(group).tolist() == [0, 1, 1]
+    assert metrics.pole_slips(d + 5.0).tolist() == [0, 0, 1, 37]  # a common angle changes nothing

@@ -41,7 +41,7 @@ def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
     assert list(tr["gens"]) == list(GEN_NAMES)
     assert set(run.metrics["generators"]) == set(GEN_NAMES)
     for g in GEN_NAMES:
-        assert set(run.metrics["generators"][g]) == {"nadir", "stability_time_s", "df_percent", "hops"}
+        assert set(run.metrics["generators"][g]) == {"nadir", "stability_time_s", "df_percent", "hops", "pole_slips"}
     # the stored metrics are those of the stored trajectory
     again = run_metrics(tr["t"], tr["delta"], tr["omega"], tr["p_u"], sc, model.case)
     assert {k: run.metrics[k] for k in again} == again
