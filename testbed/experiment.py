@@ -108,7 +108,7 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
         "engine": engine,
         "average_stability_time_s": metrics["average_stability_time_s"],
         "synchronous": metrics["synchronous"],
-        "pole_slips": slip_text(metrics) if not metrics["synchronous"] else "-",
+        "pole_slips": slip_text(metrics),
         "worst_nadir": max(gens[g]["nadir"] for g in gens if g != "G1"),
         "fallback_steps": sum(fallbacks.values()),
         "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",
@@ -223,7 +223,10 @@ def load_experiment(path: Path) -> Experiment:
 
 def metric_value(metrics: dict, path: str):
     """A value of ``metrics.json`` by dotted path; ``top.<field>.<n>``: the n-th of G2..G10 by
-    that per-generator field (largest first) as (generator, value, hops to the fault)."""
+    that per-generator field (largest first) as (generator, value, hops to the fault);
+    ``pole_slips``: who slipped poles, and how many (``none`` when synchronous)."""
+    if path == "pole_slips":
+        return slip_text(metrics)
     parts = path.split(".")
     if parts[0] == "top" and len(parts) == 3:
         gens = {g: v for g, v in metrics["generators"].items() if g != "G1"}

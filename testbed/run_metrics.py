@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import groupby
 
 import numpy as np
 
@@ -56,6 +57,11 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
 
 
 def slip_text(metrics: dict) -> str:
-    """``none`` or ``G9 37, G2 1`` (the generators that slipped poles, and how many)."""
-    slips = {g: m.get("pole_slips", 0) for g, m in metrics["generators"].items()}
-    return ", ".join(f"{g} {n}" for g, n in slips.items() if n) or "none"
+    """``none``, or the generators that slipped poles and how many, neighbours with the same
+    count run together: ``G9 37``, ``G2 2, G3..G10 1``."""
+    parts = []
+    for n, group in groupby(metrics["generators"].items(), key=lambda gm: gm[1].get("pole_slips", 0)):
+        names = [g for g, _ in group]
+        if n:
+            parts.append(f"{names[0]} {n}" if len(names) == 1 else f"{names[0]}..{names[-1]} {n}")
+    return ", ".join(parts) or "none"

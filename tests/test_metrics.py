@@ -57,3 +57,14 @@ def test_pole_slips_count_whole_turns_against_g1():
     assert metrics.pole_slips(d).tolist() == [0, 0, 1, 37]
     assert metrics.pole_slips(group).tolist() == [0, 1, 1]
     assert metrics.pole_slips(d + 5.0).tolist() == [0, 0, 1, 37]  # a common angle changes nothing
+
+
+def test_slip_text_names_who_slipped_and_runs_neighbours_together():
+    from testbed.run_metrics import slip_text
+
+    def of(counts):
+        return slip_text({"generators": {f"G{i + 1}": {"pole_slips": n} for i, n in enumerate(counts)}})
+
+    assert of([0] * 10) == "none"
+    assert of([0] * 8 + [37, 0]) == "G9 37"
+    assert of([0, 2] + [1] * 8) == "G2 2, G3..G10 1"

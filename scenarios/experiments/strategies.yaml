@@ -24,7 +24,7 @@ tables:
       F3: [null, null, inf]
       F4: [null, null, 2.9]
       F5: [null, null, 38.9]
-  - title: Synchronous
+  - title: Pole slips against G1 (none = synchronous)
     rows: fault
     columns: strategy
-    value: synchronous
+    value: pole_slips

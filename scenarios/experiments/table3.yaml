@@ -26,7 +26,7 @@ tables:
       F3: [14.9, inf, inf, inf]
       F4: [8.7, inf, 64.7, 2.9]
       F5: [12.5, 75.8, 85.4, 38.9]
-  - title: Synchronous (max angle spread from the centre of inertia below pi; the paper's metric does not see pole slips)
+  - title: Pole slips against G1 (none = synchronous; the paper's stability time does not see them)
     rows: fault
     columns: controller
-    value: synchronous
+    value: pole_slips
