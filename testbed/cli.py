@@ -60,7 +60,6 @@ def summary_lines(metrics: dict) -> list[str]:
     ]
 
 
-
 def print_summary(name: str, metrics: dict, out) -> None:
     console = Console()
     console.print(summary_table(name, metrics))
