@@ -50,7 +50,7 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
         "activation_time_s": t_act,
         "window_s": float(t[-1]),
         "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
-                  "pole_slips": "whole turns of delta_i - delta_G1 between t = 0 and the end of the window; synchronous: none",
+                  "pole_slips": "times delta_i - delta_G1 reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
                   "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
                   "weight_zones_percent": "% of the IIWFedAvg weight of G2..G10 within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }

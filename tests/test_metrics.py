@@ -57,6 +57,10 @@ def test_pole_slips_count_whole_turns_against_g1():
     assert metrics.pole_slips(d).tolist() == [0, 0, 1, 37]
     assert metrics.pole_slips(group).tolist() == [0, 1, 1]
     assert metrics.pole_slips(d + 5.0).tolist() == [0, 0, 1, 37]  # a common angle changes nothing
+    out_and_back = np.hstack([np.zeros_like(t), 2 * np.pi * 30 * np.sin(np.pi * t)])  # 30 ahead, wound back
+    assert metrics.pole_slips(out_and_back).tolist() == [0, 60]
+    near = np.hstack([np.zeros_like(t), (2 * np.pi - 1.05) * np.sin(np.pi * t)])  # not quite the next pole
+    assert metrics.pole_slips(near).tolist() == [0, 0]
 
 
 def test_slip_text_names_who_slipped_and_runs_neighbours_together():
