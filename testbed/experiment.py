@@ -10,7 +10,8 @@ two give the same trajectories). Models are shared through the cache in ``DIR/ca
 time and synchrony, the worst nadir, the fallback steps and which generators fell back,
 the training rounds (with partial participation, and lost: configured but not recorded),
 the messages dropped on emulated links, the outages, and the wall time. A scenario that
-fails gets its reason in the row and the others still run.
+fails gets its reason in the row and the others still run; Ctrl-C stops the experiment
+(the running scenario's processes first) and leaves the summary of what finished.
 
 An experiment file defines a grid of scenario variants and the tables to make of them::
 
@@ -317,6 +318,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     model = GridModel.ieee39()
     rows = []
     metrics_by_cell: dict[str, dict | None] = {}
+    interrupted = False
     for f, sc in zip(files, scenarios):
         metrics_by_cell[sc.name] = None
         engine = "up" if sc.outages else "run"
@@ -326,12 +328,18 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
         try:
             if engine == "up":
                 result = up(sc, run_dir, progress_stream=sys.stdout)
+                if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
+                    raise KeyboardInterrupt
                 if result.code != 0:
                     rows.append({"scenario": sc.name, "engine": engine, "status": result.reason or f"exit {result.code}"})
                     continue
                 metrics = result.metrics
             else:
                 metrics = run_to_dir(sc, run_dir, model, say=say)
+        except KeyboardInterrupt:
+            rows.append({"scenario": sc.name, "engine": engine, "status": "interrupted"})
+            interrupted = True
+            break
         except Exception as exc:  # one failed scenario must not lose the others' results
             rows.append({"scenario": sc.name, "engine": engine, "status": f"{type(exc).__name__}: {exc}"})
             continue
@@ -351,4 +359,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     (out / "summary.md").write_text(text)
     (out / "summary.json").write_text(json.dumps(_json_safe({"target": str(target), "rows": rows, "tables": tables}),
                                                  indent=1) + "\n")
+    if interrupted:  # what finished is summarized; the scenarios after it never started
+        say(f"interrupted: {len(rows) - 1} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
+        raise KeyboardInterrupt
     return Summary(out, rows, "".join(table_markdown(t) + "\n" for t in tables) + table, tables)

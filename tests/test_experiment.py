@@ -76,3 +76,34 @@ def test_an_experiment_whose_base_file_is_missing_says_so_in_one_line(tmp_path):
     r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "base" in r.stderr and "nowhere.yaml" in r.stderr and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_stops_the_experiment_its_processes_and_keeps_what_finished(tmp_path):
+    import signal
+    import subprocess
+
+    from conftest import cli_exe, pid_alive, stop_with_sigint, wait_for
+
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "a_quick.yaml", small("a_quick"))
+    long = {"plant": {"horizon": 300.0}, "outages": [{"process": "center", "action": "kill", "at": 200.0}]}
+    write_scenario(d / "b_long.yaml", small("b_long", **long))
+    write_scenario(d / "c_never.yaml", small("c_never", **long))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        log = out / "b_long" / "logs" / "plant.log"
+        wait_for(lambda: log.exists() and "started stepping" in log.read_text(), 90, "b_long to step")
+        info = json.loads((out / "b_long" / "processes.json").read_text())
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        stop_with_sigint(proc)
+    assert proc.returncode == 130, stdout[-2000:] + stderr
+    assert "interrupted: 1 of 3 scenarios finished" in stdout
+    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert [(r["scenario"], r["status"]) for r in rows] == [("a_quick", "ok"), ("b_long", "interrupted")]
+    assert not (out / "c_never").exists()
