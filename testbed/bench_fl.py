@@ -30,13 +30,10 @@ def bench_fl(scenario_file: Path = DEFAULT_SCENARIO) -> dict:
         raise ValueError(f"{scenario_file} has no training section")
     with tempfile.TemporaryDirectory() as tmp, open("/dev/null", "w") as quiet:
         t0 = time.perf_counter()
-        cold = up(sc, Path(tmp) / "cold", retrain=True, progress_stream=quiet)
+        cold = up(sc, Path(tmp) / "cold", retrain=True, progress_stream=quiet).checked()
         t1 = time.perf_counter()
-        warm = up(sc, Path(tmp) / "warm", progress_stream=quiet)
+        warm = up(sc, Path(tmp) / "warm", progress_stream=quiet).checked()
         t2 = time.perf_counter()
-        for r in (cold, warm):
-            if r.code != 0:
-                raise RuntimeError(f"testbed up failed: {r.reason}")
         tel = json.loads((cold.out / "telemetry.json").read_text())
     rounds = sc.federation.rounds
     agg = tel.get("train/aggregator", {})

@@ -122,9 +122,7 @@ def testbed_run(steps: int, deployment: str) -> tuple[float, float]:
     sc = parse_scenario({"name": f"bench_f2_{deployment}", "plant": {"horizon": steps * 0.01},
                          "grid": {"fault": "F2"}, "deployment": {"default": deployment}})
     with tempfile.TemporaryDirectory() as tmp:
-        r = up(sc, Path(tmp) / "run", progress_stream=open("/dev/null", "w"))
-    if r.code != 0:
-        raise RuntimeError(f"testbed up failed: {r.reason}")
+        r = up(sc, Path(tmp) / "run", progress_stream=open("/dev/null", "w")).checked()
     return r.steps_per_s, r.startup_s
 
 

@@ -138,6 +138,15 @@ class UpResult:
     model_source: str | None = None  # "trained", "cache" or None
     wall_s: dict = field(default_factory=dict)  # per phase
 
+    def checked(self) -> "UpResult":
+        """This result if the run finished; Ctrl-C (130) raises KeyboardInterrupt, so that a
+        caller running several (a benchmark) stops too; any other failure RuntimeError."""
+        if self.code == 130:
+            raise KeyboardInterrupt
+        if self.code != 0:
+            raise RuntimeError(f"testbed up failed: {self.reason}")
+        return self
+
 
 class PhaseFailed(Exception):
     def __init__(self, code: int, reason: str):

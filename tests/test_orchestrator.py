@@ -57,3 +57,14 @@ def test_stop_all_escalates_to_sigkill(tmp_path):
     assert stubborn.returncode == -signal.SIGKILL
     assert time.monotonic() - t0 < 5
     assert not pid_alive(stubborn.pid)
+
+
+def test_a_checked_up_result_stops_a_caller_on_ctrl_c_and_fails_on_a_failure(tmp_path):
+    from testbed.orchestrator import UpResult
+
+    done = UpResult(0, tmp_path)
+    assert done.checked() is done
+    with pytest.raises(KeyboardInterrupt):
+        UpResult(130, tmp_path, "interrupted (SIGINT)").checked()
+    with pytest.raises(RuntimeError, match="the plant died"):
+        UpResult(1, tmp_path, "the plant died").checked()
