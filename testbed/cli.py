@@ -70,12 +70,17 @@ def print_summary(name: str, metrics: dict, out) -> None:
 
 def _load_or_report(path: str):
     """The scenario, or None after printing its problems (the caller exits 2)."""
+    from testbed.experiment import is_experiment_file
     from testbed.scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(path)
     except ScenarioError as exc:
-        print(str(exc), file=sys.stderr)
+        if is_experiment_file(Path(path)):
+            print(f"{path}: an experiment file (a set of scenarios): run it with testbed experiment {path}",
+                  file=sys.stderr)
+        else:
+            print(str(exc), file=sys.stderr)
         return None
 
 

@@ -194,3 +194,11 @@ def test_any_input_gives_a_scenario_or_a_scenario_error(raw):
         parse_scenario(raw)
     except ScenarioError as exc:
         assert exc.problems
+
+
+def test_run_and_up_point_an_experiment_file_to_testbed_experiment():
+    f = SCENARIOS / "experiments" / "table4.yaml"
+    for command in ("run", "up"):
+        r = run_cli(command, str(f))
+        assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+            f"{f}: an experiment file (a set of scenarios): run it with testbed experiment {f}"], r.stderr
