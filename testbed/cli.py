@@ -173,7 +173,7 @@ def cmd_up(args) -> int:
               "once without --remote, then it comes from the cache)", file=sys.stderr)
         from testbed import model_cache
 
-        if model_cache.lookup(Path(args.out) if args.out else Path("logs") / "x", scenario) is None:
+        if model_cache.lookup(model_cache.cache_root(Path(args.out) if args.out else Path("logs") / "x"), scenario) is None:
             return EXIT_USAGE
     result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote, retrain=args.retrain)
     if result.code != 0:

@@ -5,7 +5,9 @@ file, or a directory of scenario files (``*.yaml``, in name order). Every
 file is validated before anything runs. Each scenario runs one after another into
 ``DIR/<scenario name>/`` (a complete run directory): with ``testbed up`` when it scripts
 process outages (they need real processes), otherwise in one process (``testbed run``; the
-two give the same trajectories). Models are shared through the cache in ``DIR/cache/``.
+two give the same trajectories). Trained models come from and go to the model cache: with
+``--out DIR`` its own, ``DIR/cache/``; without, the one ``testbed run`` and ``testbed up``
+use (``logs/cache/``), so a model trained once is not trained again.
 ``DIR/summary.md`` and ``DIR/summary.json`` hold one row per scenario: the average stability
 time and synchrony, the worst nadir, the fallback steps and which generators fell back,
 the training rounds (with partial participation, and lost: configured but not recorded),
@@ -313,6 +315,8 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise ExperimentError(f"{target}: scenario names must differ (they name the run directories): {names}")
+    # the model cache: the one of testbed run / up (logs/cache) by default, or DIR/cache with --out DIR
+    cache = (Path("logs") if out is None else out) / "cache" / "models"
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
     model = GridModel.ieee39()
@@ -327,7 +331,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
         run_dir = out / sc.name
         try:
             if engine == "up":
-                result = up(sc, run_dir, progress_stream=sys.stdout)
+                result = up(sc, run_dir, progress_stream=sys.stdout, cache=cache)
                 if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
                     raise KeyboardInterrupt
                 if result.code != 0:
@@ -335,7 +339,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
                     continue
                 metrics = result.metrics
             else:
-                metrics = run_to_dir(sc, run_dir, model, say=say)
+                metrics = run_to_dir(sc, run_dir, model, say=say, cache=cache)
         except KeyboardInterrupt:
             rows.append({"scenario": sc.name, "engine": engine, "status": "interrupted"})
             interrupted = True

@@ -49,14 +49,16 @@ def model_key(scenario: Scenario) -> str:
 
 
 def cache_root(run_dir: Path) -> Path:
+    """The default cache of a run directory: ``<its parent>/cache/models``."""
     return Path(run_dir).resolve().parent / "cache" / "models"
 
 
-def lookup(run_dir: Path, scenario: Scenario) -> Path | None:
-    """The cached model's directory, or None (always for a scenario with training outages)."""
+def lookup(root: Path, scenario: Scenario) -> Path | None:
+    """The cached model's directory under ``root``, or None (always for a scenario with
+    training outages)."""
     if any(o.phase == "train" for o in scenario.outages):
         return None
-    d = cache_root(run_dir) / model_key(scenario)
+    d = Path(root) / model_key(scenario)
     return d if all((d / f).exists() for f in CACHED_FILES) else None
 
 
@@ -66,10 +68,10 @@ def restore(cached: Path, run_dir: Path) -> None:
         shutil.copyfile(cached / f, Path(run_dir) / f)
 
 
-def store(run_dir: Path, scenario: Scenario) -> Path:
-    """Put a run directory's trained model into the cache (atomically: a reader sees all of
-    it or nothing)."""
-    final = cache_root(run_dir) / model_key(scenario)
+def store(root: Path, run_dir: Path, scenario: Scenario) -> Path:
+    """Put a run directory's trained model into the cache under ``root`` (atomically: a
+    reader sees all of it or nothing)."""
+    final = Path(root) / model_key(scenario)
     tmp = final.with_name(final.name + f".tmp{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
     for f in CACHED_FILES:

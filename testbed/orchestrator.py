@@ -217,7 +217,8 @@ class Run:
 
 
 def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
-       remote: tuple[str, ...] = (), progress_stream=sys.stdout, retrain: bool = False) -> UpResult:
+       remote: tuple[str, ...] = (), progress_stream=sys.stdout, retrain: bool = False,
+       cache: Path | None = None) -> UpResult:
     """Run ``scenario`` as separate processes over Zenoh. See the module docstring."""
     from testbed import model_cache
     from testbed.roles import phases
@@ -258,7 +259,8 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
             progress.monitor.run_id = run_id
         labelled = len(phases(scenario)) > 1
         if scenario.training is not None:
-            cached = None if retrain else model_cache.lookup(out, scenario)
+            cache = cache or model_cache.cache_root(out)
+            cached = None if retrain else model_cache.lookup(cache, scenario)
             if cached is not None:
                 model_cache.restore(cached, out)
                 result.model_source = "cache"
@@ -274,7 +276,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                     _run_phase(run, phase)
                     result.wall_s[phase] = time.perf_counter() - t0
                 _finish_collect(out, scenario)
-                model_cache.store(out, scenario)
+                model_cache.store(cache, out, scenario)
                 result.model_source = "trained"
                 run.event({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
         t0 = time.perf_counter()

@@ -51,13 +51,14 @@ def _train_single_threaded(scenario: Scenario, model: GridModel, out: Path):
 
 
 def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, retrain: bool = False,
-                 say=lambda line: None) -> PipelineResult:
+                 say=lambda line: None, cache: Path | None = None) -> PipelineResult:
     model = model or GridModel.ieee39()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result = PipelineResult(None)
     if scenario.training is not None:
-        cached = None if retrain else model_cache.lookup(out, scenario)
+        cache = cache or model_cache.cache_root(out)
+        cached = None if retrain else model_cache.lookup(cache, scenario)
         if cached is not None:
             model_cache.restore(cached, out)
             result.model_source = "cache"
@@ -78,7 +79,7 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             result.notes += shell.notes
             for _, line in shell.notes:
                 say(line)
-            model_cache.store(out, scenario)
+            model_cache.store(cache, out, scenario)
             result.model_source = "trained"
     roles, _ = run_phase(scenario, "execute", model, workdir=out)
     result.plant = roles["plant"]
@@ -87,12 +88,12 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
 
 
 def run_to_dir(scenario: Scenario, out: Path, model: GridModel | None = None, retrain: bool = False,
-               say=lambda line: None) -> dict:
+               say=lambda line: None, cache: Path | None = None) -> dict:
     """``testbed run``: the pipeline, then the run directory completed; returns the metrics."""
     model = model or GridModel.ieee39()
     out = Path(out)
     write_scenario(out, scenario.to_dict())
-    result = run_pipeline(scenario, out, model, retrain=retrain, say=say)
+    result = run_pipeline(scenario, out, model, retrain=retrain, say=say, cache=cache)
     write_trajectory(out, result.plant.trajectory)
     events = result.plant.events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
                                     for role, line in result.notes]

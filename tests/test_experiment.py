@@ -107,3 +107,18 @@ def test_ctrl_c_stops_the_experiment_its_processes_and_keeps_what_finished(tmp_p
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert [(r["scenario"], r["status"]) for r in rows] == [("a_quick", "ok"), ("b_long", "interrupted")]
     assert not (out / "c_never").exists()
+
+
+def test_without_out_an_experiment_shares_the_model_cache_of_testbed_run(tmp_path):
+    """A model `testbed run` trained is not trained again by an experiment (and the other way
+    round): without --out both use logs/cache."""
+    raw = small("shared", plant={"horizon": 5.0}, deployment={"default": "nn"},
+                training={"horizon": 20.0, "hidden": [4], "epochs": 1, "batch_size": 128},
+                federation={"rounds": 2})
+    f = write_scenario(tmp_path / "shared.yaml", raw)
+    first = run_cli("run", str(f), cwd=tmp_path, timeout=300)
+    assert first.returncode == 0 and "train: 2 rounds" in first.stdout, first.stdout[-2000:] + first.stderr
+    again = run_cli("experiment", str(f), cwd=tmp_path, timeout=300)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr
+    assert "global model from the cache" in again.stdout and "train:" not in again.stdout
+    assert len(list((tmp_path / "logs" / "cache" / "models").iterdir())) == 1  # one model, trained once
