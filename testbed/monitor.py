@@ -104,7 +104,10 @@ class MonitorState:
         return (s["t"] - ref[1]) / (s["wall_time"] - ref[0])
 
     def source(self, gen: str) -> str:
-        if gen != "G1" and self.phase == "execute" and f"agent/{gen}" not in self.alive:
+        """The generator's control source; ``offline`` while its agent is gone mid-run (at
+        the end, when every agent has left, the last source stays shown)."""
+        if gen != "G1" and self.phase == "execute" and f"agent/{gen}" not in self.alive \
+                and self.plant.get("state") != "done":
             return "offline"
         return SOURCE_LABEL.get(self.plant.get(f"src:{gen}"), "-")
 
@@ -118,8 +121,8 @@ def sparkline(values) -> str:
     return "".join(SPARK[min(len(SPARK) - 1, int((v - lo) / span * (len(SPARK) - 1) + 0.5))] for v in vals)
 
 
-def render(state: MonitorState):
-    """The view as a rich renderable."""
+def render(state: MonitorState, hint: str = "q or Ctrl-C: leave (the run goes on)"):
+    """The view as a rich renderable, with ``hint`` (the keys) at the bottom."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
@@ -151,7 +154,7 @@ def render(state: MonitorState):
                           f"{'-' if loss is None else f'{loss:.3e}'}" + (f"\n    weights: {weights}" if weights else "")))
     events = list(state.events)  # one copy: under testbed up, Zenoh threads append while this draws
     parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in events) or "  (none yet)")))
-    parts.append(Text("q or Ctrl-C: leave", style="dim"))
+    parts.append(Text(hint, style="dim"))
     return Group(*parts)
 
 

@@ -43,7 +43,7 @@ class Progress:
             class BarsAndMonitor(Bars):
                 def get_renderables(self):
                     yield self.make_tasks_table(self.tasks)
-                    yield render(monitor)
+                    yield render(monitor, hint="Ctrl-C: stop the run")
 
             self._bars = BarsAndMonitor(TextColumn("{task.description:>8}"), BarColumn(), TaskProgressColumn(),
                                         TimeElapsedColumn(), TextColumn("{task.fields[detail]}"),
