@@ -6,7 +6,8 @@ impedance), the emulated faults of the aggregator's links (they decide who takes
 which round), the network data files, and ``MODEL_FORMAT`` (bumped when the training code
 changes what it makes). A second run with the same settings finds the model and skips
 collection and training; ``--retrain`` ignores the cache. The cache is
-``<run dir parent>/cache/models/<key>/`` (``logs/cache/models/`` by default) and holds
+``<run dir parent>/cache/models/<key>/`` (``logs/cache/models/`` by default; ``testbed
+experiment`` gives its own root) and holds
 ``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed). A scenario with
 process outages in training is never looked up: those runs exist to watch the training.
 """
