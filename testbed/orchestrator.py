@@ -398,7 +398,9 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
             group.exited.pop(name, None)
             group.start(name, run.argv(name, phase, resume=name == "aggregator" and phase == "train"))
             _write_processes(run, phase)
-            kind, what = "process_restarted", f"{name} restarted" + (" with --resume" if name == "aggregator" and phase == "train" else "")
+            kind, what = "process_restarted", f"{name} restarted"
+            if phase == "train":  # the aggregator resumes from its checkpoint; a client rejoins the open round
+                what += (" with --resume" if name == "aggregator" else "") + f": resumes at round {_rounds_done(run) + 1}"
         t_now = _sim_time(run) if phase == "execute" else None
         run.event({"t": t_now, "step": run.sim_step if phase == "execute" else None, "kind": kind, "what": what,
                            "process": name, "phase": phase, "wall_time": time.time(),

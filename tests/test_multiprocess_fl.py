@@ -109,6 +109,9 @@ def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp
     outages = [(e["kind"], e["process"]) for e in run.events if e["kind"].startswith("process_")]
     assert sorted(outages) == [("process_killed", "agent/G4"), ("process_killed", "aggregator"),
                                ("process_restarted", "agent/G4"), ("process_restarted", "aggregator")]
+    back = {e["process"]: e["what"] for e in run.events if e["kind"] == "process_restarted"}
+    assert back["aggregator"] == f"aggregator restarted with --resume: resumes at round {resumed[0][1]}"
+    assert back["agent/G4"].startswith("agent/G4 restarted: resumes at round ")
     g4 = (out / "logs" / "train" / "agent_G4.log").read_text()
     assert g4.count("agent/G4 up:") == 2  # the restarted client rejoined and finished
     training = run.metrics["communication"]["training"]
