@@ -173,7 +173,8 @@ def cmd_up(args) -> int:
               "once without --remote, then it comes from the cache)", file=sys.stderr)
         from testbed import model_cache
 
-        if model_cache.lookup(model_cache.cache_root(Path(args.out) if args.out else Path("logs") / "x"), scenario) is None:
+        cache = model_cache.cache_root(args.out) if args.out else model_cache.cache_in(Path("logs"))
+        if model_cache.lookup(cache, scenario) is None:
             return EXIT_USAGE
     result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote, retrain=args.retrain)
     if result.code != 0:

@@ -48,6 +48,7 @@ from pathlib import Path
 
 import yaml
 
+from testbed import model_cache
 from testbed.run_metrics import slip_text
 from testbed.rundir import _json_safe, default_run_dir
 from testbed.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
@@ -316,7 +317,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     if len(set(names)) != len(names):
         raise ExperimentError(f"{target}: scenario names must differ (they name the run directories): {names}")
     # the model cache: the one of testbed run / up (logs/cache) by default, or DIR/cache with --out DIR
-    cache = (Path("logs") if out is None else out) / "cache" / "models"
+    cache = model_cache.cache_in(Path("logs") if out is None else out)
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
     model = GridModel.ieee39()

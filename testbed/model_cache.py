@@ -49,9 +49,14 @@ def model_key(scenario: Scenario) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def cache_in(directory: Path) -> Path:
+    """The cache kept in ``directory``: ``<directory>/cache/models``."""
+    return Path(directory) / "cache" / "models"
+
+
 def cache_root(run_dir: Path) -> Path:
-    """The default cache of a run directory: ``<its parent>/cache/models``."""
-    return Path(run_dir).resolve().parent / "cache" / "models"
+    """The default cache of a run directory: the one kept in its parent."""
+    return cache_in(Path(run_dir).resolve().parent)
 
 
 def lookup(root: Path, scenario: Scenario) -> Path | None:

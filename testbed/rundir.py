@@ -18,7 +18,6 @@ import numpy as np
 import yaml
 
 
-
 def default_run_dir(name: str, root: Path = Path("logs")) -> Path:
     """``logs/<YYYYmmdd-HHMMSS>_<name>/``, with a numeric suffix if it exists."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
