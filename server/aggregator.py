@@ -11,6 +11,15 @@ model with ``done = 1`` and leaves. The working directory gets ``fl_rounds.jsonl
 continues from the checkpoint there; without it an existing checkpoint is an error, so
 that no run silently continues another one.
 
+Absent clients: a round waits only for the clients that can answer it. A client is present
+while its liveliness token is (``on_peer``); one that has not yet joined is waited for until
+``runtime.start_timeout_s`` after the aggregator started; one that did not answer a round
+within ``round_timeout_s`` is unresponsive and not waited for again until it answers. A
+round closes as soon as every client it waits for has answered (still with at least
+``min_participants`` updates). A client that comes back (liveliness, or an update) is
+waited for again from the open round, which it fetches (``get fl/model``). Each change is an
+event (``client_lost``, ``client_back``) in ``events``.
+
 Emulated links (``testbed.netem``): every broadcast of a round is an attempt (its number
 travels as the envelope's ``step``); the fate of the model on ``aggregator->Gi`` and of
 the answer on ``Gi->aggregator`` is a hash of round and attempt, so the aggregator knows
@@ -59,6 +68,12 @@ class AggregatorRole(Role):
         self.reachable: set[str] = set()  # clients whose model and answer get through this attempt
         self.lost_in_round: set[str] = set()
         self.partial_rounds = 0
+        self.events: list[dict] = []  # client_lost / client_back, published by the shell
+        self.present: set[str] = set()  # clients whose liveliness token is up
+        self.joined: set[str] = set()  # clients seen present at least once
+        self.unresponsive: set[str] = set()  # timed out in a round: not waited for until they answer
+        self.absent_reported: set[str] = set()  # clients announced lost (client_back when they return)
+        self.join_deadline: float | None = None
         self.links = Links(scenario.network if scenario is not None else (), scenario.seed if scenario is not None else 0)
         if scenario is None or scenario.training is None:
             return
@@ -74,6 +89,7 @@ class AggregatorRole(Role):
             self.rounds = FederatedRounds.resume(strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
                                                  fed.rounds, fed.min_participants, self.workdir)
             self.timeout = fed.round_timeout_s
+            self.join_timeout = scenario.runtime.start_timeout_s
             self.strategy = fed.strategy
             if self.rounds.completed:
                 self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
@@ -110,7 +126,56 @@ class AggregatorRole(Role):
             return []
         if self.rounds.done:
             return self._finish()
+        self.join_deadline = now + self.join_timeout
         return self._broadcast(now)
+
+    # --- who is waited for ----------------------------------------------------------------------
+
+    def waited_for(self, now: float) -> set[str]:
+        """The clients the open round waits for: reachable this attempt, not unresponsive, and
+        present (or not yet joined while the join window is open)."""
+        joining = self.join_deadline is not None and now < self.join_deadline
+        return {c for c in self.reachable if c not in self.unresponsive
+                and (c in self.present or (joining and c not in self.joined))}
+
+    def _event(self, kind: str, client: str, what: str) -> None:
+        r = self.rounds
+        self.events.append({"t": None, "step": None, "kind": kind, "what": what, "client": client,
+                            "round": r.current if r is not None else None})
+        self.notes.append(what)
+
+    def _lost(self, client: str, why: str) -> None:
+        self.absent_reported.add(client)
+        self._event("client_lost", client, f"{client} {why}: round {self.rounds.current} and later do not wait for it")
+
+    def _back(self, client: str, why: str) -> None:
+        if client in self.absent_reported:
+            self.absent_reported.discard(client)
+            self._event("client_back", client, f"{client} {why}: waited for again from round {self.rounds.current}")
+
+    def on_peer(self, peer, alive, now):
+        client = peer[len("agent/"):] if peer.startswith("agent/") else None
+        r = self.rounds
+        if r is None or r.done or client not in r.expected:
+            return []
+        if alive:
+            self.present.add(client)
+            self.joined.add(client)
+            if client not in self.unresponsive:
+                self._back(client, "is back (liveliness)")
+            return []
+        if client in self.present:
+            self.present.discard(client)
+            self._lost(client, "is gone (liveliness)")
+        return self._maybe_close(now)
+
+    def _maybe_close(self, now) -> list[Out]:
+        """Close the open round if everyone it waits for has answered (and enough did)."""
+        r = self.rounds
+        if r is None or r.done or self.deadline is None:
+            return []
+        enough = len(r.updates) >= r.min_participants
+        return self._close(now) if r.complete() or (enough and self.waited_for(now) <= r.updates.keys()) else []
 
     def _broadcast(self, now) -> list[Out]:
         """The open round's model, as attempt ``self.attempt``; which clients can answer it."""
@@ -129,6 +194,9 @@ class AggregatorRole(Role):
             return []
         b = msg.body
         gen, rnd = b["gen"], b["round"]
+        if gen in self.unresponsive:  # it answers again (whatever the round): wait for it again
+            self.unresponsive.discard(gen)
+            self._back(gen, "answers again")
         copies = self.links.fate(gen, "aggregator", "fl_update", msg.step, None, rnd)
         if not copies:
             self.lost_in_round.add(gen)
@@ -152,13 +220,23 @@ class AggregatorRole(Role):
             self.rejected += 1
             self.notes.append(f"rejected the update of {gen} for round {rnd}: {reason}")
             return []
-        everyone_reachable = self.reachable <= r.updates.keys() and len(r.updates) >= r.min_participants
-        return self._close(now) if r.complete() or everyone_reachable else []
+        return self._maybe_close(now)
 
     def on_timer(self, now):
-        if self.deadline is None or now < self.deadline or self.rounds is None:
+        if self.rounds is None or self.deadline is None:
+            return []
+        if self.join_deadline is not None and now >= self.join_deadline:
+            self.join_deadline = None  # who has not joined by now is absent
+            for c in sorted(set(self.rounds.expected) - self.joined):
+                self._lost(c, f"has not joined within {self.join_timeout:g} s")
+            if now < self.deadline:
+                return self._maybe_close(now)
+        if now < self.deadline:
             return []
         r = self.rounds
+        for c in sorted(self.waited_for(now) - r.updates.keys()):
+            self.unresponsive.add(c)
+            self._lost(c, f"did not answer round {r.current} within {self.timeout:g} s")
         if len(r.updates) >= r.min_participants:
             missing = sorted(set(r.expected) - set(r.updates))
             self.notes.append(f"round {r.current} closes at its timeout without {', '.join(missing)}")
@@ -197,12 +275,14 @@ class AggregatorRole(Role):
         return [self._global()]
 
     def next_deadline(self):
+        if self.join_deadline is not None and self.deadline is not None and self.joined != set(self.rounds.expected):
+            return min(self.deadline, self.join_deadline)
         return self.deadline
 
     def stats(self) -> dict:
         r = self.rounds
         out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
-               "partial_rounds": self.partial_rounds, **self.links.stats()}
+               "partial_rounds": self.partial_rounds, "absent": len(self.absent_reported), **self.links.stats()}
         if r is not None:
             out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
                        last_loss=r.history[-1].mean_local_loss if r.history else None)

@@ -25,7 +25,7 @@ from plant.trajectory import SOURCES
 from testbed.netem import merge_ledgers
 
 OUTAGE_KINDS = ("process_killed", "process_restarted", "process_paused", "process_resumed", "process_exit",
-                "process_restart")
+                "process_hung", "phase_restarted")
 
 
 def control_steps(source: np.ndarray, gens, k_act: int) -> dict[str, dict[str, int]]:

@@ -187,6 +187,20 @@ def cmd_up(args) -> int:
     return EXIT_OK
 
 
+def cmd_chaos(args) -> int:
+    from testbed.chaos import ChaosError, run_chaos
+
+    scenario = _load_or_report(args.file)
+    if scenario is None:
+        return EXIT_USAGE
+    try:
+        return run_chaos(args.file, scenario, args.trials, args.seed, args.signals, args.roles, args.per_trial,
+                         Path(args.out) if args.out else None, args.trial, args.keep, say=print)
+    except ChaosError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+
+
 def cmd_node(args) -> int:
     from testbed.node import main as node_main
 
@@ -272,6 +286,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("target", help="an experiment file (grid of variants and tables), a scenario file, or a directory of them")
     e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
     e.set_defaults(func=cmd_experiment)
+    c = sub.add_parser("chaos", help="run a scenario N times under testbed up, signal a random process in each, "
+                                     "check invariants")
+    c.add_argument("file")
+    c.add_argument("--trials", type=int, help="number of trials (after the baseline, trial 0)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the plan (default 0)")
+    c.add_argument("--signals", help="comma-separated subset of kill,stop,term (default all three)")
+    c.add_argument("--roles", help="comma-separated shell patterns of the victims, e.g. router,plant,agent/* "
+                                   "(default all)")
+    c.add_argument("--per-trial", type=int, default=1, help="signals per trial (default 1)")
+    c.add_argument("--out", help="output directory (default logs/chaos/<timestamp>_<name>/)")
+    c.add_argument("--trial", type=int, help="run the baseline and only this trial (a replay)")
+    c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
+    c.set_defaults(func=cmd_chaos)
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=["plant", "transport", "fl"])
     b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")

@@ -242,6 +242,14 @@ def main(argv=None) -> int:
     raise_on_signals()
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.role} %(levelname)s %(message)s", stream=sys.stdout)
     log = logging.getLogger("fedgrid")
+    try:  # a signal may land anywhere, the start-up included: always the same clean exit
+        return _run(args, log)
+    except Stop as stop:
+        log.info("stopped by %s", stop)
+        return stop.exit_code
+
+
+def _run(args, log: logging.Logger) -> int:
     from plant.model import GridModel
     from testbed.roles import build_role
     from testbed.scenario import ScenarioError, load_scenario
@@ -259,11 +267,7 @@ def main(argv=None) -> int:
         log.error("%s", exc)
         return 2
     shell = ZenohShell(role, args.run_id, args.connect, log)
-    try:
-        shell.run()
-    except Stop as stop:
-        log.info("stopped by %s", stop)
-        return 0
+    shell.run()
     if args.role == "plant":
         if out:
             write_plant_outputs(role, shell, out / "training" if args.phase == "collect" else out)

@@ -12,12 +12,10 @@ stopped by its own PID: SIGTERM, then SIGKILL after a grace period. Outcomes:
   router endpoint and every PID, ``telemetry.json`` the last telemetry of every process,
   ``<phase>/<role>`` for the collect and train phases);
 - Ctrl-C / SIGTERM: everything stops, exit 130;
-- the plant or the router exits early, a child exits with an error of its own (a crash), or
-  the start fails: everything stops, exit 1 with a one-line reason;
-- an agent, the center or the aggregator killed by a signal: a modelled outage. The plant
-  carries on without it (it notices through liveliness) and the exit is recorded as an event.
-  In the train phase a killed aggregator is restarted with ``--resume`` (up to
-  ``MAX_AGGREGATOR_RESTARTS`` times) and continues after its last checkpointed round.
+- a process dies, hangs or crashes: what follows is ``testbed.supervision``'s policy (the
+  router or the plant: exit 1 with a one-line reason naming it; an agent, the center or the
+  aggregator: restarted, the run carrying the outage meanwhile; in the collect phase the
+  phase starts again); a crash of its own (a non-zero exit) or a failed start: exit 1.
 
 The scenario's ``outages`` are carried out here, with real signals (``testbed.outages``):
 SIGKILL and a restart (an aggregator with ``--resume``), or SIGSTOP and SIGCONT. Execution
@@ -41,6 +39,8 @@ from pathlib import Path
 
 from testbed.bus import free_port, key, open_client, port_accepts
 from testbed.outages import OutagePlan
+from testbed import supervision
+from testbed.supervision import FAIL, MAX_PHASE_RESTARTS, MAX_RESTARTS, RESTART, Watchdog, died, exit_text, proc_state
 from testbed.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
 from testbed.progress import Progress
 from testbed.scenario import Scenario
@@ -93,7 +93,7 @@ class Group:
         """SIGTERM every live child (router last), then SIGKILL what is left; reap all. A
         paused child (SIGSTOP) is continued first, so that it can leave."""
         roles = [n for n in self.procs if n != "router"]
-        for name in roles:
+        for name in self.procs:
             _signal(self.procs[name], signal.SIGCONT)
         for batch in (roles, [n for n in self.procs if n == "router"]):
             for name in batch:
@@ -173,6 +173,18 @@ class Run:
     publisher: object = None  # Zenoh publisher of ``events``: observers (the monitor) see them live
     status: object = None  # Zenoh publisher of ``telemetry/orchestrator``: the phase, for observers that attach late
     _status_at: float = 0.0
+    session: object = None  # the orchestrator's Zenoh session: its router link is the router's liveness probe
+    watchdog: Watchdog = field(default_factory=Watchdog)
+    disturbed: list[str] = field(default_factory=list)  # unscripted deaths and hangs in collect or train
+
+    def router_up(self) -> bool | None:
+        """Whether the orchestrator's session has a router now (None without a session)."""
+        if self.session is None:
+            return None
+        try:
+            return any(True for _ in self.session.info.routers_zid())
+        except Exception:  # a closed session
+            return False
 
     def publish_status(self, phase: str) -> None:
         """Twice a second: the phase and the processes' PIDs on ``telemetry/orchestrator``."""
@@ -244,7 +256,9 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         except Exception as exc:  # zenoh raises its own ZError
             raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
         session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, progress, telemetry))
-        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)))
+        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)),
+                  session=session)
+        session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
         if any(o.phase == "execute" for o in scenario.outages):
             session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
         import zenoh
@@ -252,8 +266,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         remote_drop = {"congestion_control": zenoh.CongestionControl.DROP, "allowed_destination": zenoh.Locality.REMOTE}
         run.publisher = session.declare_publisher(key(run_id, "events"), **remote_drop)
         run.status = session.declare_publisher(key(run_id, "telemetry/orchestrator"), **remote_drop)
-        if progress.monitor is not None:  # the live view under the bars: the plant's events and the liveliness
-            session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, progress.monitor))
+        if progress.monitor is not None:  # the live view under the bars: the liveliness of every process
             session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress.monitor),
                                                     history=True)
             progress.monitor.run_id = run_id
@@ -276,7 +289,11 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                     _run_phase(run, phase)
                     result.wall_s[phase] = time.perf_counter() - t0
                 _finish_collect(out, scenario)
-                model_cache.store(cache, out, scenario)
+                if run.disturbed:  # who took part in which round depended on wall-clock accidents
+                    progress.say("the trained model is not cached: its training was disturbed ("
+                                 + "; ".join(run.disturbed[:3]) + ")")
+                else:
+                    model_cache.store(cache, out, scenario)
                 result.model_source = "trained"
                 run.event({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
         t0 = time.perf_counter()
@@ -327,12 +344,29 @@ def _finish_collect(out: Path, scenario: Scenario) -> None:
     (tdir / "plant_events.jsonl").unlink()
 
 
-MAX_AGGREGATOR_RESTARTS = 3
+class RestartPhase(Exception):
+    """The phase must start again from its beginning (the policy's ``restart the phase``)."""
 
 
 def _run_phase(run: Run, phase: str) -> None:
     """Start the phase's processes, supervise them until its main role is done, stop them.
     Raises PhaseFailed (or an interrupt) otherwise."""
+    for attempt in range(MAX_PHASE_RESTARTS + 1):
+        try:
+            _run_phase_once(run, phase)
+            return
+        except RestartPhase as again:
+            run.group.stop_all()
+            run.group = None
+            if attempt == MAX_PHASE_RESTARTS:
+                raise PhaseFailed(1, f"{again} (the {phase} phase was already restarted {attempt} times)") from None
+            what = f"{again}: the {phase} phase starts again"
+            run.event({"t": None, "step": None, "kind": "phase_restarted", "what": what, "phase": phase,
+                       "wall_time": time.time()})
+            run.progress.say(what)
+
+
+def _run_phase_once(run: Run, phase: str) -> None:
     from testbed.roles import phase_roles
 
     names = phase_roles(phase, run.scenario)
@@ -342,6 +376,7 @@ def _run_phase(run: Run, phase: str) -> None:
     for name in names:
         if name not in remote:
             group.start(name, run.argv(name, phase))
+            run.watchdog.started(name)
     _write_processes(run, phase)
     if remote:
         run.progress.say(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
@@ -392,11 +427,13 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
             kind, what = "process_paused", f"{name} paused (SIGSTOP): {action.outage.describe()}"
         elif action.do == "cont":
             _signal(proc, signal.SIGCONT)
+            run.watchdog.started(name)  # its token comes back now: not silent since the pause
             kind, what = "process_resumed", f"{name} resumed (SIGCONT)"
         else:
             proc.wait()
             group.exited.pop(name, None)
             group.start(name, run.argv(name, phase, resume=name == "aggregator" and phase == "train"))
+            run.watchdog.started(name)
             _write_processes(run, phase)
             kind, what = "process_restarted", f"{name} restarted"
             if phase == "train":  # the aggregator resumes from its checkpoint; a client rejoins the open round
@@ -409,47 +446,86 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
 
 
 def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
-    """Watch the phase's processes until ``main`` exits 0 (then return); apply the rules of
-    the module docstring to every other exit. Raises PhaseFailed."""
-    restarts = 0
+    """Watch the phase's processes until ``main`` exits 0 (then return); apply the policy of
+    ``testbed.supervision`` to every other exit and to every hang. Raises PhaseFailed or
+    RestartPhase."""
+    restarts: dict[str, int] = {}
     while True:
         _apply_outages(run, group, phase)
         run.publish_status(phase)
+        router = run.router.procs.get("router")
+        if router is not None and router.poll() is not None:
+            raise PhaseFailed(1, f"the Zenoh router exited ({exit_text(router.returncode)}; see logs/router.log)")
+        now = time.monotonic()
+        scripted = set(run.plan.paused()) if run.plan is not None else set()
+        states = {n: proc_state(p.pid) for n, p in group.procs.items() if p.poll() is None and n not in scripted}
+        if router is not None:
+            states["router"] = proc_state(router.pid)
+        hung = run.watchdog.observe(now, states, run.router_up())
+        for name, why in hung:
+            if name == "router":
+                where = "" if router is not None else f" at {run.endpoint}"
+                raise PhaseFailed(1, f"the Zenoh router{where} is {why}")
         for name, rc in group.poll():
-            t_sim = (run.progress.last or {}).get("t")
             if run.plan is not None and run.plan.is_down(name) and rc < 0:
                 continue  # the scripted outage itself (recorded as process_killed)
-            if name == main:
+            if name == main and rc == 0:
                 run.progress.tick(force=True)
-                if rc == 0:
-                    return
-                if name == "aggregator" and rc < 0 and restarts < MAX_AGGREGATOR_RESTARTS:
-                    restarts += 1
-                    what = f"aggregator exited (signal {signal.Signals(-rc).name}); restarted with --resume"
-                    run.event({"t": None, "step": None, "kind": "process_restart", "what": what,
-                                       "process": name, "returncode": rc, "wall_time": time.time()})
-                    run.progress.say(what)
-                    group.exited.pop(name)
-                    group.start(name, run.argv(name, phase, resume=True))
-                    _write_processes(run, phase)
-                    continue
+                return
+            if rc == 0:
+                continue  # a role leaves with 0 only when told to (end of run)
+            if not died(rc):
                 if name == "plant":
                     where = run.out / "training" if phase == "collect" else run.out
                     raise PhaseFailed(1, f"the plant exited with code {rc}: {_plant_reason(where) or 'see logs/plant.log'}")
-                raise PhaseFailed(1, f"{name} exited with code {rc} in the {phase} phase (see its log)")
-            if rc > 0:
                 raise PhaseFailed(1, f"{name} crashed with exit code {rc} (see {group.log_dir / log_name(name)})")
-            if rc == 0:
-                continue  # a role leaves with 0 only when told to (end of run)
-            what = f"{name} exited (signal {signal.Signals(-rc).name})"
-            run.event({"t": t_sim, "step": None, "kind": "process_exit", "what": what, "process": name,
-                               "returncode": rc, "wall_time": time.time()})
-            run.progress.say(what + "; the run goes on without it")
-        router = run.router.procs.get("router")
-        if router is not None and router.poll() is not None:
-            raise PhaseFailed(1, f"the Zenoh router exited with code {router.returncode} (see logs/router.log)")
+            _after_death(run, group, phase, main, name, f"was {exit_text(rc)}", restarts, returncode=rc)
+        for name, why in hung:
+            proc = group.procs.get(name)
+            if proc is None or proc.poll() is not None:
+                continue
+            _signal(proc, signal.SIGKILL)
+            proc.wait()
+            group.exited[name] = proc.returncode
+            _after_death(run, group, phase, main, name, f"is {why}; killed (SIGKILL)", restarts, kind="process_hung")
         run.progress.tick()
         time.sleep(0.05)
+
+
+def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: str, restarts: dict[str, int],
+                 kind: str = "process_exit", returncode: int | None = None) -> None:
+    """The policy for a process of the phase that died or was killed as hung."""
+    action = supervision.policy(name, phase)
+    what = f"{name} {how}"
+    if phase in ("collect", "train"):
+        run.disturbed.append(what)
+    if action == FAIL:
+        raise PhaseFailed(1, f"the {'Zenoh router' if name == 'router' else name} {how} in the {phase} phase")
+    if action != RESTART:
+        raise RestartPhase(what)
+    t_sim = (run.progress.last or {}).get("t") if phase == "execute" else None
+    n = restarts.get(name, 0)
+    ev = {"t": t_sim, "step": None, "kind": kind, "what": what, "process": name, "phase": phase,
+          "wall_time": time.time(), **({"returncode": returncode} if returncode is not None else {})}
+    if n >= MAX_RESTARTS:
+        if name == main:
+            raise PhaseFailed(1, f"{what}, and it was already restarted {n} times in the {phase} phase")
+        run.event({**ev, "what": what + f"; restarted {n} times already: the run goes on without it"})
+        run.progress.say(ev["what"] + f"; restarted {n} times already: the run goes on without it")
+        return
+    restarts[name] = n + 1
+    run.event(ev)
+    resume = name == "aggregator" and phase == "train"
+    group.exited.pop(name, None)
+    group.start(name, run.argv(name, phase, resume=resume))
+    run.watchdog.started(name)
+    _write_processes(run, phase)
+    again = f"{name} restarted" + (" with --resume" if resume else "")
+    if phase == "train":
+        again += f": resumes at round {_rounds_done(run) + 1}"
+    run.event({"t": t_sim, "step": None, "kind": "process_restarted", "what": again, "process": name, "phase": phase,
+               "wall_time": time.time()})
+    run.progress.say(f"{what}; {again}")
 
 
 def _startup_s(out: Path, t_command: float) -> float | None:
@@ -492,14 +568,20 @@ def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
     progress.on_telemetry(msg.body["role"], msg.body["stats"])
 
 
-def _on_event(sample, monitor) -> None:
+def _on_event(sample, run: Run) -> None:
+    """An event on the bus: the monitor shows it; the aggregator's (``client_lost``,
+    ``client_back``) are recorded in ``events.jsonl`` too (the plant writes its own)."""
     from testbed import wire
 
     try:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"event"}))
     except wire.DecodeError:
         return
-    monitor.on_event(msg.body["kind"], msg.body["what"], msg.t)
+    if msg.src == "aggregator" and run.progress.phase == "train":
+        run.events.append({"t": None, "step": None, "kind": msg.body["kind"], "what": msg.body["what"],
+                           "process": "aggregator", "phase": "train", "wall_time": time.time()})
+    if run.progress.monitor is not None:
+        run.progress.monitor.on_event(msg.body["kind"], msg.body["what"], msg.t)
 
 
 def _on_alive(sample, run_id: str, monitor) -> None:

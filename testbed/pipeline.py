@@ -27,6 +27,7 @@ class PipelineResult:
     model_source: str | None = None  # "trained", "cache" or None (no model)
     notes: list[tuple[str, str]] = field(default_factory=list)
     stats: dict[str, dict] = field(default_factory=dict)  # every role's counters (train/<role> for training)
+    train_events: list[dict] = field(default_factory=list)  # the aggregator's (client_lost, client_back)
 
 
 def write_collect_outputs(out: Path, scenario: Scenario, plant_role) -> None:
@@ -77,6 +78,7 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
             train_roles, shell = _train_single_threaded(scenario, model, out)
             result.stats.update({f"train/{name}": role.stats() for name, role in train_roles.items()})
             result.notes += shell.notes
+            result.train_events = list(train_roles["aggregator"].events)
             for _, line in shell.notes:
                 say(line)
             model_cache.store(cache, out, scenario)
@@ -95,8 +97,8 @@ def run_to_dir(scenario: Scenario, out: Path, model: GridModel | None = None, re
     write_scenario(out, scenario.to_dict())
     result = run_pipeline(scenario, out, model, retrain=retrain, say=say, cache=cache)
     write_trajectory(out, result.plant.trajectory)
-    events = result.plant.events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
-                                    for role, line in result.notes]
+    events = result.plant.events + result.train_events + [{"t": None, "step": None, "kind": "fl", "what": f"{role}: {line}"}
+                                                          for role, line in result.notes]
     if result.model_source:
         events.insert(0, {"t": 0.0, "step": 0, "kind": "model", "what": f"global model: {result.model_source}"})
     return finish_run_dir(out, scenario, model.case, events, result.stats)

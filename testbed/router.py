@@ -16,17 +16,18 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     die_with_parent()
     raise_on_signals()
-    import zenoh
+    session = None
+    try:  # a signal may land anywhere, the start included: always the same clean exit
+        import zenoh
 
-    session = zenoh.open(zenoh_config("router", listen=args.listen))
-    print(f"router listening on {args.listen}", flush=True)
-    try:
+        session = zenoh.open(zenoh_config("router", listen=args.listen))
+        print(f"router listening on {args.listen}", flush=True)
         threading.Event().wait()
-    except Stop:
-        pass
+    except Stop as stop:
+        return stop.exit_code
     finally:
-        session.close()
-    return 0
+        if session is not None:
+            session.close()
 
 
 if __name__ == "__main__":

@@ -188,3 +188,87 @@ def test_a_cpfl_agent_falls_back_to_its_learned_model_without_the_center():
     rocof = (0.3 - 0.1) / 0.01
     expected = feedback_linearizing(policy.p_a_hat(0.3, 0.05, rocof, 0.76), 0.3, 0.05, 0.5, 0.005)
     assert act.body["source"] == "nn" and act.body["p_u"] == pytest.approx(expected, abs=1e-12)
+
+
+def upd(agg, gen, now, value=1.0):
+    body = {"gen": gen, "round": agg.rounds.current, "params": params_like(agg, value), "n_samples": 100, "loss": 0.1}
+    return agg.on_message(f"fl/update/{gen}", Message("fl_update", f"agent/{gen}", 1, None, None, body), now)
+
+
+def kinds(agg):
+    return [(e["kind"], e["client"]) for e in agg.events]
+
+
+def test_a_client_that_never_joined_is_waited_for_only_during_the_join_window(tmp_path):
+    agg = AggregatorRole(scenario(round_timeout_s=60.0), "train", tmp_path)  # join window: start_timeout_s, 30 s
+    agg.start(0.0)
+    for g in ("G2", "G3"):
+        agg.on_peer(f"agent/{g}", True, 0.5)
+    assert upd(agg, "G2", 1.0) == [] and upd(agg, "G3", 1.2) == []  # G4 may still be starting
+    assert agg.next_deadline() == 30.0
+    out = agg.on_timer(30.0)  # the window closes: G4 is absent, round 1 closes at once
+    assert out and out[0].body["round"] == 2
+    assert kinds(agg) == [("client_lost", "G4")] and "has not joined within 30 s" in agg.events[0]["what"]
+    upd(agg, "G2", 31.0)
+    assert upd(agg, "G3", 31.5)[0].body["round"] == 3  # round 2 does not wait for G4 at all
+    assert agg.rounds.history[1].participants == ["G2", "G3"]
+
+
+def test_a_client_gone_mid_round_is_not_waited_for_and_rejoins_when_back(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg.start(0.0)
+    for g in CLIENTS:
+        agg.on_peer(f"agent/{g}", True, 0.1)
+    upd(agg, "G2", 1.0)
+    upd(agg, "G3", 1.1)
+    out = agg.on_peer("agent/G4", False, 2.0)  # its liveliness is gone: round 1 closes now, not at 10 s
+    assert out and out[0].body["round"] == 2 and agg.rounds.history[0].participants == ["G2", "G3"]
+    assert agg.on_peer("agent/G4", True, 3.0) == []  # back (restarted): round 2 waits for it again
+    assert kinds(agg) == [("client_lost", "G4"), ("client_back", "G4")]
+    upd(agg, "G2", 3.5)
+    assert upd(agg, "G3", 3.6) == []
+    assert upd(agg, "G4", 4.0)[0].body["round"] == 3
+    assert agg.rounds.history[1].participants == CLIENTS
+
+
+def test_a_client_that_timed_out_is_not_waited_for_until_it_answers(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg.start(0.0)
+    for g in CLIENTS:
+        agg.on_peer(f"agent/{g}", True, 0.1)
+    upd(agg, "G2", 1.0)
+    upd(agg, "G3", 1.0)
+    out = agg.on_timer(10.0)  # G4 is there (liveliness) but silent: the round closes at its timeout
+    assert out[0].body["round"] == 2 and kinds(agg) == [("client_lost", "G4")]
+    upd(agg, "G2", 11.0)
+    assert upd(agg, "G3", 11.0)[0].body["round"] == 3  # round 2 closes without waiting 10 s for G4
+    upd(agg, "G4", 12.0)  # a late answer (round 3 now): it is back and waited for again
+    assert kinds(agg)[-1] == ("client_back", "G4")
+    upd(agg, "G2", 12.5)
+    assert upd(agg, "G3", 12.6) is not None and agg.rounds.done
+    assert agg.rounds.history[2].participants == CLIENTS
+
+
+def test_min_participants_still_holds_when_clients_are_gone(tmp_path):
+    agg = AggregatorRole(scenario(), "train", tmp_path)  # min_participants 2
+    agg.start(0.0)
+    for g in CLIENTS:
+        agg.on_peer(f"agent/{g}", True, 0.1)
+    agg.on_peer("agent/G3", False, 0.5)
+    agg.on_peer("agent/G4", False, 0.6)
+    assert upd(agg, "G2", 1.0) == []  # alone: one update is not enough to close
+    again = agg.on_timer(10.0)
+    assert again and again[0].body["round"] == 1 and agg.waits == 1  # waits another timeout
+    assert agg.on_peer("agent/G3", True, 11.0) == []
+    assert upd(agg, "G3", 12.0)[0].body["round"] == 2
+
+
+def test_a_client_asks_for_the_model_again_when_the_aggregator_comes_back(tmp_path):
+    sc = scenario()
+    data = LocalData(*(np.linspace(0, 1, 50) for _ in range(5)))
+    client = FLClientRole("G2", sc, data)
+    client.start(0.0)
+    assert client.on_peer("aggregator", True, 0.1) == []  # the first sighting: it asked already
+    assert client.on_peer("aggregator", False, 5.0) == []
+    again = client.on_peer("aggregator", True, 6.0)
+    assert [o.topic for o in again] == ["fl/model"]
