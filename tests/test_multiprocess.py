@@ -92,7 +92,7 @@ def test_up_and_run_give_the_same_trajectory_and_metrics(name, tmp_path, model):
     assert_group_gone(processes(up_dir))
 
 
-def test_sigkill_of_an_agent_mid_run(tmp_path, model):
+def test_sigkill_of_an_agent_mid_run_is_carried_until_its_restart(tmp_path, model):
     raw = {"name": "kill_g5", "plant": {"horizon": 20.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "kill.yaml", raw)
     out = tmp_path / "run"
@@ -100,22 +100,27 @@ def test_sigkill_of_an_agent_mid_run(tmp_path, model):
     with stopped_at_exit(proc):
         wait_for(lambda: stepping(out), 60, "the plant to start stepping")
         time.sleep(2.0)
-        os.kill(processes(out)["pids"]["agent/G5"], signal.SIGKILL)
+        victim = processes(out)["pids"]["agent/G5"]
+        os.kill(victim, signal.SIGKILL)
         _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     run = read_run_dir(out)
     lost = [e for e in run.events if e["kind"] == "peer_lost" and e.get("peer") == "agent/G5"]
-    assert len(lost) == 1
+    back = [e for e in run.events if e["kind"] == "peer_back" and e.get("peer") == "agent/G5"]
+    assert len(lost) == 1 and len(back) == 1  # the orchestrator restarted it (testbed.supervision)
     assert any(e["kind"] == "process_exit" and e["process"] == "agent/G5" for e in run.events)
-    k_lost = lost[0]["step"]
+    assert any(e["kind"] == "process_restarted" and e["process"] == "agent/G5" for e in run.events)
+    k_lost, k_back = lost[0]["step"], back[0]["step"]
     tr = run.trajectory
-    assert 0 < k_lost < len(tr["t"]) - 1  # mid-run, and the run reached its horizon
+    assert 0 < k_lost < k_back < len(tr["t"]) - 1  # mid-run, back before the horizon, which the run reached
     g5 = 4
-    assert np.all(tr["p_u"][k_lost + 1:, g5] == 0.0)
-    assert np.all(tr["source"][k_lost + 1:, g5] == 4)  # "missing"
+    assert np.all(tr["p_u"][k_lost + 1:k_back, g5] == 0.0)
+    assert np.all(tr["source"][k_lost + 1:k_back, g5] == 4)  # "missing" while it was down
+    assert np.all(tr["source"][-100:, g5] == 2)  # CPFL again at the end
     assert np.any(tr["p_u"][:k_lost, g5] != 0.0)
     others = [i for i in range(10) if i != g5]
     assert np.all(tr["source"][k_lost + 1:, others] != 4)
+    assert victim != processes(out)["pids"]["agent/G5"]
     assert_group_gone(processes(out))
 
 
