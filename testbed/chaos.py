@@ -93,15 +93,22 @@ def parse_signals(text: str | None) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def victims_by_phase(scenario: Scenario, roles: str | None = None) -> dict[str, tuple[str, ...]]:
-    """Per phase of ``scenario``, the processes a trial may signal: the router and the phase's
-    roles, those matching one of the comma-separated shell patterns ``roles`` (all if None).
-    Phases left without a victim are left out; ChaosError if none is left."""
+def victims_by_phase(scenario: Scenario, roles: str | None = None,
+                     only_phases: str | None = None) -> dict[str, tuple[str, ...]]:
+    """Per phase of ``scenario`` (those in the comma-separated ``only_phases``, all if None),
+    the processes a trial may signal: the router and the phase's roles, those matching one of
+    the comma-separated shell patterns ``roles`` (all if None). Phases left without a victim
+    are left out; ChaosError if none is left."""
     from testbed.roles import phase_roles, phases
 
     patterns = [p.strip() for p in (roles or "*").split(",") if p.strip()]
+    wanted = [p.strip() for p in (only_phases or ",".join(phases(scenario))).split(",") if p.strip()]
+    unknown = [p for p in wanted if p not in phases(scenario)]
+    if unknown:
+        raise ChaosError(f"--phases: {', '.join(unknown)} not among the phases of {scenario.name} "
+                         f"({', '.join(phases(scenario))})")
     out = {}
-    for phase in phases(scenario):
+    for phase in [p for p in phases(scenario) if p in wanted]:
         names = tuple(n for n in ("router", *phase_roles(phase, scenario))
                       if any(fnmatch.fnmatchcase(n, p) for p in patterns))
         if names:
@@ -329,16 +336,25 @@ class RunRecord:
     shots: list[dict] = field(default_factory=list)  # per shot: victim, signal, moment_s, sent, missed, pid
     seen: dict[tuple[int, int], str] = field(default_factory=dict)  # (pid, start time) -> name
     endpoint: str | None = None
+    stdout: str = ""
+    stderr: str = ""
 
     @property
     def fired(self) -> list[str]:
         return [s["victim"] for s in self.shots if s["sent"]]
 
-    def out(self, name: str) -> str:
-        try:
-            return (self.run_dir / f"up_{name}.txt").read_text(errors="replace")
-        except OSError:
-            return ""
+    @property
+    def reason(self) -> str | None:
+        return failure_reason(self.stderr)
+
+    def read_output(self) -> None:
+        """The command's stdout and stderr from the run directory (kept here: a passing
+        trial's directory is deleted)."""
+        for name in ("stdout", "stderr"):
+            try:
+                setattr(self, name, (self.run_dir / f"up_{name}.txt").read_text(errors="replace"))
+            except OSError:
+                pass
 
 
 class _Watch:
@@ -398,7 +414,7 @@ def run_up(argv: list[str], run_dir: Path, trial: Trial | None, bound: float) ->
     """Run ``testbed up`` (``argv``) into ``run_dir``, carrying out ``trial``'s shots; stop it
     after ``bound`` seconds (a hang). Ctrl-C stops it the same way and is re-raised."""
     if run_dir.exists():
-        shutil.rmtree(run_dir)  # a stale processes.json must not be mistaken for this run's
+        shutil.rmtree(run_dir)  # a fresh directory: nothing of an earlier run is read as this one's
     run_dir.mkdir(parents=True)
     record = RunRecord(run_dir)
     pending = list(trial.shots) if trial else []
@@ -426,6 +442,7 @@ def run_up(argv: list[str], run_dir: Path, trial: Trial | None, bound: float) ->
             signal.signal(signal.SIGINT, old)
         raise
     record.wall_s = time.monotonic() - t0
+    record.read_output()
     record.code = proc.wait()
     watch.poll(record.wall_s)
     for shot in pending:
@@ -450,11 +467,14 @@ def stop_run(proc: subprocess.Popen, record: RunRecord) -> None:
 
 
 def kill_survivors(record: RunRecord) -> None:
+    """SIGKILL every recorded process of the group still alive; wait (up to SETTLE_S) until
+    they are gone."""
     for pid, _ in alive_of(record.seen):
         try:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+    wait_until(lambda: not alive_of(record.seen), SETTLE_S)
 
 
 # --- checking one run ---------------------------------------------------------------------------
@@ -463,9 +483,8 @@ def check_run(record: RunRecord, scenario: Scenario, bound: float) -> list[str]:
     """Every invariant of the module docstring for one finished (or stopped) run."""
     failures = check_hang(record.hung, bound)
     if not record.hung:
-        stdout, stderr = record.out("stdout"), record.out("stderr")
-        failures += check_exit(record.code, stdout, stderr)
-        failures += check_outcome(record.code, failure_reason(stderr), record.fired)
+        failures += check_exit(record.code, record.stdout, record.stderr)
+        failures += check_outcome(record.code, record.reason, record.fired)
     try:
         wait_until(lambda: not alive_of(record.seen), SETTLE_S)
         failures += check_survivors(alive_of(record.seen))
@@ -532,8 +551,8 @@ class Result:
 
     def to_json(self) -> dict:
         r = self.record
-        return {"index": self.index, "phase": self.phase, "shots": [{k: v for k, v in s.items()} for s in r.shots],
-                "exit_code": r.code, "reason": failure_reason(r.out("stderr")), "wall_s": round(r.wall_s, 2),
+        return {"index": self.index, "phase": self.phase, "shots": [dict(s) for s in r.shots],
+                "exit_code": r.code, "reason": r.reason, "wall_s": round(r.wall_s, 2),
                 "hung": r.hung, "invariant_failures": self.failures, "run_dir": str(r.run_dir), "replay": self.replay}
 
 
@@ -541,8 +560,7 @@ def outcome_text(result: Result, width: int = 60) -> str:
     r = result.record
     if r.hung:
         return "hang"
-    reason = failure_reason(r.out("stderr"))
-    text = f"{r.code}" + (f": {reason}" if reason else "")
+    text = f"{r.code}" + (f": {r.reason}" if r.reason else "")
     return text if len(text) <= width else text[:width - 3] + "..."
 
 
@@ -571,8 +589,10 @@ def trial_line(res: Result) -> str:
 
 
 def replay_command(scenario_file: str, seed: int, index: int, signals: tuple[str, ...], roles: str | None,
-                   per_trial: int, out: Path) -> str:
+                   per_trial: int, out: Path, only_phases: str | None = None) -> str:
     parts = ["testbed", "chaos", scenario_file, "--seed", str(seed), "--trial", str(index)]
+    if only_phases is not None:
+        parts += ["--phases", only_phases]
     if signals != DEFAULT_SIGNALS:
         parts += ["--signals", ",".join(signals)]
     if roles is not None:
@@ -585,7 +605,7 @@ def replay_command(scenario_file: str, seed: int, index: int, signals: tuple[str
 
 def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None, seed: int = 0,
               signals: str | None = None, roles: str | None = None, per_trial: int = 1, out: Path | None = None,
-              only: int | None = None, keep: bool = False, say=print) -> int:
+              only: int | None = None, keep: bool = False, say=print, only_phases: str | None = None) -> int:
     """``testbed chaos``: the baseline, then trials 1..``trials`` (or only trial ``only``);
     writes ``OUT/chaos.json`` and ``OUT/chaos.md``. Returns the exit code: 0 if every run held
     every invariant, 1 otherwise, 130 on Ctrl-C (after the summary of what finished). Raises
@@ -594,7 +614,7 @@ def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None,
     from testbed.rundir import default_run_dir
 
     sigs = parse_signals(signals)
-    victims = victims_by_phase(scenario, roles)
+    victims = victims_by_phase(scenario, roles, only_phases)
     if only is None and (trials is None or trials < 1):
         raise ChaosError("--trials: expected a number of trials >= 1 (or --trial I to replay one)")
     if only is not None and only < 1:
@@ -609,6 +629,7 @@ def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None,
     phases = phases_of(scenario)
     results: list[Result] = []
     meta = {"scenario": scenario_file, "name": scenario.name, "seed": seed, "signals": list(sigs), "roles": roles,
+            "phases": only_phases,
             "per_trial": per_trial, "bound_s": None, "baseline": None}
     interrupted = False
     try:
@@ -630,7 +651,7 @@ def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None,
                 run_dir = runs / f"trial-{i:03d}"
                 rec = run_up(up_argv(scenario_path, run_dir, trial.phase != "execute"), run_dir, trial, bound)
                 res = Result(i, trial.phase, rec, check_run(rec, scenario, bound),
-                             replay_command(scenario_file, seed, i, sigs, roles, per_trial, out))
+                             replay_command(scenario_file, seed, i, sigs, roles, per_trial, out, only_phases))
                 results.append(res)
                 say(trial_line(res))
                 if res.ok and not keep:

@@ -195,7 +195,8 @@ def cmd_chaos(args) -> int:
         return EXIT_USAGE
     try:
         return run_chaos(args.file, scenario, args.trials, args.seed, args.signals, args.roles, args.per_trial,
-                         Path(args.out) if args.out else None, args.trial, args.keep, say=print)
+                         Path(args.out) if args.out else None, args.trial, args.keep, say=print,
+                         only_phases=args.phases)
     except ChaosError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
@@ -294,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--signals", help="comma-separated subset of kill,stop,term (default all three)")
     c.add_argument("--roles", help="comma-separated shell patterns of the victims, e.g. router,plant,agent/* "
                                    "(default all)")
+    c.add_argument("--phases", help="comma-separated phases to strike in (default every phase of the scenario)")
     c.add_argument("--per-trial", type=int, default=1, help="signals per trial (default 1)")
     c.add_argument("--out", help="output directory (default logs/chaos/<timestamp>_<name>/)")
     c.add_argument("--trial", type=int, help="run the baseline and only this trial (a replay)")

@@ -2,7 +2,6 @@
 real run under ``testbed up``."""
 
 import json
-import os
 import socket
 import subprocess
 import sys
@@ -16,7 +15,7 @@ from testbed.chaos import (ChaosError, Shot, check_checkpoint, check_exit, check
                            check_report, check_rounds, check_survivors, failure_reason, hang_bound, parse_signals,
                            phase_durations, plan_trial, plan_trials, read_rounds, victims_by_phase)
 from testbed.roles import AGENT_ROLES
-from testbed.scenario import load_scenario, parse_scenario
+from testbed.scenario import load_scenario
 
 from conftest import SCENARIOS, pid_alive, run_cli, write_scenario
 
@@ -245,6 +244,42 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     r = run_cli("chaos", str(tmp_path / "missing.yaml"), "--trials", "1")
     assert r.returncode == 2
     assert not (tmp_path / "c").exists()
+
+
+# --- the shell, on a stand-in for testbed up ----------------------------------------------------
+
+HUNG_UP = """
+import json, os, signal, subprocess, sys, time
+signal.signal(signal.SIGTERM, signal.SIG_IGN)  # only SIGKILL stops it
+run_dir, port = sys.argv[1], sys.argv[2]
+kids = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"]) for _ in range(2)]
+info = {"run_id": "x", "endpoint": f"tcp/127.0.0.1:{port}", "orchestrator": os.getpid(), "phase": "execute",
+        "pids": {"router": kids[0].pid, "agent/G2": kids[1].pid}}
+with open(os.path.join(run_dir, "processes.json.tmp"), "w") as fh:
+    fh.write(json.dumps(info))
+os.replace(os.path.join(run_dir, "processes.json.tmp"), os.path.join(run_dir, "processes.json"))
+print("up", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain, monkeypatch):
+    monkeypatch.setattr(chaos, "STOP_GRACE_S", 0.5)
+    script = tmp_path / "hung_up.py"
+    script.write_text(HUNG_UP)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run_dir = tmp_path / "run"
+    trial = chaos.Trial(1, "execute", (Shot("agent/G2", "kill", 0.2), Shot("center", "kill", 0.3)))
+    record = chaos.run_up([sys.executable, str(script), str(run_dir), str(port)], run_dir, trial, bound=3.0)
+    assert record.hung and 3.0 < record.wall_s < 10 and record.stdout == "up\n"
+    assert sorted(record.seen.values()) == ["agent/G2", "orchestrator", "router"]
+    assert [(s["victim"], s["sent"], s["missed"]) for s in record.shots] == [
+        ("agent/G2", True, None), ("center", False, "no center in processes.json")]
+    assert record.fired == ["agent/G2"] and record.endpoint == f"tcp/127.0.0.1:{port}"
+    assert not any(pid_alive(pid) for pid, _ in record.seen)  # the router stand-in too, by its pid
+    assert chaos.check_run(record, plain, 3.0) == ["hang: not ended within 3 s (stopped)"]
 
 
 # --- a real run -------------------------------------------------------------------------------

@@ -83,15 +83,14 @@ def test_an_agent_receives_only_its_own_data(runs):
 
 
 def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp_path):
-    """The scenario kills agent G4 after round 1 (back 1 s later: it fetches the current
-    model and answers the open round) and the aggregator after round 2 (back 3 s later: it
-    resumes from its checkpoint). Every round is recorded once, and the model is that of an
-    uninterrupted run (every client took part in every round)."""
+    """The scenario kills the aggregator after round 2 (back 3 s later: it resumes from its
+    checkpoint). Every round is recorded once, and the model is that of an uninterrupted run
+    (every client took part in every round: a restarted aggregator waits for every client
+    that is there)."""
     raw = shipped_with_short_training("f2_full_decentral", epochs=6, batch_size=64)
     raw["federation"]["rounds"] = 4
     raw["plant"]["horizon"] = 2.0
-    raw["outages"] = [{"process": "agent/G4", "action": "kill", "after_round": 1, "back_after_s": 1.0},
-                      {"process": "aggregator", "action": "kill", "after_round": 2, "back_after_s": 3.0}]
+    raw["outages"] = [{"process": "aggregator", "action": "kill", "after_round": 2, "back_after_s": 3.0}]
     f = write_scenario(tmp_path / "kill.yaml", raw)
     out = tmp_path / "kill"
     proc = start_up(f, out)
@@ -107,13 +106,9 @@ def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp
     assert [r["round"] for r in rows] == [1, 2, 3, 4] and all(len(r["participants"]) == 9 for r in rows)
     run = read_run_dir(out)
     outages = [(e["kind"], e["process"]) for e in run.events if e["kind"].startswith("process_")]
-    assert sorted(outages) == [("process_killed", "agent/G4"), ("process_killed", "aggregator"),
-                               ("process_restarted", "agent/G4"), ("process_restarted", "aggregator")]
+    assert sorted(outages) == [("process_killed", "aggregator"), ("process_restarted", "aggregator")]
     back = {e["process"]: e["what"] for e in run.events if e["kind"] == "process_restarted"}
     assert back["aggregator"] == f"aggregator restarted with --resume: resumes at round {resumed[0][1]}"
-    assert back["agent/G4"].startswith("agent/G4 restarted: resumes at round ")
-    g4 = (out / "logs" / "train" / "agent_G4.log").read_text()
-    assert g4.count("agent/G4 up:") == 2  # the restarted client rejoined and finished
     training = run.metrics["communication"]["training"]
     assert training == {"rounds": 4, "participants": [9, 9, 9, 9], "partial_rounds": [], "contiguous": True}
     # the uninterrupted reference, in one process, from the same data and seeds
@@ -123,3 +118,48 @@ def test_aggregator_outage_finishes_every_round_with_the_uninterrupted_model(tmp
     assert ref.returncode == 0, ref.stderr
     assert same_model(tmp_path / "ref" / "model.npz", out / "model.npz")
     assert_group_gone(processes(out))
+
+
+def test_an_agent_killed_before_it_joined_is_restarted_and_no_round_waits_for_it(tmp_path):
+    """Unscripted: agent G2 killed 0.5 s into the train phase, before it joined. The
+    orchestrator restarts it with its recorded data; no round waits its timeout (60 s here)
+    for it; it takes part again; the disturbed model is not cached."""
+    import os
+    import signal
+    import time
+
+    from conftest import wait_for
+
+    raw = shipped_with_short_training("f2_full_decentral")
+    raw["federation"].update(rounds=5, round_timeout_s=60.0)
+    raw["plant"]["horizon"] = 2.0
+    f = write_scenario(tmp_path / "g2.yaml", raw)
+    out = tmp_path / "g2"
+    proc = start_up(f, out, "--retrain")
+    with stopped_at_exit(proc):
+        info = wait_for(lambda: (i := processes_or_none(out)) and i["phase"] == "train" and i, 300, "the train phase")
+        time.sleep(0.5)
+        os.kill(info["pids"]["agent/G2"], signal.SIGKILL)
+        t0 = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=600)
+        took = time.monotonic() - t0
+    assert proc.returncode == 0, stdout[-3000:] + stderr
+    log = (out / "logs" / "train" / "aggregator.log").read_text()
+    assert "closes at its timeout" not in log and "waiting again" not in log
+    assert took < 60.0 + 60.0  # the execution (2 s) and the rest of training, well within one round timeout more
+    rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rows] == [1, 2, 3, 4, 5]
+    assert "G2" in rows[-1]["participants"]  # back in the federation
+    run = read_run_dir(out)
+    kinds = [(e["kind"], e.get("process")) for e in run.events if e["kind"].startswith("process_")]
+    assert ("process_exit", "agent/G2") in kinds and ("process_restarted", "agent/G2") in kinds
+    assert "the trained model is not cached" in stdout
+    assert (out / "training" / "data" / "G2.npz").exists()
+    assert_group_gone(processes(out))
+
+
+def processes_or_none(out):
+    try:
+        return processes(out)
+    except (OSError, ValueError):
+        return None
