@@ -494,7 +494,7 @@ def check_run(record: RunRecord, scenario: Scenario, bound: float) -> list[str]:
     failures += check_port(port, port is None or wait_until(lambda: port_free(port), SETTLE_S))
     if not record.hung:
         failures += check_files(record.run_dir, record.code, scenario)
-        failures += report_failures(record.run_dir, record.code)
+        failures += report_failures(record.run_dir, record.code, record.stdout)
     return failures
 
 
@@ -523,8 +523,13 @@ def check_files(run_dir: Path, code: int | None, scenario: Scenario) -> list[str
     return failures
 
 
-def report_failures(run_dir: Path, code: int | None) -> list[str]:
-    """Run ``testbed report RUN_DIR`` and check it (``check_report``)."""
+def report_failures(run_dir: Path, code: int | None, up_stdout: str = "") -> list[str]:
+    """Run ``testbed report RUN_DIR`` and check it (``check_report``). After a run that exited
+    0, ``testbed up`` has already drawn the same report (its ``report: <path>`` line, the file
+    there): that is the check, and the drawing is not repeated (it costs a trial seconds)."""
+    line = f"report: {run_dir / 'report.md'}"
+    if code == 0 and line in up_stdout and (run_dir / "report.md").exists():
+        return []
     try:
         r = subprocess.run([sys.executable, "-m", "testbed.cli", "report", str(run_dir)], capture_output=True,
                            text=True, timeout=REPORT_TIMEOUT_S, stdin=subprocess.DEVNULL)

@@ -284,24 +284,24 @@ def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain, mon
 
 # --- a real run -------------------------------------------------------------------------------
 
-def test_agent_kills_in_execution_hold_every_invariant(tmp_path):
-    raw = yaml.safe_load((SCENARIOS / "f2_cpfl.yaml").read_text())
-    raw["name"] = "chaos_f2"
-    raw["plant"]["horizon"] = 5.0
-    f = write_scenario(tmp_path / "f2.yaml", raw)
+@pytest.mark.slow
+def test_the_ci_chaos_sample_holds_every_invariant(tmp_path):
+    """The small sample CI runs: the shipped short CPFL scenario, three trials whose plan
+    (seed 24) pauses the plant, pauses the router and sends SIGTERM to agent G2."""
     out = tmp_path / "chaos"
-    r = run_cli("chaos", str(f), "--trials", "2", "--seed", "1", "--signals", "kill", "--roles", "agent/*",
+    r = run_cli("chaos", str(SCENARIOS / "chaos" / "cpfl_short.yaml"), "--trials", "3", "--seed", "24",
                 "--out", str(out), timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     doc = json.loads((out / "chaos.json").read_text())
-    assert doc["seed"] == 1 and doc["signals"] == ["kill"] and doc["roles"] == "agent/*"
+    assert doc["seed"] == 24 and doc["signals"] == ["kill", "stop", "term"] and doc["roles"] is None
     assert doc["bound_s"] > 30 and doc["baseline"]["invariant_failures"] == []
-    assert len(doc["trials"]) == 2
+    shots = [(t["shots"][0]["victim"], t["shots"][0]["signal"]) for t in doc["trials"]]
+    assert shots == [("plant", "stop"), ("router", "stop"), ("agent/G2", "term")]
     for t in doc["trials"]:
-        assert t["phase"] == "execute" and t["exit_code"] == 0 and t["invariant_failures"] == []
-        (shot,) = t["shots"]
-        assert shot["victim"].startswith("agent/") and shot["signal"] == "kill"
+        assert t["phase"] == "execute" and t["invariant_failures"] == [], t
         assert "--trial" in t["replay"]
+    fatal = [t for t in doc["trials"] if t["shots"][0]["victim"] in ("plant", "router") and t["shots"][0]["sent"]]
+    assert all(t["exit_code"] == 1 for t in fatal)
     assert "| 0 (baseline) |" in (out / "chaos.md").read_text()
     # passing trials' run directories are gone; the baseline's and the shared cache stay
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["trial-000"]

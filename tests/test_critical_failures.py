@@ -18,6 +18,8 @@ import yaml
 from conftest import SCENARIOS, cli_exe, pid_alive, wait_for, write_scenario
 from test_multiprocess import port_of, processes
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 BOUND_S = 45.0  # wall s from the signal to the end of testbed up
 
 

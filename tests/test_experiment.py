@@ -3,6 +3,9 @@
 import json
 
 from conftest import run_cli, write_scenario
+import pytest
+
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
 
 
 def small(name, **extra):

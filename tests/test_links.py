@@ -11,6 +11,8 @@ from testbed.protocol import Role
 from testbed.roles import build_role, phase_roles
 from testbed.scenario import parse_scenario
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 DT = 0.01
 G3, G4, G5, G6 = 2, 3, 4, 5  # column of each generator
 SRC = {"none": 0, "dpfl": 1, "cpfl": 2, "nn": 3, "missing": 4}

@@ -18,6 +18,8 @@ from testbed.scenario import parse_scenario
 
 from conftest import SCENARIOS, cli_exe, pid_alive, run_cli, stop_with_sigint, wait_for, write_scenario
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 
 def start_up(scenario_file, out, *extra):
     return subprocess.Popen([cli_exe(), "up", str(scenario_file), "--out", str(out), *extra],

@@ -13,6 +13,8 @@ from testbed.rundir import read_run_dir
 from conftest import SCENARIOS, cli_exe, run_cli, run_in_pty, write_scenario
 from test_multiprocess import assert_group_gone, processes, start_up, stopped_at_exit
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 
 def shipped_with_short_training(name: str, **training) -> dict:
     """A shipped full-decentral scenario with a short, quick training (and a 60 s execution)."""

@@ -15,6 +15,8 @@ from test_multiprocess import processes
 
 import yaml
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 SRC = {"none": 0, "dpfl": 1, "cpfl": 2, "nn": 3, "missing": 4}
 DT = 0.01
 

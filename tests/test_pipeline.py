@@ -17,6 +17,8 @@ from testbed.scenario import parse_scenario
 from conftest import run_cli, write_scenario
 from test_paper_tables import PAPER_WEIGHTS
 
+pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
+
 SMALL = {"name": "small_fl", "seed": 1, "plant": {"horizon": 10.0}, "grid": {"fault": "F2"},
          "deployment": {"default": "nn"},
          "training": {"horizon": 10.0, "hidden": [8], "epochs": 2, "batch_size": 64},
