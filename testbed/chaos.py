@@ -187,12 +187,17 @@ def expected_code(fired: list[str]) -> int:
     return 1 if any(v in FATAL_VICTIMS for v in fired) else 0
 
 
-def check_outcome(code: int | None, reason: str | None, fired: list[str]) -> list[str]:
+def check_outcome(code: int | None, reason: str | None, fired: list[str], after_end: list[str] = ()) -> list[str]:
     """The run's end agrees with what was signalled (see ``expected_code``); with exit 1 the
-    reason names the router or the plant that was signalled."""
+    reason names the router or the plant that was signalled. ``after_end``: victims signalled
+    once the plant had written its result in the last phase (the run's outcome was in: exit 0
+    or 1 are both right, 1 naming the victim)."""
     if code not in (0, 1):
         return []  # check_exit says so
     want = expected_code(fired)
+    late = [v for v in after_end if v in FATAL_VICTIMS]
+    if code == 0 and want == 1 and late and expected_code([v for v in fired if v not in late]) == 0:
+        return []
     if code != want:
         what = ", ".join(fired) if fired else "nothing"
         return [f"exit {code} after signalling {what} (expected {want})" + (f": {reason}" if reason else "")]
@@ -344,6 +349,10 @@ class RunRecord:
         return [s["victim"] for s in self.shots if s["sent"]]
 
     @property
+    def after_end(self) -> list[str]:
+        return [s["victim"] for s in self.shots if s["sent"] and s.get("after_end")]
+
+    @property
     def reason(self) -> str | None:
         return failure_reason(self.stderr)
 
@@ -397,6 +406,8 @@ class _Watch:
             rec["missed"] = "process already gone"
         else:
             rec["pid"] = pid
+            if phase == "execute" and (self.file.parent / "plant_result.json").exists():
+                rec["after_end"] = True  # the plant has finished: the run's outcome is in
             try:
                 os.kill(pid, SIGNALS[shot.signal])
                 rec["sent"] = True
@@ -484,7 +495,7 @@ def check_run(record: RunRecord, scenario: Scenario, bound: float) -> list[str]:
     failures = check_hang(record.hung, bound)
     if not record.hung:
         failures += check_exit(record.code, record.stdout, record.stderr)
-        failures += check_outcome(record.code, record.reason, record.fired)
+        failures += check_outcome(record.code, record.reason, record.fired, record.after_end)
     try:
         wait_until(lambda: not alive_of(record.seen), SETTLE_S)
         failures += check_survivors(alive_of(record.seen))

@@ -133,6 +133,10 @@ def test_the_expected_outcome_of_each_victim():
     assert check_outcome(1, "x", []) == ["exit 1 after signalling nothing (expected 0): x"]
     assert check_outcome(1, plant_reason, ["agent/G2", "plant"]) == []
     assert check_outcome(130, None, ["plant"]) == []  # check_exit reports it
+    # the router killed once the plant had finished: the run may well end 0 (its outcome was in)
+    assert check_outcome(0, None, ["router"], ["router"]) == []
+    assert check_outcome(1, "the Zenoh router exited (killed by SIGKILL)", ["router"], ["router"]) == []
+    assert check_outcome(0, None, ["plant", "router"], ["router"]) != []  # the plant was hit before the end
 
 
 def test_survivors_and_the_router_port():
