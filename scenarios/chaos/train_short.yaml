@@ -1,5 +1,5 @@
 name: chaos_train
-description: A short training (F1, 20 s, 3 rounds of IIWFedAvg, small ChebyKAN), then F2 for 5 s at 100 % decentralized, for chaos trials
+description: A short training (F1, 20 s, 3 rounds of IIWFedAvg over G2..G5, small ChebyKAN), then F2 for 5 s at 100 % decentralized, for chaos trials
 plant:
   horizon: 5.0
 grid:
@@ -15,4 +15,5 @@ training:
 federation:
   strategy: iiwfedavg
   rounds: 3
+  clients: [G2, G3, G4, G5]
   round_timeout_s: 30.0
