@@ -14,6 +14,8 @@ from server.aggregator import AggregatorRole
 from testbed.scenario import parse_scenario
 from testbed.wire import Message
 
+pytestmark = pytest.mark.slow  # whole runs, trainings or figures: `pytest -m "not slow"` skips them
+
 CLIENTS = ["G2", "G3", "G4"]
 
 

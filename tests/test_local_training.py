@@ -7,6 +7,8 @@ import torch
 from agents.chebykan import ChebyKAN
 from agents.training import FeatureScaling, TrainSettings, features, get_params, set_params, train_local
 
+pytestmark = pytest.mark.slow  # whole runs, trainings or figures: `pytest -m "not slow"` skips them
+
 
 def data(n=2000, seed=0):
     rng = np.random.default_rng(seed)

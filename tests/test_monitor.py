@@ -8,6 +8,8 @@ import signal
 import subprocess
 import time
 
+import pytest
+
 from testbed.monitor import MonitorState, render, sparkline
 
 from conftest import cli_exe, stop_with_sigint, wait_for, write_scenario
@@ -76,6 +78,7 @@ def all_generators_shown(text: str) -> bool:
                ["G1", "G2", "G3", "G4", "G5", "G6", "G7", "G8", "G9", "G10"])
 
 
+@pytest.mark.slow
 def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(tmp_path):
     raw = {"name": "watched", "plant": {"horizon": 60.0}, "grid": {"fault": "F2"},
            "network": [{"kind": "link_down", "link": "G6<->center", "window": [8.0, 40.0]}]}

@@ -5,6 +5,9 @@ import struct
 from testbed.report import FIGURE_PX
 
 from conftest import run_cli, write_scenario
+import pytest
+
+pytestmark = pytest.mark.slow  # whole runs, trainings or figures: `pytest -m "not slow"` skips them
 
 
 def png_size(path):

@@ -13,6 +13,8 @@ from conftest import SCENARIOS
 
 import pytest
 
+pytestmark = pytest.mark.slow  # whole runs, trainings or figures: `pytest -m "not slow"` skips them
+
 
 @pytest.fixture(scope="module")
 def model():

@@ -11,6 +11,8 @@ from testbed.scenario import GEN_NAMES, load_scenario, parse_scenario
 
 from conftest import SCENARIOS, run_cli
 
+pytestmark = pytest.mark.slow  # whole runs, trainings or figures: `pytest -m "not slow"` skips them
+
 # scenarios that train a model first take minutes each: their pipeline is tested with a short
 # training in test_pipeline.py and test_multiprocess_fl.py
 SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.yaml") if load_scenario(p).training is None)
