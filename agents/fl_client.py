@@ -5,10 +5,11 @@ arrives), and on every global model of a new round: loads it, trains on its own 
 data (``train_local``, seeded by scenario seed, generator and round, so a round's update is
 the same whenever it is computed), and sends the update on ``fl/update/<Gi>``. A global
 model of a round it already answered makes it send the same update again (a restarted
-aggregator may have lost it; the aggregator drops true duplicates). When the aggregator's liveliness comes
-back after it was gone (a restarted aggregator, or this client's own session reconnected
-after a hang) it asks for the model again: broadcasts sent meanwhile did not reach it. On
-the final model (``done = 1``) it leaves: execution fetches the model again, like any (re)joining agent.
+aggregator may have lost it; the aggregator drops true duplicates). When the aggregator's
+liveliness comes back after it was gone (a restarted aggregator, or this client's own
+session reconnected after a hang) it asks for the model again: broadcasts sent meanwhile
+did not reach it. On the final model (``done = 1``) it leaves: execution fetches the model
+again, like any (re)joining agent.
 
 Emulated links: a global model lost on ``aggregator->Gi`` (its fate is a hash of round and
 broadcast attempt, the envelope's ``step``) is dropped; the update carries the attempt of

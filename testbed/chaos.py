@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from testbed.scenario import Scenario
+from testbed.supervision import proc_stat
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "term": signal.SIGTERM}
 DEFAULT_SIGNALS = ("kill", "stop", "term")
@@ -291,12 +292,8 @@ def _short(values: list, n: int = 12) -> str:
 def start_time(pid: int) -> int | None:
     """The start time of live process ``pid`` (field 22 of /proc/PID/stat, clock ticks after
     boot), or None if it is gone or a zombie."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-    return None if fields[0] == "Z" else int(fields[19])
+    fields = proc_stat(pid)
+    return None if not fields or fields[0] == "Z" else int(fields[19])
 
 
 def alive_of(seen: dict[tuple[int, int], str]) -> list[tuple[int, str]]:

@@ -39,8 +39,8 @@ from pathlib import Path
 
 from testbed.bus import free_port, key, open_client, port_accepts
 from testbed.outages import OutagePlan
-from testbed import supervision
-from testbed.supervision import FAIL, MAX_PHASE_RESTARTS, MAX_RESTARTS, RESTART, Watchdog, died, exit_text, proc_state
+from testbed.supervision import (FAIL, MAX_PHASE_RESTARTS, MAX_RESTARTS, RESTART, Watchdog, died, exit_text, policy,
+                                 proc_state)
 from testbed.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
 from testbed.progress import Progress
 from testbed.scenario import Scenario
@@ -495,7 +495,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
 def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: str, restarts: dict[str, int],
                  kind: str = "process_exit", returncode: int | None = None) -> None:
     """The policy for a process of the phase that died or was killed as hung."""
-    action = supervision.policy(name, phase)
+    action = policy(name, phase)
     what = f"{name} {how}"
     if phase in ("collect", "train"):
         run.disturbed.append(what)

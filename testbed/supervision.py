@@ -80,13 +80,20 @@ def exit_text(returncode: int) -> str:
     return f"exit code {returncode}"
 
 
-def proc_state(pid: int) -> str | None:
-    """The kernel's state letter of ``pid`` (``R``, ``S``, ``T`` stopped, ``Z``...), or None."""
+def proc_stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command name (the state letter first), or None
+    if there is no such process."""
     try:
         with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
+            return fh.read().rsplit(")", 1)[1].split()
     except (OSError, IndexError):
         return None
+
+
+def proc_state(pid: int) -> str | None:
+    """The kernel's state letter of ``pid`` (``R``, ``S``, ``T`` stopped, ``Z``...), or None."""
+    fields = proc_stat(pid)
+    return fields[0] if fields else None
 
 
 @dataclass

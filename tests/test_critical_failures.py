@@ -8,12 +8,13 @@ collection, the execute cells on F2 under CPFL (the same supervision, without to
 
 import os
 import signal
-import socket
 import subprocess
 import time
 
 import pytest
 import yaml
+
+from testbed.chaos import port_free
 
 from conftest import SCENARIOS, cli_exe, pid_alive, wait_for, write_scenario
 from test_multiprocess import port_of, processes
@@ -54,16 +55,6 @@ def ready_to_hit(out, phase):
         return info if (out / "fl_rounds.jsonl").exists() else None
     log = out / "logs" / ("collect/plant.log" if phase == "collect" else "plant.log")
     return info if log.exists() and "started stepping" in log.read_text() else None
-
-
-def port_free(port):
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-            return True
-        except OSError:
-            return False
 
 
 CELLS = [(victim, phase, sig) for victim, phases in (("router", ("collect", "train", "execute")),

@@ -1,7 +1,10 @@
 """`testbed up` with federated training: real processes over a real Zenoh router on loopback."""
 
 import json
+import os
 import re
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -10,7 +13,7 @@ import yaml
 from agents.policy import load_model
 from testbed.rundir import read_run_dir
 
-from conftest import SCENARIOS, cli_exe, run_cli, run_in_pty, write_scenario
+from conftest import SCENARIOS, cli_exe, run_cli, run_in_pty, wait_for, write_scenario
 from test_multiprocess import assert_group_gone, processes, start_up, stopped_at_exit
 
 pytestmark = pytest.mark.slow  # real processes and trainings: `pytest -m "not slow"` skips them
@@ -126,12 +129,6 @@ def test_an_agent_killed_before_it_joined_is_restarted_and_no_round_waits_for_it
     """Unscripted: agent G2 killed 0.5 s into the train phase, before it joined. The
     orchestrator restarts it with its recorded data; no round waits its timeout (60 s here)
     for it; it takes part again; the disturbed model is not cached."""
-    import os
-    import signal
-    import time
-
-    from conftest import wait_for
-
     raw = shipped_with_short_training("f2_full_decentral")
     raw["federation"].update(rounds=5, round_timeout_s=60.0)
     raw["plant"]["horizon"] = 2.0
