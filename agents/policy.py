@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from agents.features import FeatureScaling
+from fedgrid.agents.features import FeatureScaling
 
 
 def layer_matrix(coeffs) -> "np.ndarray":
@@ -98,7 +98,7 @@ def new_network(spec: ModelSpec, seed: int):
     """A freshly initialized torch ChebyKAN for ``spec`` (deterministic for the seed)."""
     import torch
 
-    from agents.chebykan import ChebyKAN
+    from fedgrid.agents.chebykan import ChebyKAN
 
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -106,7 +106,7 @@ def new_network(spec: ModelSpec, seed: int):
 
 
 def initial_params(spec: ModelSpec, seed: int) -> dict[str, np.ndarray]:
-    from agents.training import get_params
+    from fedgrid.agents.training import get_params
 
     return get_params(new_network(spec, seed))
 

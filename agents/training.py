@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from agents.chebykan import ChebyKAN
-from agents.features import FeatureScaling, LocalData, features  # noqa: F401 (re-exported)
+from fedgrid.agents.chebykan import ChebyKAN
+from fedgrid.agents.features import FeatureScaling, LocalData, features  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)

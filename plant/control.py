@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from plant.dynamics import electrical_power
-from plant.laws import dpfl, feedback_linearizing
+from fedgrid.plant.dynamics import electrical_power
+from fedgrid.plant.laws import dpfl, feedback_linearizing
 
 __all__ = ["dpfl", "feedback_linearizing", "accelerating_power", "cpfl", "deployment_setpoints"]
 

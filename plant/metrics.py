@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from plant.network import Case
+from fedgrid.plant.network import Case
 
 INF = math.inf
 

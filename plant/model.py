@@ -6,11 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.dynamics import OMEGA_S, coupling
-from plant.faults import GridEvent
-from plant.network import Case, load_ieee39
-from plant.powerflow import PowerFlowResult, solve_power_flow
-from plant.reduction import MachineModel, Topology, init_machines, reduced_admittance
+from fedgrid.plant.dynamics import OMEGA_S, coupling
+from fedgrid.plant.faults import GridEvent
+from fedgrid.plant.network import Case, load_ieee39
+from fedgrid.plant.powerflow import PowerFlowResult, solve_power_flow
+from fedgrid.plant.reduction import MachineModel, Topology, init_machines, reduced_admittance
 
 
 @dataclass

@@ -14,7 +14,7 @@ from importlib import resources
 
 import numpy as np
 
-DATA_PACKAGE = "plant.data.ieee39"
+DATA_PACKAGE = "fedgrid.plant.data.ieee39"
 
 
 def _read_csv(name: str) -> dict[str, np.ndarray]:

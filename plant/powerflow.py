@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.network import Case, bus_admittance
+from fedgrid.plant.network import Case, bus_admittance
 
 
 @dataclass(frozen=True)

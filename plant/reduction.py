@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.network import Case, bus_admittance
-from plant.powerflow import PowerFlowResult
+from fedgrid.plant.network import Case, bus_admittance
+from fedgrid.plant.powerflow import PowerFlowResult
 
 
 @dataclass(frozen=True)

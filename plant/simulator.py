@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.dynamics import rk4_step
-from plant.faults import GridEvent
-from plant.model import GridModel
-from plant.reduction import Topology
-from plant.trajectory import step_index
+from fedgrid.plant.dynamics import rk4_step
+from fedgrid.plant.faults import GridEvent
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.reduction import Topology
+from fedgrid.plant.trajectory import step_index
 
 
 class Plant:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.metrics import rocof
+from fedgrid.plant.metrics import rocof
 
 GEN_NAMES = tuple(f"G{i}" for i in range(1, 11))
 GEN_INDEX = {g: i for i, g in enumerate(GEN_NAMES)}

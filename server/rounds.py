@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.strategies import ClientUpdate, Strategy
+from fedgrid.server.strategies import ClientUpdate, Strategy
 
 
 @dataclass

@@ -1,98 +1,20 @@
-import shutil
-import subprocess
-import sys
+"""Fixtures, and the ``system`` marker on every test under ``tests/system/`` (real processes,
+whole runs, trainings): ``pytest -m "not system"`` is the fast check."""
+
 from pathlib import Path
 
 import pytest
+from fedgrid.plant.model import GridModel
 
-from plant.model import GridModel
+SYSTEM = Path(__file__).resolve().parent / "system"
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENARIOS = ROOT / "scenarios"
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if SYSTEM in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.system)
 
 
 @pytest.fixture(scope="session")
 def model() -> GridModel:
     return GridModel.ieee39()
-
-
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
-    """Run the installed ``testbed`` console script (as a user would)."""
-    exe = shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
-    return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
-
-
-def cli_exe() -> str:
-    return shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
-
-
-def write_scenario(path: Path, raw: dict) -> Path:
-    import yaml
-
-    path.write_text(yaml.safe_dump(raw))
-    return path
-
-
-def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
-    import time
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-def pid_alive(pid: int) -> bool:
-    """True if ``pid`` is a live (non-zombie) process."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tuple[int, str]:
-    """Run ``argv`` with a real pseudo-terminal as its stdin/stdout/stderr; (exit code, output)."""
-    import os
-    import pty
-    import select
-    import time
-
-    master, slave = pty.openpty()
-    proc = subprocess.Popen(argv, stdin=slave, stdout=slave, stderr=slave, cwd=cwd, close_fds=True,
-                            env={**os.environ, "COLUMNS": "160", "TERM": "xterm-256color"})
-    os.close(slave)
-    chunks, end = [], time.monotonic() + timeout
-    try:
-        while time.monotonic() < end:
-            ready, _, _ = select.select([master], [], [], 0.2)
-            if ready:
-                try:
-                    data = os.read(master, 65536)
-                except OSError:  # the child closed the terminal
-                    data = b""
-                if not data:
-                    break
-                chunks.append(data)
-            elif proc.poll() is not None:
-                break
-    finally:
-        stop_with_sigint(proc)
-        os.close(master)
-    return proc.returncode, b"".join(chunks).decode(errors="replace")
-
-
-def stop_with_sigint(proc: subprocess.Popen, grace: float = 30) -> None:
-    """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``."""
-    import signal
-
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    proc.wait()

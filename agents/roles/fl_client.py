@@ -1,0 +1,125 @@
+"""The agent role of generator Gi during federated training (sans-IO).
+
+It asks the aggregator for the current global model (``get fl/model``, repeated until one
+arrives), and on every global model of a new round: loads it, trains on its own recorded
+data (``train_local``, seeded by scenario seed, generator and round, so a round's update is
+the same whenever it is computed), and sends the update on ``fl/update/<Gi>``. A global
+model of a round it already answered makes it send the same update again (a restarted
+aggregator may have lost it; the aggregator drops true duplicates). When the aggregator's
+liveliness comes back after it was gone (a restarted aggregator, or this client's own
+session reconnected after a hang) it asks for the model again: broadcasts sent meanwhile
+did not reach it. On the final model (``done = 1``) it leaves: execution fetches the model
+again, like any (re)joining agent.
+
+Emulated links: a global model lost on ``aggregator->Gi`` (its fate is a hash of round and
+broadcast attempt, the envelope's ``step``) is dropped; the update carries the attempt of
+the model it answers, so the aggregator can tell its fate on ``Gi->aggregator``.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+from fedgrid.agents.policy import ModelSpec, new_network
+from fedgrid.agents.training import LocalData, TrainSettings, get_params, set_params, train_local
+from fedgrid.plant.trajectory import GEN_INDEX
+from fedgrid.testbed.contracts.netem import Links
+from fedgrid.testbed.contracts.protocol import Out, Role
+from fedgrid.testbed.contracts.scenario import Scenario
+
+MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arrived
+
+
+def round_seed(seed: int, gen: str, round_: int) -> int:
+    return (seed * 1_000_003 + GEN_INDEX[gen] * 10_007 + round_) % (2**31)
+
+
+class FLClientRole(Role):
+    def __init__(self, gen: str, scenario: Scenario, data: LocalData):
+        super().__init__()
+        if scenario.training is None:
+            raise ValueError(f"{scenario.name} has no training section")
+        if len(data) == 0:
+            raise ValueError(f"{gen}: no recorded samples to train on")
+        tr = scenario.training
+        self.gen = gen
+        self.name = f"agent/{gen}"
+        self.subscriptions = ("fl/global",)
+        self.seed = scenario.seed
+        self.spec = ModelSpec.from_training(tr)
+        self.settings = TrainSettings(tr.epochs, tr.batch_size, tr.learning_rate, tr.fedprox_mu)
+        self.x, self.y = data.xy(self.spec.use_rocof, self.spec.scaling)
+        self.net = new_network(self.spec, 0)  # overwritten by every global model
+        self.trained_round = 0
+        self.last_update: Out | None = None
+        self.last_loss: float | None = None
+        self.final_round = 0
+        self.query_at: float | None = None
+        self.problem = ""
+        self.train_s = 0.0  # wall time spent in local training (a measurement, for `bench fl`)
+        self.links = Links(scenario.network, scenario.seed)
+        self.aggregator_gone = False
+
+    def start(self, now):
+        return self._ask(now)
+
+    def _ask(self, now) -> list[Out]:
+        self.query_at = now + MODEL_QUERY_RETRY_S
+        return [Out("fl/model", "get", {})]
+
+    def on_timer(self, now):
+        if self.query_at is not None and now >= self.query_at:
+            return self._ask(now)
+        return []
+
+    def next_deadline(self):
+        return self.query_at
+
+    def on_peer(self, peer, alive, now):
+        if peer != "aggregator" or self.done:
+            return []
+        if not alive:
+            self.aggregator_gone = True
+            return []
+        if self.aggregator_gone:
+            self.aggregator_gone = False
+            return self._ask(now)
+        return []
+
+    def handle(self, topic, msg, now):
+        if msg.kind != "fl_global" or msg.src != "aggregator":
+            self.rejected += 1
+            return []
+        params, r = msg.body["params"], msg.body["round"]
+        problem = self.spec.check(params)
+        if problem:
+            self.problem = problem[:200]
+            self.rejected += 1
+            return []
+        if not msg.body["done"] and not self.links.fate("aggregator", self.gen, "fl_global", msg.step, None, r):
+            return []  # lost on its emulated link (counted in the ledger)
+        self.query_at = None
+        if msg.body["done"]:
+            self.final_round = r
+            self.done = True
+            return []
+        if r < self.trained_round or r == 0:
+            self.rejected += 1  # stale
+            return []
+        if r == self.trained_round:
+            return [self.last_update._replace(step=msg.step)]
+        set_params(self.net, params)
+        t0 = time.perf_counter()
+        self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen, r))
+        self.train_s += time.perf_counter() - t0
+        self.trained_round = r
+        self.last_update = Out(f"fl/update/{self.gen}", "fl_update",
+                               {"gen": self.gen, "round": r, "params": get_params(self.net),
+                                "n_samples": len(self.x), "loss": self.last_loss}, step=msg.step)
+        return [self.last_update]
+
+    def stats(self) -> dict:
+        return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,
+                "final_round": self.final_round, "rejected": self.rejected, "problem": self.problem,
+                **self.links.stats()}

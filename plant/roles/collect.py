@@ -1,0 +1,138 @@
+"""The plant of a block collection (``training.collection: block``), sans-IO.
+
+The training run is offline in the paper (simulated, then learned from). Here the plant
+simulates it with the reference loop (``testbed.local_run``: the events, CPFL at every
+generator computed from the full state, the same physics as the lockstep run) when it is
+built, before the handshake, and once every process is ready streams it in blocks of at most ``BLOCK_STEPS`` steps, one topology
+version per block: ``grid`` when the breakers changed, ``pdc_block`` to the center (which
+labels each step with ``P_a`` and answers every agent with a ``cmd_block``), and each agent
+its own ``pmu_block``. The next block goes out when every live agent acknowledged the last
+one (``ack``, sent once it recorded both halves): one round trip per block instead of
+per step. A dead agent (liveliness) is not waited for; a live one that is late is waited for
+(training data are worth more than time: no block is skipped), with an event every
+``step_deadline_s``, and if it stays silent for ``start_timeout_s`` the collection fails
+with that reason rather than leave an agent with a truncated data set.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.roles.plant import AGENT_GENS, AGENT_OF, PlantRole
+from fedgrid.testbed.contracts.protocol import Out
+from fedgrid.testbed.contracts.scenario import Scenario
+
+BLOCK_STEPS = 250
+
+
+class CollectPlantRole(PlantRole):
+    def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None,
+                 peers: set[str] | None = None):
+        super().__init__(scenario, model, "lockstep", peers)
+        self.subscriptions = ("ctl/ready", "act/*")
+        self.block = -1
+        # simulated now, before the handshake: the first block's deadline must not include it
+        self.blocks: list[tuple[int, int, int]] = []  # (first step, end step, topology version)
+        self._simulate()
+
+    def _simulate(self) -> None:
+        from fedgrid.plant.roles.reference_loop import run_scenario
+
+        result = run_scenario(self.scenario, self.model)
+        self.trajectory = result.trajectory
+        self.events += [e for e in result.events if e["kind"] != "end"]
+        switches = sorted({e["step"] for e in result.events if e["kind"] in ("fault", "clear", "trip")})
+        n = self.n_steps + 1
+        cuts = sorted({0, n, *switches, *range(0, n, BLOCK_STEPS)})
+        version, blocks = 0, []
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if a in switches:
+                version += 1
+            blocks.append((a, b, version))
+        self.blocks = blocks
+        self._topologies = self._topology_bodies(switches)
+
+    def _topology_bodies(self, switches: list[int]) -> dict[int, dict]:
+        """The ``grid`` body after each switching step (replayed on a scratch plant)."""
+        from fedgrid.plant.simulator import Plant
+
+        scratch = Plant(self.model, self.scenario.plant.dt, np.full(10, self.scenario.plant.damping),
+                        list(self.scenario.events))
+        bodies, version = {}, 0
+        real = self.plant
+        for k in switches:
+            scratch.k = k  # only the event clock matters here: the state is not integrated
+            scratch.switch()
+            version += 1
+            self.plant = scratch
+            self.topo_version = version
+            if k >= self.k_act and self.scenario.plant.setpoint == "activation":
+                self.delta_star = self.trajectory.delta[self.k_act].copy()
+            bodies[k] = self._grid_body()
+        self.plant = real
+        self.topo_version = 0
+        self.delta_star = self.model.machines.delta0.copy()
+        return bodies
+
+    def _begin_step(self, now: float) -> list[Out]:
+        self.block += 1
+        a, b, version = self.blocks[self.block]
+        tr = self.trajectory
+        out: list[Out] = []
+        if a in self._topologies:
+            self.topo_version = version
+            out.append(Out("grid", "grid", self._topologies[a], step=a, t=a * self.scenario.plant.dt))
+        t = a * self.scenario.plant.dt
+        out.append(Out("pdc_block", "pdc_block", {"delta": tr.delta[a:b], "omega": tr.omega[a:b], "topo": version},
+                       step=a, t=t)._replace(topic="pdc"))
+        for i, g in enumerate(AGENT_GENS, start=1):
+            out.append(Out(f"pmu/{g}", "pmu_block", {"gen": g, "delta": tr.delta[a:b, i].copy(),
+                                                      "omega": tr.omega[a:b, i].copy(), "topo": version}, step=a, t=t))
+        self.pending = {g for g, name in AGENT_OF.items() if name in self.alive}
+        self.block_sent = now
+        self.deadline = now + self.scenario.runtime.step_deadline_s
+        return out
+
+    def handle(self, topic, msg, now):
+        gen = msg.body.get("gen")
+        a, b, _ = self.blocks[self.block] if self.block >= 0 else (None, None, None)
+        if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or msg.src != AGENT_OF.get(gen):
+            self.rejected += 1
+            return []
+        if msg.step != a or msg.body["n"] != b - a or gen not in self.pending:
+            self.late_actions += 1
+            return []
+        self.pending.discard(gen)
+        return self._finish_step(now) if not self.pending else []
+
+    def on_timer(self, now: float) -> list[Out]:
+        if self.state != "stepping" or self.deadline is None or now < self.deadline:
+            return super().on_timer(now)
+        rt = self.scenario.runtime
+        late = ", ".join(sorted(self.pending, key=AGENT_GENS.index))
+        a, b, _ = self.blocks[self.block]
+        if now - self.block_sent >= rt.start_timeout_s:
+            return self._fail(f"no acknowledgement of steps {a}..{b - 1} from {late} within {rt.start_timeout_s:g} s")
+        self.events.append(self._event("ack_late", f"still waiting for {late} to acknowledge steps {a}..{b - 1}"))
+        self.deadline = now + rt.step_deadline_s
+        return []
+
+    def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
+        self.missing_actions += 1  # an agent that died: its data end here
+
+    def _finish_step(self, now: float) -> list[Out]:
+        out: list[Out] = []
+        while True:  # a loop: with no live agent every block goes out at once
+            self.pending = set()
+            a, b, _ = self.blocks[self.block]
+            self.plant.k = b - 1  # progress for telemetry
+            if self.block == len(self.blocks) - 1:
+                self.done = True
+                self.state = "done"
+                self.deadline = None
+                self.events.append(self._event("end", "horizon reached"))
+                return out + [Out("ctl/end", "end", {"reason": "horizon reached"})]
+            out += self._begin_step(now)
+            if self.pending:
+                return out

@@ -1,0 +1,64 @@
+"""The reference closed loop: plant, control laws and recording in one loop, no roles.
+
+At step k the grid events switch the topology, the controllers read the state at t_k, and the
+plant integrates to t_{k+1} with their set-points held. ``testbed run`` and ``testbed up``
+drive the roles instead; this loop is the physics reference they are checked against (to
+1e-9) and what ``testbed bench plant`` times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fedgrid.plant import control
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.simulator import Plant
+from fedgrid.plant.trajectory import SOURCES, Trajectory, step_index
+from fedgrid.testbed.contracts.scenario import GEN_NAMES, Scenario
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    trajectory: Trajectory
+    events: list[dict] = field(default_factory=list)  # one record per happening, in time order
+
+
+MODE_CODES = {"none": control.NONE, "dpfl": control.DPFL, "cpfl": control.CPFL}
+SOURCE_CODE = {m: SOURCES.index(m) for m in MODE_CODES}
+
+
+def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
+    """Simulate ``scenario`` to its horizon with its deployment (cpfl / dpfl / none)."""
+    model = model or GridModel.ieee39()
+    ps = scenario.plant
+    plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
+    codes = np.array([MODE_CODES[scenario.deployment[g]] for g in GEN_NAMES])
+    active_sources = np.array([SOURCE_CODE[scenario.deployment[g]] for g in GEN_NAMES], dtype=np.int8)
+    k_act = step_index(scenario.activation_time, ps.dt)
+    delta_star = model.machines.delta0.copy()
+    traj = Trajectory.empty(ps.n_steps, ps.dt)
+    events: list[dict] = []
+    zeros = np.zeros(10)
+    for k in range(ps.n_steps + 1):
+        for ev in plant.switch():
+            events.append({"t": plant.t, "step": k, "kind": ev.kind, "what": ev.describe()})
+        if k == k_act:
+            if ps.setpoint == "activation":
+                delta_star = plant.delta.copy()
+            events.append({"t": plant.t, "step": k, "kind": "control_on", "what": "controllers active"})
+        if k >= k_act:
+            p_u = control.deployment_setpoints(codes, plant.delta, plant.omega, delta_star, plant.c_mat,
+                                               plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
+        else:
+            p_u = zeros
+        traj.delta[k] = plant.delta
+        traj.omega[k] = plant.omega
+        traj.p_u[k] = p_u
+        traj.source[k] = active_sources if k >= k_act else 0
+        if k < ps.n_steps:
+            plant.step(p_u)
+    events.append({"t": plant.t, "step": ps.n_steps, "kind": "end", "what": "horizon reached"})
+    return RunResult(scenario, traj, events)

@@ -1,0 +1,293 @@
+"""The FL aggregator role (sans-IO).
+
+Training (``phase="train"``): runs ``FederatedRounds`` for the scenario's federation
+settings. It broadcasts the global model of the open round on ``fl/global``, takes updates
+on ``fl/update/<Gi>`` (the sender must be that agent; the rest of the checks are
+``FederatedRounds.offer``'s), closes the round when every client reported or at the round
+timeout (with at least ``min_participants``; otherwise the round stays open, the model is
+broadcast again and the timeout restarts), and after the last round broadcasts the final
+model with ``done = 1`` and leaves. The working directory gets ``fl_rounds.jsonl``,
+``checkpoint.npz`` after every round, and ``model.npz`` at the end. ``resume=True``
+continues from the checkpoint there; without it an existing checkpoint is an error, so
+that no run silently continues another one.
+
+Absent clients: a round waits only for the clients that can answer it. A client is present
+while its liveliness token is (``on_peer``); one that has not yet joined is waited for until
+``runtime.start_timeout_s`` after the aggregator started; one that did not answer a round
+within ``round_timeout_s`` is unresponsive and not waited for again until it answers. A
+round closes as soon as every client it waits for has answered (still with at least
+``min_participants`` updates). A client that comes back (liveliness, or an update) is
+waited for again from the open round, which it fetches (``get fl/model``). Each change is an
+event (``client_lost``, ``client_back``) in ``events``.
+
+Emulated links (``testbed.netem``): every broadcast of a round is an attempt (its number
+travels as the envelope's ``step``); the fate of the model on ``aggregator->Gi`` and of
+the answer on ``Gi->aggregator`` is a hash of round and attempt, so the aggregator knows
+which clients can answer and closes the round as soon as they all have (with at least
+``min_participants``), without waiting for the timeout; an update lost on its link is
+dropped and counted. Only the timeout itself (too few can answer) costs wall time.
+
+Execution (``phase="execute"``): serves the trained model (``model.npz``) to agents that
+(re)join. Both phases answer ``get fl/model`` with the current global model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fedgrid.agents.policy import ModelSpec, initial_params, load_model, save_model
+from fedgrid.plant.network import load_ieee39
+from fedgrid.server.rounds import FederatedRounds
+from fedgrid.server.strategies import ClientUpdate, make_strategy
+from fedgrid.testbed.contracts.netem import Links
+from fedgrid.testbed.contracts.protocol import Out, Role
+from fedgrid.testbed.contracts.scenario import Scenario
+
+
+class AggregatorRole(Role):
+    name = "aggregator"
+    subscriptions = ("ctl/sync", "ctl/end", "fl/update/*")
+    queryable = "fl/model"
+
+    def __init__(self, scenario: Scenario | None = None, phase: str = "execute", workdir: Path | None = None,
+                 resume: bool = False):
+        super().__init__()
+        self.phase = phase
+        self.rounds: FederatedRounds | None = None
+        self.params: dict[str, np.ndarray] | None = None  # the model served in execution
+        self.served_round = 0
+        self.deadline: float | None = None
+        self.waits = 0
+        self.resent = 0
+        self.resent_in_round = 0  # duplicates ignored since the last round closed (logged with it)
+        self.started = self.opened = 0.0
+        self.train_wall_s: float | None = None  # from the first broadcast to the final model
+        self.attempt = 0  # broadcasts of the open round so far, minus one
+        self.reachable: set[str] = set()  # clients whose model and answer get through this attempt
+        self.lost_in_round: set[str] = set()
+        self.partial_rounds = 0
+        self.events: list[dict] = []  # client_lost / client_back, published by the shell
+        self.present: set[str] = set()  # clients whose liveliness token is up
+        self.joined: set[str] = set()  # clients seen present at least once
+        self.unresponsive: set[str] = set()  # timed out in a round: not waited for until they answer
+        self.absent_reported: set[str] = set()  # clients announced lost (client_back when they return)
+        self.join_deadline: float | None = None
+        self.links = Links(scenario.network if scenario is not None else (), scenario.seed if scenario is not None else 0)
+        if scenario is None or scenario.training is None:
+            return
+        self.workdir = Path(workdir or ".")
+        self.spec = ModelSpec.from_training(scenario.training)
+        if phase == "train":
+            fed = scenario.federation
+            case = load_ieee39()
+            inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
+            strategy = make_strategy(fed.strategy, {g: inertia[g] for g in fed.clients})
+            if not resume and (self.workdir / "checkpoint.npz").exists():
+                raise ValueError(f"{self.workdir / 'checkpoint.npz'} exists: pass --resume to continue it")
+            self.rounds = FederatedRounds.resume(strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
+                                                 fed.rounds, fed.min_participants, self.workdir)
+            self.timeout = fed.round_timeout_s
+            self.join_timeout = scenario.runtime.start_timeout_s
+            self.strategy = fed.strategy
+            if self.rounds.completed:
+                self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
+                                  f"of {fed.rounds}: round {self.rounds.current} is open")
+        elif (self.workdir / "model.npz").exists():
+            spec, self.params, meta = load_model(self.workdir / "model.npz")
+            if spec != self.spec:
+                raise ValueError(f"{self.workdir / 'model.npz'} was trained for {spec}, the scenario wants {self.spec}")
+            self.served_round = int(meta.get("rounds", 0))
+        else:
+            self.notes.append(f"no trained model in {self.workdir / 'model.npz'}: agents that need one will not get "
+                              "ready (train it first: testbed up/run without --remote, or --retrain)")
+
+    # --- what is served -----------------------------------------------------------------------
+
+    def _global(self) -> Out:
+        if self.rounds is not None:
+            r = self.rounds
+            return Out("fl/global", "fl_global", {"round": min(r.current, r.rounds), "params": r.global_params,
+                                                   "done": int(r.done)}, step=self.attempt)
+        return Out("fl/global", "fl_global", {"round": self.served_round, "params": self.params, "done": 1})
+
+    def answer(self, topic: str) -> list[Out]:
+        """The reply to ``get fl/model``: the current global model (none before there is one)."""
+        if self.rounds is None and self.params is None:
+            return []
+        return [self._global()._replace(topic=topic)]
+
+    # --- training -----------------------------------------------------------------------------
+
+    def start(self, now):
+        self.opened = self.started = now
+        if self.rounds is None:
+            return []
+        if self.rounds.done:
+            return self._finish()
+        self.join_deadline = now + self.join_timeout
+        return self._broadcast(now)
+
+    # --- who is waited for ----------------------------------------------------------------------
+
+    def waited_for(self, now: float) -> set[str]:
+        """The clients the open round waits for: reachable this attempt, not unresponsive, and
+        present (or not yet joined while the join window is open)."""
+        joining = self.join_deadline is not None and now < self.join_deadline
+        return {c for c in self.reachable if c not in self.unresponsive
+                and (c in self.present or (joining and c not in self.joined))}
+
+    def _event(self, kind: str, client: str, what: str) -> None:
+        r = self.rounds
+        self.events.append({"t": None, "step": None, "kind": kind, "what": what, "client": client,
+                            "round": r.current if r is not None else None})
+        self.notes.append(what)
+
+    def _lost(self, client: str, why: str) -> None:
+        self.absent_reported.add(client)
+        self._event("client_lost", client, f"{client} {why}: round {self.rounds.current} and later do not wait for it")
+
+    def _back(self, client: str, why: str) -> None:
+        if client in self.absent_reported:
+            self.absent_reported.discard(client)
+            self._event("client_back", client, f"{client} {why}: waited for again from round {self.rounds.current}")
+
+    def on_peer(self, peer, alive, now):
+        client = peer[len("agent/"):] if peer.startswith("agent/") else None
+        r = self.rounds
+        if r is None or r.done or client not in r.expected:
+            return []
+        if alive:
+            self.present.add(client)
+            self.joined.add(client)
+            if client not in self.unresponsive:
+                self._back(client, "is back (liveliness)")
+            return []
+        if client in self.present:
+            self.present.discard(client)
+            self._lost(client, "is gone (liveliness)")
+        return self._maybe_close(now)
+
+    def _maybe_close(self, now) -> list[Out]:
+        """Close the open round if everyone it waits for has answered (and enough did)."""
+        r = self.rounds
+        if r is None or r.done or self.deadline is None:
+            return []
+        enough = len(r.updates) >= r.min_participants
+        return self._close(now) if r.complete() or (enough and self.waited_for(now) <= r.updates.keys()) else []
+
+    def _broadcast(self, now) -> list[Out]:
+        """The open round's model, as attempt ``self.attempt``; which clients can answer it."""
+        r = self.rounds
+        links, rnd, a = self.links, r.current, self.attempt
+        self.reachable = {c for c in r.expected if links.peek("aggregator", c, "fl_global", a, None, rnd)
+                          and links.peek(c, "aggregator", "fl_update", a, None, rnd)}
+        self.deadline = now + self.timeout
+        return [self._global()]
+
+    def handle(self, topic, msg, now):
+        r = self.rounds
+        if r is None or msg.kind != "fl_update" or topic != f"fl/update/{msg.body['gen']}" \
+                or msg.src != f"agent/{msg.body['gen']}":
+            self.rejected += 1
+            return []
+        b = msg.body
+        gen, rnd = b["gen"], b["round"]
+        if gen in self.unresponsive:  # it answers again (whatever the round): wait for it again
+            self.unresponsive.discard(gen)
+            self._back(gen, "answers again")
+        copies = self.links.fate(gen, "aggregator", "fl_update", msg.step, None, rnd)
+        if not copies:
+            self.lost_in_round.add(gen)
+            return []  # lost on its emulated link (counted in the ledger)
+        out = []
+        for _ in copies:
+            out += self._on_update(gen, rnd, b, now)
+        return out
+
+    def _on_update(self, gen: str, rnd: int, b: dict, now) -> list[Out]:
+        r = self.rounds
+        if r.done:
+            self.rejected += 1
+            return []
+        if (rnd == r.current and gen in r.updates) or (rnd <= len(r.history) and gen in r.history[rnd - 1].participants):
+            self.resent += 1  # agents re-send when they see a round's model again: already counted
+            self.resent_in_round += 1
+            return []
+        reason = r.offer(ClientUpdate(gen, rnd, b["params"], b["n_samples"], b["loss"]))
+        if reason is not None:
+            self.rejected += 1
+            self.notes.append(f"rejected the update of {gen} for round {rnd}: {reason}")
+            return []
+        return self._maybe_close(now)
+
+    def on_timer(self, now):
+        if self.rounds is None or self.deadline is None:
+            return []
+        if self.join_deadline is not None and now >= self.join_deadline:
+            self.join_deadline = None  # who has not joined by now is absent
+            for c in sorted(set(self.rounds.expected) - self.joined):
+                self._lost(c, f"has not joined within {self.join_timeout:g} s")
+            if now < self.deadline:
+                return self._maybe_close(now)
+        if now < self.deadline:
+            return []
+        r = self.rounds
+        for c in sorted(self.waited_for(now) - r.updates.keys()):
+            self.unresponsive.add(c)
+            self._lost(c, f"did not answer round {r.current} within {self.timeout:g} s")
+        if len(r.updates) >= r.min_participants:
+            missing = sorted(set(r.expected) - set(r.updates))
+            self.notes.append(f"round {r.current} closes at its timeout without {', '.join(missing)}")
+            return self._close(now)
+        self.waits += 1
+        self.notes.append(f"round {r.current}: {len(r.updates)} of at least {r.min_participants} updates after "
+                        f"{self.timeout:g} s; waiting again")
+        self.attempt += 1
+        return self._broadcast(now)
+
+    def _close(self, now) -> list[Out]:
+        record = self.rounds.close()
+        if record is None:
+            return []
+        dup = f", {self.resent_in_round} re-sent duplicates ignored" if self.resent_in_round else ""
+        missing = sorted(set(self.rounds.expected) - set(record.participants))
+        if missing:
+            self.partial_rounds += 1
+            lost = sorted(set(missing) & (self.lost_in_round | (set(self.rounds.expected) - self.reachable)))
+            dup += f", without {', '.join(missing)}" + (f" ({', '.join(lost)} lost on emulated links)" if lost else "")
+        self.notes.append(f"round {record.round}: {len(record.participants)} updates, mean local loss "
+                          f"{record.mean_local_loss:.3e}, checkpoint written ({now - self.opened:.2f} s){dup}")
+        self.opened, self.resent_in_round, self.attempt, self.lost_in_round = now, 0, 0, set()
+        if self.rounds.done:
+            return self._finish(now)
+        return self._broadcast(now)
+
+    def _finish(self, now: float | None = None) -> list[Out]:
+        r = self.rounds
+        if now is not None:
+            self.train_wall_s = now - self.started
+        save_model(self.workdir / "model.npz", self.spec, r.global_params,
+                   {"rounds": r.completed, "strategy": self.strategy})
+        self.deadline = None
+        self.done = True
+        return [self._global()]
+
+    def next_deadline(self):
+        if self.join_deadline is not None and self.deadline is not None and self.joined != set(self.rounds.expected):
+            return min(self.deadline, self.join_deadline)
+        return self.deadline
+
+    def stats(self) -> dict:
+        r = self.rounds
+        out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
+               "partial_rounds": self.partial_rounds, "absent": len(self.absent_reported), **self.links.stats()}
+        if r is not None:
+            out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
+                       last_loss=r.history[-1].mean_local_loss if r.history else None)
+            if r.history:
+                last = r.history[-1]
+                out["participants"] = len(last.participants)
+                out.update({f"weight:{g}": w for g, w in last.weights.items()})
+        return out

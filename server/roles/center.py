@@ -1,0 +1,193 @@
+"""The control center role: CPFL from every PMU and the current topology (sans-IO).
+
+It receives the aligned PMU frames of each step from the phasor data concentrator (``pdc``)
+and the breaker state (``grid``, versioned). Once it has the frame of step k and the breaker
+state that frame was taken under, it sends each generator under ``cpfl`` (the others do not
+listen) its CPFL set-point ``P_u = -(P_a - P_d)`` and the label ``P_a = P_m - P_e`` on
+``cmd/<Gi>``. Before activation
+the set-point is 0 and the label is still sent. A PMU missing from a frame (``valid = 0``)
+is replaced by its last value, a late one (``age > 0``) is the measurement of its own step,
+and the command says how old the value used is (``stale``, steps); telemetry counts the
+stale generators of the last frame and the oldest value in use.
+
+On start it asks the plant for the breaker state and delta* in force (``get grid``): a
+center restarted mid-run continues with the right topology and set-point.
+
+Block collection: a ``pdc_block`` (steps ``step .. step + n - 1``, one breaker state) is
+labelled the same way, step by step, and answered with one ``cmd_block`` per agent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fedgrid.plant import control
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.reduction import Topology
+from fedgrid.plant.trajectory import GEN_NAMES, step_index
+from fedgrid.testbed.contracts.protocol import Out, Role
+from fedgrid.testbed.contracts.scenario import Scenario
+
+GRID_WAIT_S = 0.5  # wall s: a frame taken under an unknown breaker state waits at most this
+CMD_TOPICS = tuple(f"cmd/{g}" for g in GEN_NAMES)
+
+
+class CenterRole(Role):
+    name = "center"
+    subscriptions = ("ctl/sync", "ctl/end", "pdc", "grid")
+
+    def __init__(self, scenario: Scenario, model: GridModel):
+        super().__init__()
+        self.dt = scenario.plant.dt
+        self.model = model
+        ps = scenario.plant
+        self.alpha, self.beta = ps.alpha, ps.beta
+        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.setpoint = ps.setpoint
+        self.p_mech = model.machines.p_mech
+        self.delta = model.machines.delta0.copy()
+        self.omega = np.zeros(10)
+        self.delta_star = model.machines.delta0.copy()
+        self.measured_step = np.full(10, -1)  # step of the last valid measurement per generator
+        self.k = -1  # the last step seen
+        self.waiting_topo: int | None = None  # a frame waits for this breaker-state version
+        self.deadline: float | None = None
+        self.version = 0
+        self.c_mat, self.s_mat = model.coupling(Topology())
+        self.commands = 0
+        self.stale_commands = 0
+        self.block = None  # a pdc_block waiting for its breaker state
+        self.stale_pmus = 0  # generators whose value in the last frame is not of its step
+        self.max_pmu_age = 0  # steps: the oldest value used for the last command
+        # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
+        self.cmd_to = [i for i, g in enumerate(GEN_NAMES) if scenario.deployment.get(g) == "cpfl"]
+        control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
+
+    def start(self, now):
+        return [Out("grid", "get", {})]
+
+    def handle(self, topic, msg, now):
+        if msg.src != "plant":  # frames and breaker states come from the plant (the PDC) only
+            self.rejected += 1
+            return []
+        if msg.kind == "pdc" and msg.step is not None:
+            return self._on_frame(msg, now)
+        if msg.kind == "grid":
+            return self._on_grid(msg)
+        if msg.kind == "pdc_block" and msg.step is not None:
+            return self._on_block(msg, now)
+        self.rejected += 1
+        return []
+
+    def _on_block(self, msg, now) -> list[Out]:
+        if msg.step <= self.k:
+            self.rejected += 1
+            return []
+        out = self._label_block() if self.block is not None else []
+        self.block = msg
+        if msg.body["topo"] > self.version:
+            self.waiting_topo = msg.body["topo"]
+            self.deadline = now + GRID_WAIT_S
+            return out
+        return out + self._label_block()
+
+    def _label_block(self) -> list[Out]:
+        msg, self.block = self.block, None
+        self.waiting_topo = self.deadline = None
+        # writable copies: a read-only array (as decoded) would make numba compile another
+        # specialization of accelerating_power on the first block (~2 s, past the plant's deadline)
+        delta, omega = np.array(msg.body["delta"]), np.array(msg.body["omega"])
+        n = len(delta)
+        p_a = np.empty((n, 10))
+        p_u = np.zeros((n, 10))
+        for j in range(n):
+            k = msg.step + j
+            if k == self.k_act and self.setpoint == "activation":
+                self.delta_star = delta[j].copy()
+            p_a[j] = control.accelerating_power(delta[j], self.c_mat, self.s_mat, self.p_mech)
+            if k >= self.k_act:
+                p_u[j] = control.feedback_linearizing(p_a[j], omega[j], delta[j] - self.delta_star, self.alpha, self.beta)
+        self.k = msg.step + n - 1
+        self.commands += n
+        t = msg.step * self.dt
+        return [Out(CMD_TOPICS[i], "cmd_block", {"gen": GEN_NAMES[i], "p_a": p_a[:, i].copy(), "p_u": p_u[:, i].copy()},
+                    step=msg.step, t=t) for i in self.cmd_to if i > 0]
+
+    def _on_frame(self, msg, now) -> list[Out]:
+        if msg.step <= self.k:
+            self.rejected += 1  # late or duplicate
+            return []
+        out = self._compute() if self.waiting_topo is not None and self.block is None else []  # never got its breaker state
+        measured = msg.step - msg.body["age"]
+        valid = msg.body["valid"].astype(bool) & (measured > self.measured_step)  # never older than what it has
+        self.k = msg.step
+        self.delta[valid] = msg.body["delta"][valid]
+        self.omega[valid] = msg.body["omega"][valid]
+        self.measured_step[valid] = measured[valid]
+        if msg.body["topo"] > self.version:
+            self.waiting_topo = msg.body["topo"]
+            self.deadline = now + GRID_WAIT_S
+            return out
+        return out + self._compute()
+
+    def _on_grid(self, msg) -> list[Out]:
+        case = self.model.case
+        try:
+            tripped = frozenset(case.find_branch(int(a), int(b)) for a, b in msg.body["tripped"])
+            faults = tuple(sorted(
+                (case.bus_index[int(bus)], None if r == 0.0 and x == 0.0 else complex(r, x))
+                for bus, r, x in msg.body["faults"]))
+        except KeyError:
+            self.rejected += 1
+            return []
+        version = msg.body["version"]
+        if version < self.version:
+            self.rejected += 1
+            return []
+        if msg.step is not None and msg.step >= self.k_act:  # delta* is fixed: take the plant's
+            self.delta_star = np.array(msg.body["delta_star"])
+        if version == self.version:
+            return []  # e.g. the answer to get grid at a normal start
+        try:
+            coupling = self.model.coupling(Topology(tripped, faults))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a breaker state the network cannot take
+            self.rejected += 1
+            return []
+        self.version = version
+        self.c_mat, self.s_mat = coupling
+        if self.waiting_topo is not None and self.version >= self.waiting_topo:
+            return self._label_block() if self.block is not None else self._compute()
+        return []
+
+    def on_timer(self, now):
+        if self.deadline is not None and now >= self.deadline:
+            return self._label_block() if self.block is not None else self._compute()
+        return []
+
+    def next_deadline(self):
+        return self.deadline
+
+    def _compute(self) -> list[Out]:
+        k = self.k
+        self.waiting_topo = self.deadline = None
+        if k == self.k_act and self.setpoint == "activation":
+            self.delta_star = self.delta.copy()
+        p_a = control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)
+        if k >= self.k_act:
+            p_u = control.feedback_linearizing(p_a, self.omega, self.delta - self.delta_star, self.alpha, self.beta)
+        else:
+            p_u = np.zeros(10)
+        age = k - self.measured_step
+        self.commands += 1
+        self.stale_pmus = int(np.count_nonzero(age))
+        self.max_pmu_age = int(age.max())
+        self.stale_commands += int(self.max_pmu_age > 0)
+        t = k * self.dt
+        p_u, p_a, age = p_u.tolist(), p_a.tolist(), age.tolist()
+        return [Out(CMD_TOPICS[i], "cmd", {"gen": GEN_NAMES[i], "p_u": p_u[i], "p_a": p_a[i], "stale": age[i]}, step=k, t=t)
+                for i in self.cmd_to]
+
+    def stats(self) -> dict:
+        return {"step": self.k, "commands": self.commands, "stale_commands": self.stale_commands,
+                "stale_pmus": self.stale_pmus, "max_pmu_age": self.max_pmu_age,
+                "topology_version": self.version, "rejected": self.rejected}

@@ -1,0 +1,234 @@
+"""Wire format: msgpack envelopes with a schema per message kind.
+
+Envelope: ``{"v": 1, "kind": str, "src": str, "seq": int, "step": int|None, "t": float|None,
+"body": map}``. numpy arrays travel as ``{"dtype": str, "shape": [int], "data": bytes}``
+(never pickle). ``decode`` validates everything (version, kind, field types, array dtype and
+shape, finiteness, size) and raises ``DecodeError`` with a short reason; it never raises
+anything else.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import msgpack
+import numpy as np
+
+from fedgrid.plant.trajectory import SOURCES  # who computed an ESS set-point
+
+VERSION = 1
+MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # a model update of the default ChebyKAN is ~30 kB
+
+
+class DecodeError(ValueError):
+    """A payload that is not a valid message; ``reason`` is a short category for counters."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+class Message(NamedTuple):
+    kind: str
+    src: str
+    seq: int
+    step: int | None
+    t: float | None
+    body: dict
+
+
+# --- field types ------------------------------------------------------------------------------
+
+class FloatField:
+    """A finite float."""
+
+    def check(self, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise DecodeError("wrong_type", f"expected a number, got {type(v).__name__}")
+        if not math.isfinite(v):
+            raise DecodeError("not_finite", "non-finite number")
+        return float(v)
+
+
+class IntField:
+    def __init__(self, lo: int = 0):
+        self.lo = lo
+
+    def check(self, v):
+        if isinstance(v, bool) or not isinstance(v, int) or v < self.lo:
+            raise DecodeError("wrong_type", f"expected an integer >= {self.lo}")
+        return v
+
+
+class StrField:
+    def __init__(self, choices: tuple[str, ...] | None = None, max_len: int = 64):
+        self.choices = None if choices is None else frozenset(choices)
+        self.max_len = max_len
+
+    def check(self, v):
+        if not isinstance(v, str) or len(v) > self.max_len:
+            raise DecodeError("wrong_type", "expected a short string")
+        if self.choices is not None and v not in self.choices:
+            raise DecodeError("bad_value", f"{v!r} not one of {sorted(self.choices)}")
+        return v
+
+
+class ArrayField:
+    """A numpy array of ``dtype`` whose shape matches ``shape`` (None = any length)."""
+
+    def __init__(self, dtype: str, shape: tuple[int | None, ...]):
+        self.dtype = np.dtype(dtype)
+        self.shape = shape
+
+    def check(self, v):
+        if not isinstance(v, dict) or set(v) != {"dtype", "shape", "data"}:
+            raise DecodeError("wrong_type", "expected an array {dtype, shape, data}")
+        if v["dtype"] != self.dtype.str and v["dtype"] != self.dtype.name:
+            raise DecodeError("bad_array", f"dtype {v['dtype']!r}, expected {self.dtype.name}")
+        shape = v["shape"]
+        if (not isinstance(shape, list) or len(shape) != len(self.shape)
+                or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in shape)
+                or any(want is not None and s != want for s, want in zip(shape, self.shape))):
+            raise DecodeError("bad_array", f"shape {shape!r}, expected {self.shape}")
+        data = v["data"]
+        if not isinstance(data, bytes) or len(data) != math.prod(shape) * self.dtype.itemsize:
+            raise DecodeError("bad_array", "data length does not match the shape")
+        arr = np.frombuffer(data, dtype=self.dtype).reshape(shape)
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise DecodeError("not_finite", "non-finite array element")
+        return arr
+
+
+class ParamsField:
+    """Model parameters: a map of names to float64 arrays of any shape (bounded in count and size)."""
+
+    MAX_ENTRIES = 64
+    MAX_ELEMENTS = 1_000_000
+
+    def check(self, v):
+        if not isinstance(v, dict) or not 0 < len(v) <= self.MAX_ENTRIES:
+            raise DecodeError("wrong_type", "params must be a non-empty map of arrays")
+        out = {}
+        for name, arr in v.items():
+            if not isinstance(name, str) or len(name) > 128:
+                raise DecodeError("wrong_type", "parameter names must be short strings")
+            if not isinstance(arr, dict) or not isinstance(arr.get("shape"), list):
+                raise DecodeError("wrong_type", f"parameter {name!r} is not an array")
+            if math.prod(s if isinstance(s, int) and not isinstance(s, bool) else -1 for s in arr["shape"]) > self.MAX_ELEMENTS:
+                raise DecodeError("oversize", f"parameter {name!r}")
+            out[name] = ArrayField("float64", tuple(None for _ in arr["shape"])).check(arr)
+        return out
+
+
+class StatsField:
+    """A small map of names to scalars (telemetry counters)."""
+
+    def check(self, v):
+        if not isinstance(v, dict) or len(v) > 512:
+            raise DecodeError("wrong_type", "stats must be a small map")
+        for key, val in v.items():
+            if not isinstance(key, str) or not (val is None or isinstance(val, (int, float, str, bool))):
+                raise DecodeError("wrong_type", "stats values must be scalars")
+            if isinstance(val, float) and not math.isfinite(val):
+                raise DecodeError("not_finite", f"stats[{key!r}]")
+        return v
+
+
+def pack_array(a: np.ndarray) -> dict:
+    a = np.ascontiguousarray(a)
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "data": a.tobytes()}
+
+
+GEN = StrField(tuple(f"G{i}" for i in range(1, 11)))
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    # plant -> everyone: are you there? / everyone -> plant: here I am
+    "sync": {},
+    "ready": {"role": StrField()},
+    # plant -> agent Gi: the PMU at Gi for step k (topo: the topology version)
+    "pmu": {"gen": GEN, "delta": FloatField(), "omega": FloatField(), "topo": IntField()},
+    # plant (phasor data concentrator) -> center: every PMU of step k, aligned; valid[i] = 0
+    # where the PMU of generator i did not arrive, age[i] > 0 where it arrived that many
+    # steps late (the entry is then the measurement of step k - age[i])
+    "pdc": {"delta": ArrayField("float64", (10,)), "omega": ArrayField("float64", (10,)),
+            "valid": ArrayField("uint8", (10,)), "age": ArrayField("int64", (10,)), "topo": IntField()},
+    # plant -> center: the breaker state after a switching event, version-numbered, and the
+    # set-point delta* in force (also the answer to ``get grid``, for a (re)started process)
+    "grid": {"version": IntField(), "tripped": ArrayField("int64", (None, 2)),
+             "faults": ArrayField("float64", (None, 3)), "delta_star": ArrayField("float64", (10,))},
+    # center -> agent Gi (and the plant for G1): the CPFL set-point and the label P_a,i
+    "cmd": {"gen": GEN, "p_u": FloatField(), "p_a": FloatField(), "stale": IntField()},
+    # agent Gi -> plant: the ESS set-point for step k and who computed it
+    "act": {"gen": GEN, "p_u": FloatField(), "source": StrField(SOURCES)},
+    # block collection (the training run simulated offline, streamed in blocks of steps
+    # step .. step + n - 1, one topology version per block): the plant's PMU blocks, the
+    # center's labels for them, and each agent's acknowledgement that it recorded the block
+    "pmu_block": {"gen": GEN, "delta": ArrayField("float64", (None,)), "omega": ArrayField("float64", (None,)),
+                  "topo": IntField()},
+    "pdc_block": {"delta": ArrayField("float64", (None, 10)), "omega": ArrayField("float64", (None, 10)),
+                  "topo": IntField()},
+    "cmd_block": {"gen": GEN, "p_a": ArrayField("float64", (None,)), "p_u": ArrayField("float64", (None,))},
+    "ack": {"gen": GEN, "n": IntField(1)},
+    # plant -> everyone: the run is over
+    "end": {"reason": StrField(max_len=200)},
+    # aggregator -> agents: the global model of a round (done: training is over)
+    "fl_global": {"round": IntField(), "params": ParamsField(), "done": IntField()},
+    # agent Gi -> aggregator: its locally trained model for a round
+    "fl_update": {"gen": GEN, "round": IntField(1), "params": ParamsField(), "n_samples": IntField(),
+                  "loss": FloatField()},
+    # any process -> observers: counters and state, numbers only
+    "telemetry": {"role": StrField(), "stats": StatsField()},
+    # plant and orchestrator -> observers: an event of the run as it happens (events.jsonl's lines)
+    "event": {"kind": StrField(max_len=40), "what": StrField(max_len=400)},
+}
+
+
+_ENVELOPE_KEYS = {"v", "kind", "src", "seq", "step", "t", "body"}
+_SRC, _COUNT, _FLOAT = StrField(), IntField(), FloatField()
+
+
+def _default(obj):
+    if isinstance(obj, np.ndarray):
+        return pack_array(obj)
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def encode(kind: str, src: str, seq: int, step: int | None, t: float | None, body: dict) -> bytes:
+    """The envelope as msgpack; numpy arrays in ``body`` become ``{dtype, shape, data}``."""
+    return _PACKER.pack({"v": VERSION, "kind": kind, "src": src, "seq": seq, "step": step, "t": t, "body": body})
+
+
+_PACKER = msgpack.Packer(use_bin_type=True, default=_default)
+
+
+def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None) -> Message:
+    """Validate and decode one payload; raises DecodeError only."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise DecodeError("oversize", f"{len(payload)} bytes")
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+    except Exception as exc:  # msgpack raises several types for garbage
+        raise DecodeError("not_msgpack", type(exc).__name__) from None
+    if not isinstance(raw, dict):
+        raise DecodeError("not_envelope", "payload is not a map")
+    if raw.get("v") != VERSION:
+        raise DecodeError("bad_version", repr(raw.get("v"))[:20])
+    if raw.keys() != _ENVELOPE_KEYS:
+        raise DecodeError("not_envelope", "wrong envelope keys")
+    kind = raw["kind"]
+    if not isinstance(kind, str) or kind not in SCHEMAS:
+        raise DecodeError("unknown_kind", repr(kind)[:20])
+    if allowed_kinds is not None and kind not in allowed_kinds:
+        raise DecodeError("wrong_kind", f"{kind} not expected on this topic")
+    src = _SRC.check(raw["src"])
+    seq = _COUNT.check(raw["seq"])
+    step = None if raw["step"] is None else _COUNT.check(raw["step"])
+    t = None if raw["t"] is None else _FLOAT.check(raw["t"])
+    body = raw["body"]
+    if not isinstance(body, dict):
+        raise DecodeError("wrong_type", "body is not a map")
+    schema = SCHEMAS[kind]
+    if body.keys() != schema.keys():
+        raise DecodeError("bad_body", f"{kind} body keys {sorted(map(str, body))[:8]}")
+    return Message(kind, src, seq, step, t, {key: field.check(body[key]) for key, field in schema.items()})

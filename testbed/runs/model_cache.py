@@ -1,0 +1,89 @@
+"""The cache of trained global models, keyed by a content hash of what determines them.
+
+The key hashes (sha256 of canonical JSON): the training and federation sections, the seed,
+the plant settings the training run uses (dt, damping, gains, activation, set-point, fault
+impedance), the emulated faults of the aggregator's links (they decide who takes part in
+which round), the network data files, and ``MODEL_FORMAT`` (bumped when the training code
+changes what it makes). A second run with the same settings finds the model and skips
+collection and training; ``--retrain`` ignores the cache. The cache is
+``<run dir parent>/cache/models/<key>/`` (``logs/cache/models/`` by default; ``testbed
+experiment`` gives its own root) and holds
+``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed). A scenario with
+process outages in training is never looked up: those runs exist to watch the training.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+from fedgrid.testbed.contracts.scenario import Scenario
+
+MODEL_FORMAT = 1
+CACHED_FILES = ("model.npz", "fl_rounds.jsonl")
+
+
+def key_material(scenario: Scenario) -> dict:
+    from importlib import resources
+
+    from fedgrid.plant.network import DATA_PACKAGE
+
+    td = scenario.to_dict()
+    plant = {k: td["plant"][k] for k in ("dt", "damping", "alpha", "beta", "activation", "setpoint", "fault_impedance")}
+    data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(resources.files(DATA_PACKAGE).iterdir(), key=lambda p: p.name)
+            if p.name.endswith((".csv", ".txt"))}
+    out = {"format": MODEL_FORMAT, "seed": scenario.seed, "training": td["training"],
+           "federation": td["federation"], "plant": plant, "data": data}
+    fl_faults = [raw for f, raw in zip(scenario.network, td.get("network", [])) if f.rounds is not None]
+    if fl_faults:
+        out["fl_network"] = fl_faults
+    return out
+
+
+def model_key(scenario: Scenario) -> str:
+    text = json.dumps(key_material(scenario), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cache_in(directory: Path) -> Path:
+    """The cache kept in ``directory``: ``<directory>/cache/models``."""
+    return Path(directory) / "cache" / "models"
+
+
+def cache_root(run_dir: Path) -> Path:
+    """The default cache of a run directory: the one kept in its parent."""
+    return cache_in(Path(run_dir).resolve().parent)
+
+
+def lookup(root: Path, scenario: Scenario) -> Path | None:
+    """The cached model's directory under ``root``, or None (always for a scenario with
+    training outages)."""
+    if any(o.phase == "train" for o in scenario.outages):
+        return None
+    d = Path(root) / model_key(scenario)
+    return d if all((d / f).exists() for f in CACHED_FILES) else None
+
+
+def restore(cached: Path, run_dir: Path) -> None:
+    """Copy a cached model into a run directory."""
+    for f in CACHED_FILES:
+        shutil.copyfile(cached / f, Path(run_dir) / f)
+
+
+def store(root: Path, run_dir: Path, scenario: Scenario) -> Path:
+    """Put a run directory's trained model into the cache under ``root`` (atomically: a
+    reader sees all of it or nothing)."""
+    final = Path(root) / model_key(scenario)
+    tmp = final.with_name(final.name + f".tmp{os.getpid()}")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for f in CACHED_FILES:
+        shutil.copyfile(Path(run_dir) / f, tmp / f)
+    (tmp / "key.json").write_text(json.dumps(key_material(scenario), indent=1, sort_keys=True) + "\n")
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return final

@@ -1,0 +1,611 @@
+"""``testbed up``: the router and one OS process per role, run to the horizon, then stopped.
+
+A scenario with a training section runs in phases (``testbed.roles``): ``collect`` (the
+training run; ends when the plant finishes), ``train`` (the federated rounds; ends when the
+aggregator has written the final model) and ``execute``; each phase's processes are stopped
+before the next starts, the router stays. A cached model (``model_cache``) skips the first
+two. Every child is started in its own session (Ctrl-C reaches only the orchestrator, which stops
+them in order), with FEDGRID_PARENT_PID set so that it dies with the orchestrator, and is
+stopped by its own PID: SIGTERM, then SIGKILL after a grace period. Outcomes:
+
+- the plant finishes: the run directory is completed, exit 0 (``processes.json`` has the
+  router endpoint and every PID, ``telemetry.json`` the last telemetry of every process,
+  ``<phase>/<role>`` for the collect and train phases);
+- Ctrl-C / SIGTERM: everything stops, exit 130;
+- a process dies, hangs or crashes: what follows is ``testbed.supervision``'s policy (the
+  router or the plant: exit 1 with a one-line reason naming it; an agent, the center or the
+  aggregator: restarted, the run carrying the outage meanwhile; in the collect phase the
+  phase starts again); a crash of its own (a non-zero exit) or a failed start: exit 1.
+
+The scenario's ``outages`` are carried out here, with real signals (``testbed.outages``):
+SIGKILL and a restart (an aggregator with ``--resume``), or SIGSTOP and SIGCONT. Execution
+outages are timed by the simulated time of the plant's ``pdc`` frames (the orchestrator
+listens to them; an action lands within a poll, ~50 ms of wall time, after its time),
+training outages by the rounds in ``fl_rounds.jsonl``. Each action is an event
+(``process_killed``, ``process_restarted``, ``process_paused``, ``process_resumed``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fedgrid.testbed.shells.bus import free_port, key, open_client, port_accepts
+from fedgrid.testbed.contracts.outages import OutagePlan
+from fedgrid.testbed.runs.supervision import (FAIL, MAX_PHASE_RESTARTS, MAX_RESTARTS, RESTART, Watchdog, died, exit_text, policy,
+                                 proc_state)
+from fedgrid.testbed.contracts.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
+from fedgrid.testbed.tools.progress import Progress
+from fedgrid.testbed.contracts.scenario import Scenario
+
+STOP_GRACE_S = 3.0
+ROUTER_START_S = 10.0
+DRAIN_S = 5.0  # after the plant's end, how long the others get to leave
+
+
+def log_name(role: str) -> str:
+    return role.replace("/", "_") + ".log"
+
+
+@dataclass
+class Group:
+    """The child processes of one run, by role name."""
+
+    log_dir: Path
+    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    exited: dict[str, int] = field(default_factory=dict)
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.log_dir / log_name(name), "ab")
+        env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True, env=env)
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def poll(self) -> list[tuple[str, int]]:
+        """Children that exited since the last call, with their return codes."""
+        done = []
+        for name, proc in self.procs.items():
+            if name not in self.exited and proc.poll() is not None:
+                self.exited[name] = proc.returncode
+                done.append((name, proc.returncode))
+        return done
+
+    def alive(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def wait_all(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while self.alive() and time.monotonic() < end:
+            time.sleep(0.05)
+
+    def stop_all(self, grace: float = STOP_GRACE_S) -> None:
+        """SIGTERM every live child (router last), then SIGKILL what is left; reap all. A
+        paused child (SIGSTOP) is continued first, so that it can leave."""
+        roles = [n for n in self.procs if n != "router"]
+        for name in self.procs:
+            _signal(self.procs[name], signal.SIGCONT)
+        for batch in (roles, [n for n in self.procs if n == "router"]):
+            for name in batch:
+                _signal(self.procs[name], signal.SIGTERM)
+            self._reap(batch, grace)
+
+    def _reap(self, names: list[str], grace: float) -> None:
+        end = time.monotonic() + grace
+        for name in names:
+            proc = self.procs[name]
+            try:
+                proc.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal(proc, signal.SIGKILL)
+                proc.wait()
+
+
+def _signal(proc: subprocess.Popen, sig: int) -> None:
+    if proc.poll() is None:
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _raise_interrupt(signum, frame):
+    raise _Interrupted(signal.Signals(signum).name)
+
+
+@dataclass
+class UpResult:
+    code: int
+    out: Path
+    reason: str | None = None
+    metrics: dict | None = None
+    startup_s: float | None = None
+    steps_per_s: float | None = None
+    model_source: str | None = None  # "trained", "cache" or None
+    wall_s: dict = field(default_factory=dict)  # per phase
+
+    def checked(self) -> "UpResult":
+        """This result if the run finished; Ctrl-C (130) raises KeyboardInterrupt, so that a
+        caller running several (a benchmark) stops too; any other failure RuntimeError."""
+        if self.code == 130:
+            raise KeyboardInterrupt
+        if self.code != 0:
+            raise RuntimeError(f"testbed up failed: {self.reason}")
+        return self
+
+
+class PhaseFailed(Exception):
+    def __init__(self, code: int, reason: str):
+        self.code, self.reason = code, reason
+        super().__init__(reason)
+
+
+@dataclass
+class Run:
+    """What every phase of one ``testbed up`` shares."""
+
+    scenario: Scenario
+    out: Path
+    run_id: str
+    endpoint: str
+    clock: str | None
+    remote: tuple[str, ...]
+    progress: Progress
+    router: Group
+    events: list[dict] = field(default_factory=list)
+    group: Group | None = None  # the running phase's processes
+    plan: OutagePlan | None = None
+    sim_step: int | None = None  # the step of the last pdc frame seen (execution with outages)
+    publisher: object = None  # Zenoh publisher of ``events``: observers (the monitor) see them live
+    status: object = None  # Zenoh publisher of ``telemetry/orchestrator``: the phase, for observers that attach late
+    _status_at: float = 0.0
+    session: object = None  # the orchestrator's Zenoh session: its router link is the router's liveness probe
+    watchdog: Watchdog = field(default_factory=Watchdog)
+    disturbed: list[str] = field(default_factory=list)  # unscripted deaths and hangs in collect or train
+
+    def router_up(self) -> bool | None:
+        """Whether the orchestrator's session has a router now (None without a session)."""
+        if self.session is None:
+            return None
+        try:
+            return any(True for _ in self.session.info.routers_zid())
+        except Exception:  # a closed session
+            return False
+
+    def publish_status(self, phase: str) -> None:
+        """Twice a second: the phase and the processes' PIDs on ``telemetry/orchestrator``."""
+        now = time.monotonic()
+        if self.status is None or now - self._status_at < 0.5:
+            return
+        self._status_at = now
+        from fedgrid.testbed.contracts import wire
+
+        try:
+            self.status.put(wire.encode("telemetry", "orchestrator", 0, None, None,
+                                        {"role": "orchestrator", "stats": {"phase": phase, "pid": os.getpid()}}))
+        except Exception:  # an observer's channel must never stop the run
+            pass
+
+    def event(self, ev: dict, record: bool = True) -> None:
+        """Record an event of the run (``events.jsonl``) and publish it on ``events``."""
+        if record:
+            self.events.append(ev)
+        if self.progress.monitor is not None:
+            self.progress.monitor.on_event(ev["kind"], ev["what"], ev.get("t"))
+        if self.publisher is not None:
+            from fedgrid.testbed.contracts import wire
+
+            try:
+                self.publisher.put(wire.encode("event", "orchestrator", len(self.events), ev.get("step"), ev.get("t"),
+                                               {"kind": ev["kind"], "what": ev["what"][:400]}))
+            except Exception:  # an observer's channel must never stop the run
+                pass
+
+    def phase(self, phase: str) -> None:
+        self.event({"t": None, "step": None, "kind": "phase", "what": phase}, record=False)  # for observers only
+
+    def argv(self, name: str, phase: str, resume: bool = False) -> list[str]:
+        tail = ["--run-id", self.run_id, "--connect", self.endpoint, "--scenario", str(self.out / "scenario.yaml"),
+                "--out", str(self.out), "--phase", phase]
+        if self.clock:
+            tail += ["--clock", self.clock]
+        if resume:
+            tail.append("--resume")
+        return [sys.executable, "-m", "fedgrid.testbed.shells.node", name, *tail]
+
+
+def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
+       remote: tuple[str, ...] = (), progress_stream=sys.stdout, retrain: bool = False,
+       cache: Path | None = None) -> UpResult:
+    """Run ``scenario`` as separate processes over Zenoh. See the module docstring."""
+    from fedgrid.testbed.runs import model_cache
+    from fedgrid.testbed.shells.phase_roles import phases
+
+    t_command = time.time()
+    run_id = f"{time.strftime('%Y%m%d-%H%M%S')}_{scenario.name}_{secrets.token_hex(3)}"
+    out = out or default_run_dir(scenario.name)
+    write_scenario(out, scenario.to_dict())
+    router = Group(out / "logs")
+    telemetry: dict[str, dict] = {}  # the last telemetry of every process
+    progress = Progress(scenario, progress_stream)
+    session = None
+    run: Run | None = None
+    result = UpResult(1, out)
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C stops the run even when it was started with SIGINT ignored (e.g. `testbed up ... &`
+    # from a script, which a later `kill -INT` should still stop)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        endpoint = connect or _start_router(router)
+        try:
+            session = open_client(endpoint)
+        except Exception as exc:  # zenoh raises its own ZError
+            raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
+        session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, progress, telemetry))
+        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)),
+                  session=session)
+        session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
+        if any(o.phase == "execute" for o in scenario.outages):
+            session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
+        import zenoh
+
+        remote_drop = {"congestion_control": zenoh.CongestionControl.DROP, "allowed_destination": zenoh.Locality.REMOTE}
+        run.publisher = session.declare_publisher(key(run_id, "events"), **remote_drop)
+        run.status = session.declare_publisher(key(run_id, "telemetry/orchestrator"), **remote_drop)
+        if progress.monitor is not None:  # the live view under the bars: the liveliness of every process
+            session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress.monitor),
+                                                    history=True)
+            progress.monitor.run_id = run_id
+        labelled = len(phases(scenario)) > 1
+        if scenario.training is not None:
+            cache = cache or model_cache.cache_root(out)
+            cached = None if retrain else model_cache.lookup(cache, scenario)
+            if cached is not None:
+                model_cache.restore(cached, out)
+                result.model_source = "cache"
+                run.event({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
+                progress.say(f"global model from the cache ({cached.name}): collection and training skipped")
+            else:
+                for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
+                    (out / stale).unlink(missing_ok=True)
+                for phase in ("collect", "train"):
+                    t0 = time.perf_counter()
+                    progress.start_phase(phase, labelled)
+                    run.phase(phase)
+                    _run_phase(run, phase)
+                    result.wall_s[phase] = time.perf_counter() - t0
+                _finish_collect(out, scenario)
+                if run.disturbed:  # who took part in which round depended on wall-clock accidents
+                    progress.say("the trained model is not cached: its training was disturbed ("
+                                 + "; ".join(run.disturbed[:3]) + ")")
+                else:
+                    model_cache.store(cache, out, scenario)
+                result.model_source = "trained"
+                run.event({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
+        t0 = time.perf_counter()
+        t_execute = time.time()
+        progress.start_phase("execute", labelled)
+        run.phase("execute")
+        _run_phase(run, "execute")
+        result.wall_s["execute"] = time.perf_counter() - t0
+        result.code = 0
+        result.startup_s = _startup_s(out, t_execute if scenario.training is not None else t_command)
+        result.steps_per_s = progress.steps_per_s()
+    except PhaseFailed as exc:
+        result.code, result.reason = exc.code, exc.reason
+    except _Interrupted as exc:
+        result.code, result.reason = 130, f"interrupted ({exc})"
+    except KeyboardInterrupt:
+        result.code, result.reason = 130, "interrupted (SIGINT)"
+    except RouterError as exc:
+        result.code, result.reason = 1, str(exc)
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
+        progress.close()
+        try:
+            if run is not None and run.group is not None:
+                run.group.stop_all()
+            router.stop_all()
+        finally:
+            if session is not None:
+                session.close()
+    (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
+    if result.code == 0:
+        from fedgrid.plant.network import load_ieee39
+
+        plant_events = read_events(out / "plant_events.jsonl")
+        (out / "plant_events.jsonl").unlink()
+        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + run.events, telemetry)
+    return result
+
+
+def _finish_collect(out: Path, scenario: Scenario) -> None:
+    """The training run's resolved scenario and events next to its trajectory."""
+    from fedgrid.testbed.contracts.rundir import write_events
+
+    tdir = out / "training"
+    write_scenario(tdir, scenario.training_scenario().to_dict())
+    write_events(tdir / "events.jsonl", read_events(tdir / "plant_events.jsonl"))
+    (tdir / "plant_events.jsonl").unlink()
+
+
+class RestartPhase(Exception):
+    """The phase must start again from its beginning (the policy's ``restart the phase``)."""
+
+
+def _run_phase(run: Run, phase: str) -> None:
+    """Start the phase's processes, supervise them until its main role is done, stop them.
+    Raises PhaseFailed (or an interrupt) otherwise."""
+    for attempt in range(MAX_PHASE_RESTARTS + 1):
+        try:
+            _run_phase_once(run, phase)
+            return
+        except RestartPhase as again:
+            run.group.stop_all()
+            run.group = None
+            if attempt == MAX_PHASE_RESTARTS:
+                raise PhaseFailed(1, f"{again} (the {phase} phase was already restarted {attempt} times)") from None
+            what = f"{again}: the {phase} phase starts again"
+            run.event({"t": None, "step": None, "kind": "phase_restarted", "what": what, "phase": phase,
+                       "wall_time": time.time()})
+            run.progress.say(what)
+
+
+def _run_phase_once(run: Run, phase: str) -> None:
+    from fedgrid.testbed.shells.phase_roles import phase_roles
+
+    names = phase_roles(phase, run.scenario)
+    main = names[0]
+    run.group = group = Group(run.out / "logs" if phase == "execute" else run.out / "logs" / phase)
+    remote = run.remote if phase == "execute" else ()
+    for name in names:
+        if name not in remote:
+            group.start(name, run.argv(name, phase))
+            run.watchdog.started(name)
+    _write_processes(run, phase)
+    if remote:
+        run.progress.say(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
+                         + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>")
+    _supervise(run, group, phase, main)
+    group.wait_all(DRAIN_S)
+    group.stop_all()
+    run.group = None
+
+
+def _on_pdc(sample, run: Run) -> None:
+    import msgpack
+
+    try:
+        step = msgpack.unpackb(sample.payload.to_bytes(), raw=False).get("step")
+    except Exception:  # not ours to judge: the center rejects and counts bad frames
+        return
+    if isinstance(step, int):
+        run.sim_step = step
+
+
+def _sim_time(run: Run) -> float | None:
+    return None if run.sim_step is None else run.sim_step * run.scenario.plant.dt
+
+
+def _rounds_done(run: Run) -> int:
+    try:
+        return (run.out / "fl_rounds.jsonl").read_bytes().count(b"\n")
+    except OSError:
+        return 0
+
+
+def _apply_outages(run: Run, group: Group, phase: str) -> None:
+    """Carry out the scripted outages that are due (see the module docstring)."""
+    plan = run.plan
+    if plan is None or not any(o.phase == phase for o in plan.outages):
+        return
+    t = _sim_time(run) if phase == "execute" else None
+    for action in plan.due(phase, t, _rounds_done(run) if phase == "train" else None, time.monotonic()):
+        name, proc = action.process, group.procs.get(action.process)
+        if proc is None:
+            continue  # a remote role: not ours to signal
+        if action.do == "kill":
+            _signal(proc, signal.SIGKILL)
+            kind, what = "process_killed", f"{name} killed (SIGKILL): {action.outage.describe()}"
+        elif action.do == "stop":
+            _signal(proc, signal.SIGSTOP)
+            kind, what = "process_paused", f"{name} paused (SIGSTOP): {action.outage.describe()}"
+        elif action.do == "cont":
+            _signal(proc, signal.SIGCONT)
+            run.watchdog.started(name)  # its token comes back now: not silent since the pause
+            kind, what = "process_resumed", f"{name} resumed (SIGCONT)"
+        else:
+            proc.wait()
+            group.exited.pop(name, None)
+            group.start(name, run.argv(name, phase, resume=name == "aggregator" and phase == "train"))
+            run.watchdog.started(name)
+            _write_processes(run, phase)
+            kind, what = "process_restarted", f"{name} restarted"
+            if phase == "train":  # the aggregator resumes from its checkpoint; a client rejoins the open round
+                what += (" with --resume" if name == "aggregator" else "") + f": resumes at round {_rounds_done(run) + 1}"
+        t_now = _sim_time(run) if phase == "execute" else None
+        run.event({"t": t_now, "step": run.sim_step if phase == "execute" else None, "kind": kind, "what": what,
+                           "process": name, "phase": phase, "wall_time": time.time(),
+                           **({"round": _rounds_done(run)} if phase == "train" else {})})
+        run.progress.say(what)
+
+
+def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
+    """Watch the phase's processes until ``main`` exits 0 (then return); apply the policy of
+    ``testbed.supervision`` to every other exit and to every hang. Raises PhaseFailed or
+    RestartPhase."""
+    restarts: dict[str, int] = {}
+    while True:
+        _apply_outages(run, group, phase)
+        run.publish_status(phase)
+        router = run.router.procs.get("router")
+        if router is not None and router.poll() is not None:
+            raise PhaseFailed(1, f"the Zenoh router exited ({exit_text(router.returncode)}; see logs/router.log)")
+        now = time.monotonic()
+        scripted = set(run.plan.paused()) if run.plan is not None else set()
+        states = {n: proc_state(p.pid) for n, p in group.procs.items() if p.poll() is None and n not in scripted}
+        if router is not None:
+            states["router"] = proc_state(router.pid)
+        hung = run.watchdog.observe(now, states, run.router_up())
+        for name, why in hung:
+            if name == "router":
+                where = "" if router is not None else f" at {run.endpoint}"
+                raise PhaseFailed(1, f"the Zenoh router{where} is {why}")
+        for name, rc in group.poll():
+            if run.plan is not None and run.plan.is_down(name) and rc < 0:
+                continue  # the scripted outage itself (recorded as process_killed)
+            if name == main and rc == 0:
+                run.progress.tick(force=True)
+                return
+            if rc == 0:
+                continue  # a role leaves with 0 only when told to (end of run)
+            if not died(rc):
+                if name == "plant":
+                    where = run.out / "training" if phase == "collect" else run.out
+                    raise PhaseFailed(1, f"the plant exited with code {rc}: {_plant_reason(where) or 'see logs/plant.log'}")
+                raise PhaseFailed(1, f"{name} crashed with exit code {rc} (see {group.log_dir / log_name(name)})")
+            _after_death(run, group, phase, main, name, f"was {exit_text(rc)}", restarts, returncode=rc)
+        for name, why in hung:
+            proc = group.procs.get(name)
+            if proc is None or proc.poll() is not None:
+                continue
+            _signal(proc, signal.SIGKILL)
+            proc.wait()
+            group.exited[name] = proc.returncode
+            _after_death(run, group, phase, main, name, f"is {why}; killed (SIGKILL)", restarts, kind="process_hung")
+        run.progress.tick()
+        time.sleep(0.05)
+
+
+def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: str, restarts: dict[str, int],
+                 kind: str = "process_exit", returncode: int | None = None) -> None:
+    """The policy for a process of the phase that died or was killed as hung."""
+    action = policy(name, phase)
+    what = f"{name} {how}"
+    if phase in ("collect", "train"):
+        run.disturbed.append(what)
+    if action == FAIL:
+        raise PhaseFailed(1, f"the {'Zenoh router' if name == 'router' else name} {how} in the {phase} phase")
+    if action != RESTART:
+        raise RestartPhase(what)
+    t_sim = (run.progress.last or {}).get("t") if phase == "execute" else None
+    n = restarts.get(name, 0)
+    ev = {"t": t_sim, "step": None, "kind": kind, "what": what, "process": name, "phase": phase,
+          "wall_time": time.time(), **({"returncode": returncode} if returncode is not None else {})}
+    if n >= MAX_RESTARTS:
+        if name == main:
+            raise PhaseFailed(1, f"{what}, and it was already restarted {n} times in the {phase} phase")
+        run.event({**ev, "what": what + f"; restarted {n} times already: the run goes on without it"})
+        run.progress.say(ev["what"] + f"; restarted {n} times already: the run goes on without it")
+        return
+    restarts[name] = n + 1
+    run.event(ev)
+    resume = name == "aggregator" and phase == "train"
+    group.exited.pop(name, None)
+    group.start(name, run.argv(name, phase, resume=resume))
+    run.watchdog.started(name)
+    _write_processes(run, phase)
+    again = f"{name} restarted" + (" with --resume" if resume else "")
+    if phase == "train":
+        again += f": resumes at round {_rounds_done(run) + 1}"
+    run.event({"t": t_sim, "step": None, "kind": "process_restarted", "what": again, "process": name, "phase": phase,
+               "wall_time": time.time()})
+    run.progress.say(f"{what}; {again}")
+
+
+def _startup_s(out: Path, t_command: float) -> float | None:
+    try:
+        started = json.loads((out / "plant_result.json").read_text()).get("started_wall")
+    except (OSError, ValueError):
+        return None
+    return None if started is None else started - t_command
+
+
+class RouterError(RuntimeError):
+    pass
+
+
+def _start_router(group: Group) -> str:
+    for _ in range(3):
+        port = free_port()
+        endpoint = f"tcp/127.0.0.1:{port}"
+        proc = group.start("router", [sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint])
+        end = time.monotonic() + ROUTER_START_S
+        while time.monotonic() < end and proc.poll() is None:
+            if port_accepts(port):
+                return endpoint
+            time.sleep(0.05)
+        if proc.poll() is None:
+            break
+        del group.procs["router"]  # the port was taken meanwhile: try another
+    raise RouterError("the Zenoh router did not start (see logs/router.log)")
+
+
+def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
+    from fedgrid.testbed.contracts import wire
+
+    try:
+        msg = wire.decode(sample.payload.to_bytes(), frozenset({"telemetry"}))
+    except wire.DecodeError:
+        return
+    role = msg.body["role"]
+    telemetry[role if progress.phase == "execute" else f"{progress.phase}/{role}"] = msg.body["stats"]
+    progress.on_telemetry(msg.body["role"], msg.body["stats"])
+
+
+def _on_event(sample, run: Run) -> None:
+    """An event on the bus: the monitor shows it; the aggregator's (``client_lost``,
+    ``client_back``) are recorded in ``events.jsonl`` too (the plant writes its own)."""
+    from fedgrid.testbed.contracts import wire
+
+    try:
+        msg = wire.decode(sample.payload.to_bytes(), frozenset({"event"}))
+    except wire.DecodeError:
+        return
+    if msg.src == "aggregator" and run.progress.phase == "train":
+        run.events.append({"t": None, "step": None, "kind": msg.body["kind"], "what": msg.body["what"],
+                           "process": "aggregator", "phase": "train", "wall_time": time.time()})
+    if run.progress.monitor is not None:
+        run.progress.monitor.on_event(msg.body["kind"], msg.body["what"], msg.t)
+
+
+def _on_alive(sample, run_id: str, monitor) -> None:
+    import zenoh
+
+    name = str(sample.key_expr)[len(key(run_id, "alive/")):]
+    monitor.on_alive(name, sample.kind == zenoh.SampleKind.PUT)
+
+
+def _write_processes(run: Run, phase: str) -> None:
+    """``processes.json``: the run id, the router endpoint, the phase and the PID of every
+    process (rewritten when a phase starts or a process is restarted)."""
+    pids = {name: p.pid for name, p in run.router.procs.items()}
+    if run.group is not None:
+        pids.update({name: p.pid for name, p in run.group.procs.items()})
+    info = {"run_id": run.run_id, "endpoint": run.endpoint, "orchestrator": os.getpid(), "phase": phase, "pids": pids}
+    tmp = run.out / "processes.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1) + "\n")
+    os.replace(tmp, run.out / "processes.json")
+
+
+def _plant_reason(out: Path) -> str | None:
+    """Why the plant failed, from the ``plant_result.json`` it wrote in ``out``."""
+    try:
+        return json.loads((out / "plant_result.json").read_text()).get("reason")
+    except (OSError, ValueError):
+        return None

@@ -1,0 +1,67 @@
+"""The metrics of one run (what ``metrics.json`` holds), from its trajectory and scenario."""
+
+from __future__ import annotations
+
+import math
+from itertools import groupby
+
+import numpy as np
+
+from fedgrid.plant import metrics
+from fedgrid.plant.network import Case
+from fedgrid.plant.trajectory import step_index
+from fedgrid.testbed.contracts.scenario import GEN_NAMES, Scenario
+
+CONTROLLED = GEN_NAMES[1:]  # G2..G10: the system figures average over these
+
+
+def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.ndarray,
+                scenario: Scenario, case: Case) -> dict:
+    """Per-generator nadir (rad/s), stability time (s), DF (%), hops to the fault, and the
+    system figures, over the window ``t in [0, min(metrics_window, horizon)]``."""
+    ps = scenario.plant
+    n = step_index(min(ps.metrics_window, ps.horizon), ps.dt) + 1
+    t, delta, omega, p_u = t[:n], delta[:n], omega[:n], p_u[:n]
+    t_act = scenario.activation_time
+    k_act = step_index(t_act, ps.dt)
+    nadir = metrics.nadir(omega)
+    st = metrics.stability_time(t, omega, t_act, ps.stability_band)
+    df = metrics.destabilizing_fraction(p_u, metrics.rocof(omega, ps.dt), ps.dt, ps.df_tau, k_act)
+    hops = metrics.hop_distances(case, scenario.fault.bus) if scenario.fault else {g: None for g in GEN_NAMES}
+    spread = metrics.angle_spread_from_coi(delta, case.inertia_s)
+    slips = metrics.pole_slips(delta)
+    controlled = np.array([GEN_NAMES.index(g) for g in CONTROLLED])
+    avg = metrics.system_stability_time(st[controlled])
+    zones = None
+    if scenario.fault is not None:  # the IIWFedAvg weight budget of G2..G10 by distance to the fault (Table IV)
+        w = metrics.inertia_weights({g: float(h) for g, h in zip(case.gen_names, case.inertia_s) if g in CONTROLLED})
+        zones = {z: 100.0 * v for z, v in metrics.weight_zones({g: hops[g] for g in w}, w).items()}
+    return {
+        "generators": {
+            g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g],
+                "pole_slips": int(slips[i])}
+            for i, g in enumerate(GEN_NAMES)
+        },
+        "average_stability_time_s": avg,
+        "stabilized": bool(math.isfinite(avg)),
+        "max_angle_spread_rad": float(spread.max()),
+        "synchronous": bool(not slips.any()),
+        "weight_zones_percent": zones,
+        "activation_time_s": t_act,
+        "window_s": float(t[-1]),
+        "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
+                  "pole_slips": "times delta_i - delta_G1 reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
+                  "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
+                  "weight_zones_percent": "% of the IIWFedAvg weight of G2..G10 within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
+    }
+
+
+def slip_text(metrics: dict) -> str:
+    """``none``, or the generators that slipped poles and how many, neighbours with the same
+    count run together: ``G9 37``, ``G2 2, G3..G10 1``."""
+    parts = []
+    for n, group in groupby(metrics["generators"].items(), key=lambda gm: gm[1].get("pole_slips", 0)):
+        names = [g for g, _ in group]
+        if n:
+            parts.append(f"{names[0]} {n}" if len(names) == 1 else f"{names[0]}..{names[-1]} {n}")
+    return ", ".join(parts) or "none"

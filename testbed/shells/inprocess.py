@@ -1,0 +1,117 @@
+"""The in-process shell: every role in one process, a FIFO message queue, a virtual clock.
+
+Deterministic: messages are delivered in the order they were sent, to subscribers in role
+order. The virtual clock only moves when nothing is in flight and a role waits on a
+deadline (which a complete lockstep run never does). ``wire=True`` passes every message
+through the msgpack encoder and decoder, as the Zenoh shell does. A query (``get``) is
+answered at once by the role that serves it, and the replies go to the asking role only.
+Role notes are collected in ``notes`` as ``(role, line)``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from fedgrid.plant.model import GridModel
+from fedgrid.testbed.contracts import wire as wire_format
+from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, topic_matches
+from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
+from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.wire import Message
+
+
+class StalledError(RuntimeError):
+    pass
+
+
+class InProcessShell:
+    def __init__(self, roles: list[Role], wire: bool = False):
+        self.roles = roles
+        self.wire = wire
+        self.now = 0.0
+        self.queue: deque[tuple[str, Message, Role | None]] = deque()  # (topic, message, only this role)
+        self.seq = 0
+        self._handlers: dict[str, list] = {}
+        self.notes: list[tuple[str, str]] = []
+
+    def handlers(self, topic: str) -> list:
+        """The ``on_message`` of every role subscribed to ``topic``, in role order."""
+        found = self._handlers.get(topic)
+        if found is None:
+            found = self._handlers[topic] = [r.on_message for r in self.roles
+                                             if any(topic_matches(p, topic) for p in r.subscriptions)]
+        return found
+
+    def _message(self, src: str, o: Out) -> Message:
+        self.seq += 1
+        if self.wire:
+            payload = wire_format.encode(o.kind, src, self.seq, o.step, o.t, o.body)
+            return wire_format.decode(payload, kinds_for_topic(o.topic))
+        return Message(o.kind, src, self.seq, o.step, o.t, o.body)
+
+    def send(self, role: Role, outs: list[Out]) -> None:
+        for o in outs:
+            if o.kind == "get":
+                for server in self.roles:
+                    if server.queryable == o.topic:
+                        for reply in server.answer(o.topic):
+                            self.queue.append((o.topic, self._message(server.name, reply), role))
+                        self._take_notes(server)
+            else:
+                self.queue.append((o.topic, self._message(role.name, o), None))
+        self._take_notes(role)
+
+    def _take_notes(self, role: Role) -> None:
+        if role.notes:
+            self.notes += [(role.name, line) for line in role.notes]
+            role.notes.clear()
+
+    def run(self, main: Role) -> None:
+        """Run until ``main`` is done."""
+        for r in self.roles:
+            for peer in self.roles:
+                if peer is not r:
+                    self.send(r, r.on_peer(peer.name, True, self.now))
+        for r in self.roles:
+            self.send(r, r.start(self.now))
+        owner = {r.on_message: r for r in self.roles}
+        queue, send, handlers = self.queue, self.send, self.handlers
+        while True:
+            while queue:
+                topic, msg, only = queue.popleft()
+                if only is not None:
+                    send(only, only.on_message(topic, msg, self.now))
+                    continue
+                for on_message in handlers(topic):
+                    outs = on_message(topic, msg, self.now)
+                    if outs:
+                        send(owner[on_message], outs)
+            if main.done:
+                for r in self.roles:
+                    self._take_notes(r)
+                return
+            deadlines = [d for r in self.roles if (d := r.next_deadline()) is not None]
+            if not deadlines:
+                raise StalledError("nothing in flight and no role waits on a deadline")
+            self.now = max(self.now, min(deadlines))
+            for r in self.roles:
+                d = r.next_deadline()
+                if d is not None and d <= self.now:
+                    send(r, r.on_timer(self.now))
+
+
+def run_phase(scenario: Scenario, phase: str = "execute", model: GridModel | None = None, wire: bool = False,
+              workdir=None) -> tuple[dict[str, Role], InProcessShell]:
+    """All roles of one phase of ``scenario`` in one process: the roles by name, and the shell
+    (its ``notes``)."""
+    model = model or GridModel.ieee39()
+    roles = [build_role(name, scenario, model, phase=phase, workdir=workdir) for name in phase_roles(phase, scenario)]
+    shell = InProcessShell(roles, wire=wire)
+    shell.run(roles[0])
+    return {r.name: r for r in roles}, shell
+
+
+def run_in_process(scenario: Scenario, model: GridModel | None = None, wire: bool = False, workdir=None):
+    """The execution of ``scenario`` in one process; returns the plant role (trajectory,
+    events). A scenario that deploys a model finds it in ``workdir/model.npz``."""
+    return run_phase(scenario, "execute", model, wire, workdir)[0]["plant"]

@@ -1,0 +1,288 @@
+"""The Zenoh shell: one OS process runs one role over a Zenoh session.
+
+``python -m testbed.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR
+[--phase collect|train|execute] [--resume]`` (``testbed node`` is the same). Receive path:
+subscriber callbacks put raw samples on a queue; the main thread decodes and validates each
+one (a bad one is dropped, counted by reason, and logged), then hands it to the role; what
+the role returns is encoded and published. Queries (``get``) and their replies, and queries
+to a role's queryable, go through the same queue. Control-loop topics use congestion
+control BLOCK, telemetry DROP. Every wait has a deadline. At the end the plant writes
+``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json`` (under ``training/``
+in the collect phase), and a recording agent its ``training/data/<Gi>.npz``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import queue
+import sys
+import time
+import traceback
+from collections import Counter
+from pathlib import Path
+
+from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.shells.bus import key, open_client
+from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
+from fedgrid.testbed.contracts.protocol import Role, kinds_for_topic
+
+TELEMETRY_PERIOD_S = 0.5
+QUERY_TIMEOUT_MS = 2000
+QUERY = "?"  # inbox marker of a query to the role's queryable
+LOG_FIRST_REJECTS = 20  # per reason; after that one line per 1000
+
+
+class ZenohShell:
+    def __init__(self, role: Role, run_id: str, endpoint: str, log: logging.Logger):
+        self.role = role
+        self.run_id = run_id
+        self.endpoint = endpoint
+        self.log = log
+        self.prefix = key(run_id, "")
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.rejects: Counter[str] = Counter()
+        self.handler_errors = 0
+        self.received = 0
+        self.sent = 0
+        self.seq = 0
+        self._publishers: dict[str, object] = {}
+        self.started_wall: float | None = None  # when the role began stepping (plant), wall clock
+        self._kinds: dict[str, frozenset[str]] = {}
+        self.received_by_topic: Counter[str] = Counter()
+        self.malformed_by_topic: Counter[str] = Counter()
+        self.events_sent = 0  # the role's events published on ``events`` so far (the plant has them)
+
+    # --- I/O ------------------------------------------------------------------------------------
+
+    def _publisher(self, topic: str):
+        import zenoh
+
+        pub = self._publishers.get(topic)
+        if pub is None:
+            cc = zenoh.CongestionControl.DROP if topic.startswith("telemetry/") or topic == "events" else zenoh.CongestionControl.BLOCK
+            # express=True (no batching) measured slower here: 308-325 vs 347-369 steps/s
+            pub = self.session.declare_publisher(key(self.run_id, topic), congestion_control=cc,
+                                                 allowed_destination=zenoh.Locality.REMOTE)
+            self._publishers[topic] = pub
+        return pub
+
+    def _encode(self, o) -> bytes:
+        self.seq += 1
+        return wire.encode(o.kind, self.role.name, self.seq, o.step, o.t, o.body)
+
+    def send(self, outs) -> None:
+        for o in outs:
+            if o.kind == "get":  # replies come back through the inbox, as messages on o.topic
+                self.session.get(key(self.run_id, o.topic), handler=self._on_reply, timeout=QUERY_TIMEOUT_MS)
+                continue
+            self._publisher(o.topic).put(self._encode(o))
+            self.sent += 1
+        if self.role.notes:
+            for line in self.role.notes:
+                self.log.info("%s", line)
+            self.role.notes.clear()
+        events = getattr(self.role, "events", None)
+        if events is not None and len(events) > self.events_sent:
+            from fedgrid.testbed.contracts.protocol import Out
+
+            new, self.events_sent = events[self.events_sent:], len(events)
+            for ev in new:
+                self._publisher("events").put(self._encode(Out("events", "event", {"kind": ev["kind"], "what": ev["what"][:400]},
+                                                               ev.get("step"), ev.get("t"))))
+
+    def _on_sample(self, sample) -> None:
+        self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_reply(self, reply) -> None:
+        if reply.ok is not None:
+            self.inbox.put((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+
+    def _on_query(self, query) -> None:
+        self.inbox.put((QUERY, query))
+
+    def _answer(self, query) -> None:
+        try:
+            for o in self.role.answer(self.role.queryable):
+                query.reply(key(self.run_id, self.role.queryable), self._encode(o))
+        finally:
+            query.drop()
+
+    def _on_liveliness(self, sample) -> None:
+        import zenoh
+
+        self.inbox.put((None, (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
+
+    def reject(self, topic: str, reason: str, detail: str) -> None:
+        self.rejects[reason] += 1
+        self.malformed_by_topic[topic] += 1
+        n = self.rejects[reason]
+        if n <= LOG_FIRST_REJECTS or n % 1000 == 0:
+            self.log.warning("rejected message on %s: %s (%s, %d so far)", topic, reason, detail[:120], n)
+
+    # --- the loop ---------------------------------------------------------------------------------
+
+    def run(self) -> None:
+        self.session = open_client(self.endpoint)
+        try:
+            # Plain callbacks (zenoh-python runs them on its own Python thread): measured faster
+            # here than Callback(..., indirect=False) on the network thread (720 vs 590 steps/s).
+            subs = [self.session.declare_subscriber(key(self.run_id, pattern), self._on_sample)
+                    for pattern in self.role.subscriptions]
+            live = self.session.liveliness().declare_subscriber(key(self.run_id, "alive/**"), self._on_liveliness,
+                                                                history=True)
+            queryable = (self.session.declare_queryable(key(self.run_id, self.role.queryable), self._on_query)
+                         if self.role.queryable else None)
+            token = self.session.liveliness().declare_token(key(self.run_id, f"alive/{self.role.name}"))
+            self.log.info("%s up: connected to %s, run %s", self.role.name, self.endpoint, self.run_id)
+            self._loop()
+            self.send_telemetry()
+            time.sleep(0.1)  # let the last publications leave
+            del token, live, subs, queryable
+        finally:
+            self.session.close()
+
+    def _loop(self) -> None:
+        role = self.role
+        self.send(role.start(time.monotonic()))
+        next_telemetry = time.monotonic() + TELEMETRY_PERIOD_S
+        alive_prefix = self.prefix + "alive/"
+        while not role.done:
+            now = time.monotonic()
+            deadline = role.next_deadline()
+            wake = min(next_telemetry, deadline) if deadline is not None else next_telemetry
+            try:
+                item = self.inbox.get(timeout=max(0.0, wake - now))
+            except queue.Empty:
+                item = None
+            now = time.monotonic()
+            if item is not None:
+                key_expr, data = item
+                try:
+                    if key_expr is QUERY:
+                        self._answer(data)
+                    elif key_expr is None:
+                        peer_key, alive = data
+                        if peer_key.startswith(alive_prefix):
+                            peer = peer_key[len(alive_prefix):]
+                            if peer != role.name:
+                                self.log.info("peer %s %s", peer, "alive" if alive else "gone")
+                                self.send(role.on_peer(peer, alive, now))
+                    else:
+                        self._deliver(key_expr, data, now)
+                except Stop:
+                    raise
+                except Exception:  # a bug in a role must not kill the process: count and log it
+                    self.handler_errors += 1
+                    self.log.error("handler error:\n%s", traceback.format_exc())
+            deadline = role.next_deadline()
+            if deadline is not None and now >= deadline:
+                self.send(role.on_timer(now))
+            if self.started_wall is None and getattr(role, "state", None) in ("stepping", "done"):
+                self.started_wall = time.time()
+                self.log.info("started stepping")
+            if now >= next_telemetry:
+                self.send_telemetry()
+                next_telemetry = now + TELEMETRY_PERIOD_S
+
+    def _deliver(self, key_expr: str, data: bytes, now: float) -> None:
+        topic = key_expr[len(self.prefix):] if key_expr.startswith(self.prefix) else key_expr
+        kinds = self._kinds.get(topic)
+        if kinds is None:
+            kinds = self._kinds[topic] = kinds_for_topic(topic)
+        try:
+            msg = wire.decode(data, kinds)
+        except wire.DecodeError as exc:
+            self.reject(topic, exc.reason, str(exc))
+            return
+        self.received += 1
+        self.received_by_topic[topic] += 1
+        self.send(self.role.on_message(topic, msg, now))
+
+    def send_telemetry(self) -> None:
+        stats = {k: v for k, v in self.role.stats().items() if isinstance(v, (int, float, str, bool))}
+        stats.update({"received": self.received, "sent": self.sent, "handler_errors": self.handler_errors,
+                      "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
+                      "started_wall": self.started_wall})
+        stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
+        stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})
+        stats.update({f"malformed:{t}": n for t, n in self.malformed_by_topic.items()})
+        self.send([_telemetry(self.role.name, stats)])
+
+
+def _telemetry(name: str, stats: dict):
+    from fedgrid.testbed.contracts.protocol import Out
+
+    return Out(f"telemetry/{name}", "telemetry", {"role": name, "stats": stats})
+
+
+def write_plant_outputs(role, shell: ZenohShell, out: Path) -> None:
+    from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
+
+    write_trajectory(out, role.trajectory)
+    write_events(out / "plant_events.jsonl", role.events)
+    status = {"status": role.state, "reason": role.failure, "steps": role.plant.k, "started_wall": shell.started_wall,
+              "rejected_wire": dict(shell.rejects), "rejected_role": role.rejected}
+    (out / "plant_result.json").write_text(json.dumps(status) + "\n")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="testbed node", description="run one role of a testbed over Zenoh")
+    p.add_argument("role", help="plant | center | aggregator | agent/G2 ... agent/G10")
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--connect", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--scenario", required=True, help="the (resolved) scenario file")
+    p.add_argument("--out", help="run directory (outputs, training data, FL checkpoints)")
+    p.add_argument("--clock", choices=["lockstep", "realtime"])
+    p.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
+    p.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
+    args = p.parse_args(argv)
+    die_with_parent()
+    raise_on_signals()
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.role} %(levelname)s %(message)s", stream=sys.stdout)
+    log = logging.getLogger("fedgrid")
+    try:  # a signal may land anywhere, the start-up included: always the same clean exit
+        return _run(args, log)
+    except Stop as stop:
+        log.info("stopped by %s", stop)
+        return stop.exit_code
+
+
+def _run(args, log: logging.Logger) -> int:
+    from fedgrid.plant.model import GridModel
+    from fedgrid.testbed.shells.phase_roles import build_role
+    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+
+    out = Path(args.out) if args.out else None
+    if args.phase == "train":
+        import torch
+
+        torch.set_num_threads(1)  # nine trainers share the machine's cores
+    try:
+        scenario = load_scenario(args.scenario)
+        role = build_role(args.role, scenario, GridModel.ieee39(), clock=args.clock, phase=args.phase,
+                          workdir=out, resume=args.resume)
+    except (ScenarioError, ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    shell = ZenohShell(role, args.run_id, args.connect, log)
+    shell.run()
+    if args.role == "plant":
+        if out:
+            write_plant_outputs(role, shell, out / "training" if args.phase == "collect" else out)
+        if role.failure:
+            log.error("run failed: %s", role.failure)
+            return 3
+    if args.phase == "collect" and args.role.startswith("agent/") and out:
+        from fedgrid.testbed.shells.phase_roles import data_path
+
+        data = role.dataset()
+        data.save(data_path(out, role.gen))
+        log.info("recorded %d samples", len(data))
+    log.info("%s done (%s)", role.name, json.dumps(role.stats()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""The roles of a run, by phase, built from a scenario (used by both shells).
+
+A scenario with a training section runs three phases, each a set of roles:
+``collect`` (the training run: plant, center and every agent recording its own data),
+``train`` (the aggregator and the federation's clients) and ``execute`` (every role, the
+agents deploying the scenario's modes). A scenario without one runs ``execute`` only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.roles.plant import AGENT_GENS, PlantRole
+from fedgrid.testbed.contracts.protocol import Role
+from fedgrid.testbed.contracts.scenario import Scenario
+
+AGENT_ROLES = tuple(f"agent/{g}" for g in AGENT_GENS)
+ROLE_NAMES = ("plant", "center", "aggregator", *AGENT_ROLES)
+PHASES = ("collect", "train", "execute")
+
+
+def phases(scenario: Scenario) -> tuple[str, ...]:
+    return PHASES if scenario.training is not None else ("execute",)
+
+
+def phase_roles(phase: str, scenario: Scenario) -> tuple[str, ...]:
+    """The roles of ``phase``, the first of which ends it (plant, or aggregator in train)."""
+    if phase == "collect":
+        return ("plant", "center", *AGENT_ROLES)
+    if phase == "train":
+        return ("aggregator", *(f"agent/{g}" for g in scenario.federation.clients))
+    if phase == "execute":
+        return ROLE_NAMES
+    raise ValueError(f"unknown phase {phase!r} ({', '.join(PHASES)})")
+
+
+def data_path(workdir: Path, gen: str) -> Path:
+    """Where agent ``gen`` keeps its recorded training samples."""
+    return Path(workdir) / "training" / "data" / f"{gen}.npz"
+
+
+def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | None = None, phase: str = "execute",
+               workdir: Path | None = None, resume: bool = False) -> Role:
+    """One role of a phase by its name: plant, center, aggregator or agent/<Gi>."""
+    names = phase_roles(phase, scenario)
+    if name not in names:
+        raise ValueError(f"unknown role {name!r} for phase {phase} (known: {', '.join(names)})")
+    grid = scenario.training_scenario() if phase == "collect" else scenario
+    if name == "plant":
+        if phase == "collect" and scenario.training.collection == "block":
+            from fedgrid.plant.roles.collect import CollectPlantRole
+
+            return CollectPlantRole(grid, model, clock, set(names) - {"plant"})
+        return PlantRole(grid, model, clock, set(names) - {"plant"})
+    if name == "center":
+        from fedgrid.server.roles.center import CenterRole
+
+        return CenterRole(grid, model)
+    if name == "aggregator":
+        from fedgrid.server.roles.aggregator import AggregatorRole
+
+        return AggregatorRole(scenario, phase, workdir, resume)
+    gen = name[len("agent/"):]
+    if phase == "train":
+        from fedgrid.agents.roles.fl_client import FLClientRole
+        from fedgrid.agents.features import LocalData
+
+        return FLClientRole(gen, scenario, LocalData.load(data_path(workdir or Path("."), gen)))
+    from fedgrid.agents.roles.agent import AgentRole
+
+    return AgentRole(gen, grid, record=phase == "collect")

@@ -1,0 +1,50 @@
+"""``testbed bench fl``: wall times of the federated pipeline under ``testbed up``.
+
+One cold run (``--retrain``: collection, rounds, execution) and one warm run (the model from
+the cache, execution only) of a scenario, in a scratch directory. From the cold run's
+telemetry: the collection phase, the train phase (its process start-up, then the rounds as
+the aggregator timed them), and one round split into local training (the agents' own
+measured training time per round: mean, and the slowest agent, which the round waits for)
+and the protocol overhead (the rest of the round: model broadcast, update transfer and
+validation, aggregation, checkpoint).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from fedgrid.testbed.contracts.scenario import load_scenario
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "f2_full_decentral.yaml"
+
+
+def bench_fl(scenario_file: Path = DEFAULT_SCENARIO) -> dict:
+    from fedgrid.testbed.runs.orchestrator import up
+
+    sc = load_scenario(scenario_file)
+    if sc.training is None:
+        raise ValueError(f"{scenario_file} has no training section")
+    with tempfile.TemporaryDirectory() as tmp, open("/dev/null", "w") as quiet:
+        t0 = time.perf_counter()
+        cold = up(sc, Path(tmp) / "cold", retrain=True, progress_stream=quiet).checked()
+        t1 = time.perf_counter()
+        warm = up(sc, Path(tmp) / "warm", progress_stream=quiet).checked()
+        t2 = time.perf_counter()
+        tel = json.loads((cold.out / "telemetry.json").read_text())
+    rounds = sc.federation.rounds
+    agg = tel.get("train/aggregator", {})
+    local = [tel[f"train/agent/{g}"]["train_s"] / rounds for g in sc.federation.clients
+             if f"train/agent/{g}" in tel]
+    rounds_wall = agg.get("train_wall_s") or cold.wall_s["train"]  # first broadcast to the final model
+    round_wall = rounds_wall / rounds
+    return {"scenario": sc.name, "rounds": rounds, "collect_s": cold.wall_s["collect"],
+            "train_phase_s": cold.wall_s["train"], "rounds_wall_s": rounds_wall,
+            "train_startup_s": cold.wall_s["train"] - rounds_wall,
+            "round_s": round_wall, "local_training_mean_s": statistics.mean(local),
+            "local_training_max_s": max(local), "round_protocol_s": round_wall - max(local),
+            "execute_cold_s": cold.wall_s["execute"], "execute_warm_s": warm.wall_s["execute"],
+            "cold_s": t1 - t0, "warm_s": t2 - t1, "steps_per_s": warm.steps_per_s}

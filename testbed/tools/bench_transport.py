@@ -1,0 +1,147 @@
+"""``testbed bench transport``: the testbed's lockstep against bare Zenoh on the same machine.
+
+(a) The floor: one publisher and 9 responders in separate processes through the same kind of
+    router, one round trip per step: the publisher puts 10 PMU-sized messages, each responder
+    answers its own with one action-sized message, the publisher waits for all 9. Two more
+    idle client processes stand for the center and the aggregator, so the process count is
+    the testbed's (12 + router). Same payloads, same congestion control (BLOCK), same
+    receive path (callback, queue, main thread).
+(b) The testbed: ``testbed up`` of F2 with the given deployment, steps per second measured by
+    the plant from its first step to its last.
+"""
+
+from __future__ import annotations
+
+import queue
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.shells.bus import free_port, port_accepts
+
+AGENTS = [f"G{i}" for i in range(2, 11)]
+
+
+def _pmu(g: str) -> bytes:
+    return wire.encode("pmu", "plant", 1, 100, 1.0, {"gen": g, "delta": 0.123456789, "omega": -0.0123456, "topo": 1})
+
+
+def _act(g: str) -> bytes:
+    return wire.encode("act", f"agent/{g}", 1, 100, 1.0, {"gen": g, "p_u": 0.0123456789, "source": "cpfl"})
+
+
+def responder(endpoint: str, gen: str) -> None:
+    import zenoh
+
+    from fedgrid.testbed.shells.bus import open_client
+
+    s = open_client(endpoint)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    pub = s.declare_publisher(f"floor/act/{gen}", congestion_control=zenoh.CongestionControl.BLOCK)
+    s.declare_subscriber(f"floor/pmu/{gen}", lambda smp: inbox.put(smp.payload.to_bytes()))
+    s.declare_subscriber("floor/stop", lambda smp: inbox.put(None))
+    payload = _act(gen)
+    s.liveliness().declare_token(f"floor/alive/{gen}")
+    while True:
+        data = inbox.get(timeout=30)
+        if data is None:
+            break
+        wire.decode(data)
+        pub.put(payload)
+    s.close()
+
+
+def idle(endpoint: str) -> None:
+    from fedgrid.testbed.shells.bus import open_client
+
+    s = open_client(endpoint)
+    done: queue.SimpleQueue = queue.SimpleQueue()
+    s.declare_subscriber("floor/stop", lambda smp: done.put(None))
+    done.get(timeout=120)
+    s.close()
+
+
+def floor_steps_per_s(steps: int) -> float:
+    """Bare lockstep fan-out, steps per second (starts and stops its own processes)."""
+    import zenoh
+
+    from fedgrid.testbed.shells.bus import open_client
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    procs = [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint], stdout=subprocess.DEVNULL)]
+    try:
+        while not port_accepts(port):
+            time.sleep(0.05)
+        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "responder", endpoint, g]) for g in AGENTS]
+        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "idle", endpoint]) for _ in range(2)]
+        s = open_client(endpoint)
+        alive = set()
+        s.liveliness().declare_subscriber("floor/alive/*", lambda smp: alive.add(str(smp.key_expr)), history=True)
+        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        s.declare_subscriber("floor/act/*", lambda smp: inbox.put(smp.payload.to_bytes()))
+        gens = ["G1", *AGENTS]
+        pubs = [s.declare_publisher(f"floor/pmu/{g}", congestion_control=zenoh.CongestionControl.BLOCK) for g in gens]
+        payloads = [_pmu(g) for g in gens]
+        end = time.monotonic() + 30
+        while len(alive) < len(AGENTS) and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for step in range(steps + 100):  # 100 warm-up steps
+            if step == 100:
+                t0 = time.perf_counter()
+            for pub, p in zip(pubs, payloads):
+                pub.put(p)
+            for _ in AGENTS:
+                wire.decode(inbox.get(timeout=10))
+        rate = steps / (time.perf_counter() - t0)
+        s.put("floor/stop", b"")
+        time.sleep(0.2)
+        s.close()
+        return rate
+    finally:
+        for p in procs[1:]:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        procs[0].terminate()
+        procs[0].wait()
+
+
+def testbed_run(steps: int, deployment: str) -> tuple[float, float]:
+    """(steps per second, start-up seconds) of ``testbed up`` on F2 under ``deployment``."""
+    from fedgrid.testbed.runs.orchestrator import up
+    from fedgrid.testbed.contracts.scenario import parse_scenario
+
+    sc = parse_scenario({"name": f"bench_f2_{deployment}", "plant": {"horizon": steps * 0.01},
+                         "grid": {"fault": "F2"}, "deployment": {"default": deployment}})
+    with tempfile.TemporaryDirectory() as tmp:
+        r = up(sc, Path(tmp) / "run", progress_stream=open("/dev/null", "w")).checked()
+    return r.steps_per_s, r.startup_s
+
+
+def bench_transport(steps: int = 3000, repeats: int = 3) -> dict:
+    floor, cpfl, dpfl, startup = [], [], [], []
+    for _ in range(repeats):
+        floor.append(floor_steps_per_s(steps))
+        rate, start = testbed_run(steps, "cpfl")
+        cpfl.append(rate)
+        startup.append(start)
+        dpfl.append(testbed_run(steps, "dpfl")[0])
+    med = statistics.median
+    return {"steps": steps, "repeats": repeats, "floor_steps_per_s": med(floor), "cpfl_steps_per_s": med(cpfl),
+            "dpfl_steps_per_s": med(dpfl), "cpfl_ratio": med(cpfl) / med(floor), "dpfl_ratio": med(dpfl) / med(floor),
+            "startup_s": med(startup), "all": {"floor": floor, "cpfl": cpfl, "dpfl": dpfl, "startup": startup}}
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "responder":
+        responder(sys.argv[2], sys.argv[3])
+    elif sys.argv[1] == "idle":
+        idle(sys.argv[2])

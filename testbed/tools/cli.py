@@ -1,0 +1,323 @@
+"""The ``testbed`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+
+
+def _fmt(x, digits=2) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def cmd_validate(args) -> int:
+    from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment
+    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+
+    status = EXIT_OK
+    for path in args.files:
+        try:
+            if is_experiment_file(Path(path)):
+                n = len(load_experiment(Path(path)).cells)
+                print(f"{path}: ok (experiment, {n} scenarios)")
+            else:
+                load_scenario(path)
+                print(f"{path}: ok")
+        except (ScenarioError, ExperimentError) as exc:
+            print(str(exc), file=sys.stderr)
+            status = EXIT_USAGE
+    return status
+
+
+def summary_table(name: str, metrics: dict) -> Table:
+    table = Table(title=f"{name}: metrics over [0, {metrics['window_s']:g}] s")
+    for col in ("gen", "nadir rad/s", "stability s", "DF %", "hops"):
+        table.add_column(col, justify="right")
+    for g, m in metrics["generators"].items():
+        table.add_row(g, _fmt(m["nadir"]), _fmt(m["stability_time_s"], 1), _fmt(m["df_percent"], 1), _fmt(m["hops"]))
+    return table
+
+
+def summary_lines(metrics: dict) -> list[str]:
+    from fedgrid.testbed.runs.run_metrics import slip_text
+
+    return [
+        f"average stability time G2..G10: {_fmt(metrics['average_stability_time_s'], 1)} s "
+        f"(stabilized: {'yes' if metrics['stabilized'] else 'no'})",
+        f"pole slips against G1: {slip_text(metrics)}; max angle spread from the centre of inertia: "
+        f"{metrics['max_angle_spread_rad']:.2f} rad",
+    ]
+
+
+def print_summary(name: str, metrics: dict, out) -> None:
+    console = Console()
+    console.print(summary_table(name, metrics))
+    for line in summary_lines(metrics):
+        console.print(line)
+    console.print(f"run directory: {out}")
+
+
+def _load_or_report(path: str):
+    """The scenario, or None after printing its problems (the caller exits 2)."""
+    from fedgrid.testbed.tools.experiment import is_experiment_file
+    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        if is_experiment_file(Path(path)):
+            print(f"{path}: an experiment file (a set of scenarios): run it with testbed experiment {path}",
+                  file=sys.stderr)
+        else:
+            print(str(exc), file=sys.stderr)
+        return None
+
+
+def cmd_run(args) -> int:
+    from fedgrid.plant.model import GridModel
+    from fedgrid.testbed.runs.pipeline import run_to_dir
+    from fedgrid.testbed.contracts.rundir import default_run_dir
+
+    scenario = _load_or_report(args.file)
+    if scenario is None:
+        return EXIT_USAGE
+    if scenario.outages:
+        print(f"{args.file}: its outages kill and pause real processes, which testbed run (one process) "
+              "does not have: use testbed up", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(args.out) if args.out else default_run_dir(scenario.name)
+    metrics = run_to_dir(scenario, out, GridModel.ieee39(), retrain=args.retrain, say=print)
+    print_summary(scenario.name, metrics, out)
+    _report(out)
+    return EXIT_OK
+
+
+def _report(out: Path) -> None:
+    """The run's report and figures; a failure to draw them is said, not fatal (the run stands)."""
+    from fedgrid.testbed.tools.report import make_report
+
+    try:
+        print(f"report: {make_report(out)}")
+    except Exception as exc:  # matplotlib or a damaged run directory: the run itself is complete
+        print(f"no report for {out}: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
+def cmd_report(args) -> int:
+    from fedgrid.testbed.tools.report import make_report
+    from fedgrid.testbed.contracts.rundir import RunDirError
+
+    try:
+        print(f"report: {make_report(Path(args.run_dir))}")
+    except RunDirError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_OK
+
+
+def cmd_monitor(args) -> int:
+    from fedgrid.testbed.tools.monitor import find_run, run_monitor
+
+    endpoint, run_id = args.connect, args.run
+    if endpoint is None or run_id is None:
+        try:
+            found_endpoint, run_id = find_run(Path(args.logs), run_id)
+        except LookupError as exc:
+            print(str(exc), file=sys.stderr)
+            return EXIT_USAGE
+        endpoint = endpoint or found_endpoint
+    try:
+        return run_monitor(endpoint, run_id)
+    except Exception as exc:  # zenoh's own errors: a router that is not there
+        print(f"cannot monitor run {run_id} at {endpoint}: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+
+
+def cmd_experiment(args) -> int:
+    from fedgrid.testbed.tools.experiment import ExperimentError, run_experiment
+
+    try:
+        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print)
+    except ExperimentError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    print(summary.markdown)
+    print(f"summary: {summary.out / 'summary.md'} and summary.json")
+    return EXIT_OK if summary.ok else 1
+
+
+def cmd_up(args) -> int:
+    from fedgrid.testbed.runs.orchestrator import up
+    from fedgrid.testbed.shells.phase_roles import ROLE_NAMES
+
+    scenario = _load_or_report(args.file)
+    if scenario is None:
+        return EXIT_USAGE
+    remote = tuple(r for r in (args.remote or "").split(",") if r)
+    unknown = [r for r in remote if r not in ROLE_NAMES or r == "plant"]
+    if unknown:
+        print(f"--remote: unknown or non-remote roles {unknown} (agents, center, aggregator)", file=sys.stderr)
+        return EXIT_USAGE
+    if remote and scenario.training is not None:
+        print("--remote: remote roles take part in execution only; train the model first (run the scenario "
+              "once without --remote, then it comes from the cache)", file=sys.stderr)
+        from fedgrid.testbed.runs import model_cache
+
+        cache = model_cache.cache_root(args.out) if args.out else model_cache.cache_in(Path("logs"))
+        if model_cache.lookup(cache, scenario) is None:
+            return EXIT_USAGE
+    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote, retrain=args.retrain)
+    if result.code != 0:
+        print(f"testbed up failed: {result.reason}", file=sys.stderr)
+        return result.code
+    print_summary(scenario.name, result.metrics, result.out)
+    if result.steps_per_s:
+        print(f"{result.steps_per_s:.0f} steps/s; start-up {result.startup_s:.1f} s")
+    _report(result.out)
+    return EXIT_OK
+
+
+def cmd_chaos(args) -> int:
+    from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
+
+    scenario = _load_or_report(args.file)
+    if scenario is None:
+        return EXIT_USAGE
+    try:
+        return run_chaos(args.file, scenario, args.trials, args.seed, args.signals, args.roles, args.per_trial,
+                         Path(args.out) if args.out else None, args.trial, args.keep, say=print,
+                         only_phases=args.phases)
+    except ChaosError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+
+
+def cmd_node(args) -> int:
+    from fedgrid.testbed.shells.node import main as node_main
+
+    argv = [args.role, "--run-id", args.run_id, "--connect", args.connect, "--scenario", args.scenario]
+    if args.out:
+        argv += ["--out", args.out]
+    if args.clock:
+        argv += ["--clock", args.clock]
+    argv += ["--phase", args.phase] + (["--resume"] if args.resume else [])
+    return node_main(argv)
+
+
+def cmd_bench(args) -> int:
+    from fedgrid.testbed.tools.bench_plant import bench_plant
+
+    if args.what == "transport":
+        from fedgrid.testbed.tools.bench_transport import bench_transport
+
+        r = bench_transport(steps=args.steps, repeats=args.repeats)
+        print(f"transport, {r['steps']} lockstep steps, median of {r['repeats']} runs:")
+        print(f"  floor (bare Zenoh, 1 publisher + 9 responders, 2 hops): {r['floor_steps_per_s']:.0f} steps/s")
+        print(f"  testbed up, F2 CPFL (plant -> center -> agent -> plant, 3 hops): {r['cpfl_steps_per_s']:.0f} steps/s"
+              f" = {r['cpfl_ratio']:.2f} of the floor")
+        print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
+        print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
+    if args.what == "fl":
+        from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
+
+        r = bench_fl(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO)
+        print(f"fl, {r['scenario']} under testbed up ({r['rounds']} rounds):")
+        print(f"  whole pipeline: cold {r['cold_s']:.1f} s (goal < 240), warm {r['warm_s']:.1f} s (goal < 60)")
+        print(f"  data collection phase: {r['collect_s']:.1f} s; train phase {r['train_phase_s']:.1f} s "
+              f"= start-up {r['train_startup_s']:.1f} s + rounds {r['rounds_wall_s']:.1f} s")
+        print(f"  one round: {r['round_s']:.2f} s = local training {r['local_training_max_s']:.2f} s (slowest agent; "
+              f"mean {r['local_training_mean_s']:.2f} s) + protocol overhead {r['round_protocol_s']:.2f} s")
+        print(f"  execution phase: cold run {r['execute_cold_s']:.1f} s, warm run {r['execute_warm_s']:.1f} s "
+              f"({r['steps_per_s']:.0f} steps/s)")
+    if args.what == "plant":
+        r = bench_plant(repeats=args.repeats)
+        print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
+              f"{r['wall_s_median']:.3f} s wall = {r['realtime_factor']:.0f}x real time ({r['us_per_step']:.1f} us/step)")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="testbed", description="fedgrid: federated-learning grid-control testbed")
+    sub = p.add_subparsers(dest="command", required=True)
+    v = sub.add_parser("validate", help="check scenario and experiment files (exit 2 on problems)")
+    v.add_argument("files", nargs="+")
+    v.set_defaults(func=cmd_validate)
+    r = sub.add_parser("run", help="run a scenario in one process and write its run directory")
+    r.add_argument("file")
+    r.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
+    r.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
+    r.set_defaults(func=cmd_run)
+    u = sub.add_parser("up", help="run the scenario as separate processes over Zenoh")
+    u.add_argument("file")
+    u.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
+    u.add_argument("--connect", help="use this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of starting one")
+    u.add_argument("--clock", choices=["lockstep", "realtime"], help="overrides the scenario's runtime.clock")
+    u.add_argument("--remote", help="comma-separated roles started elsewhere with `testbed node` (needs --connect)")
+    u.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
+    u.set_defaults(func=cmd_up)
+    n = sub.add_parser("node", help="run one role (e.g. an agent on another host) against a router")
+    n.add_argument("role", help="center | aggregator | agent/G2 ... agent/G10 | plant")
+    n.add_argument("--run-id", required=True)
+    n.add_argument("--connect", required=True)
+    n.add_argument("--scenario", required=True)
+    n.add_argument("--out")
+    n.add_argument("--clock", choices=["lockstep", "realtime"])
+    n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
+    n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
+    n.set_defaults(func=cmd_node)
+    mo = sub.add_parser("monitor", help="a live read-only view of a running testbed (q or Ctrl-C to leave)")
+    mo.add_argument("--connect", help="the run's Zenoh router (default: from the run's processes.json)")
+    mo.add_argument("--run", help="the run id (default: the newest running testbed under --logs)")
+    mo.add_argument("--logs", default="logs", help="where run directories are (default logs/)")
+    mo.set_defaults(func=cmd_monitor)
+    rp = sub.add_parser("report", help="write report.md and figures/*.png for a finished run directory")
+    rp.add_argument("run_dir")
+    rp.set_defaults(func=cmd_report)
+    e = sub.add_parser("experiment", help="run an experiment file, a scenario, or a directory of scenarios, and tabulate")
+    e.add_argument("target", help="an experiment file (grid of variants and tables), a scenario file, or a directory of them")
+    e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
+    e.set_defaults(func=cmd_experiment)
+    c = sub.add_parser("chaos", help="run a scenario N times under testbed up, signal a random process in each, "
+                                     "check invariants")
+    c.add_argument("file")
+    c.add_argument("--trials", type=int, help="number of trials (after the baseline, trial 0)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the plan (default 0)")
+    c.add_argument("--signals", help="comma-separated subset of kill,stop,term (default all three)")
+    c.add_argument("--roles", help="comma-separated shell patterns of the victims, e.g. router,plant,agent/* "
+                                   "(default all)")
+    c.add_argument("--phases", help="comma-separated phases to strike in (default every phase of the scenario)")
+    c.add_argument("--per-trial", type=int, default=1, help="signals per trial (default 1)")
+    c.add_argument("--out", help="output directory (default logs/chaos/<timestamp>_<name>/)")
+    c.add_argument("--trial", type=int, help="run the baseline and only this trial (a replay)")
+    c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
+    c.set_defaults(func=cmd_chaos)
+    b = sub.add_parser("bench", help="benchmarks")
+    b.add_argument("what", choices=["plant", "transport", "fl"])
+    b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")
+    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

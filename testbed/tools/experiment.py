@@ -1,0 +1,370 @@
+"""``testbed experiment FILE_OR_DIR [--out DIR]``: run a set of scenarios and tabulate them.
+
+The target is an experiment file (a mapping with ``experiment:``, see below), one scenario
+file, or a directory of scenario files (``*.yaml``, in name order). Every
+file is validated before anything runs. Each scenario runs one after another into
+``DIR/<scenario name>/`` (a complete run directory): with ``testbed up`` when it scripts
+process outages (they need real processes), otherwise in one process (``testbed run``; the
+two give the same trajectories). Trained models come from and go to the model cache: with
+``--out DIR`` its own, ``DIR/cache/``; without, the one ``testbed run`` and ``testbed up``
+use (``logs/cache/``), so a model trained once is not trained again.
+``DIR/summary.md`` and ``DIR/summary.json`` hold one row per scenario: the average stability
+time and synchrony, the worst nadir, the fallback steps and which generators fell back,
+the training rounds (with partial participation, and lost: configured but not recorded),
+the messages dropped on emulated links, the outages, and the wall time. A scenario that
+fails gets its reason in the row and the others still run; Ctrl-C stops the experiment
+(the running scenario's processes first) and leaves the summary of what finished.
+
+An experiment file defines a grid of scenario variants and the tables to make of them::
+
+    experiment: table3                 # names the runs: table3_<label>_<label>
+    description: ...
+    base: {...}                        # a scenario mapping, or the path of a scenario file
+    variants:                          # axes; a cell is one label per axis, in order
+      fault: {F2: {grid: {fault: F2}}, F3: {grid: {fault: F3}}}
+      controller: {CPFL: {deployment: {default: cpfl}, training: null}, ...}
+    tables:
+      - title: Average stability time (s)
+        rows: fault                    # an axis, or a list of labels for the value
+        columns: controller
+        value: average_stability_time_s   # a path into metrics.json, {row} and {col} filled in;
+                                          # top.<field>.<n>: the n-th generator by that field
+        paper: {F2: [11.5, 87.9, ...]}    # optional: the paper's numbers, per row in column order
+
+Each variant is the base deep-merged with its labels' overrides (``null`` removes a key).
+Each table is printed with every cell as ``here / paper`` where the paper has a number.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from fedgrid.testbed.runs import model_cache
+from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.contracts.rundir import _json_safe, default_run_dir
+from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+
+COLUMNS = (
+    ("scenario", "scenario"),
+    ("engine", "engine"),
+    ("average_stability_time_s", "avg stability time (s)"),
+    ("synchronous", "synchronous"),
+    ("pole_slips", "pole slips"),
+    ("worst_nadir", "worst nadir (rad/s)"),
+    ("fallback_steps", "fallback steps"),
+    ("fell_back", "generators that fell back"),
+    ("rounds", "rounds"),
+    ("partial_rounds", "partial rounds"),
+    ("rounds_lost", "rounds lost"),
+    ("messages_dropped", "messages dropped"),
+    ("outages", "outages"),
+    ("wall_s", "wall (s)"),
+)
+
+
+class ExperimentError(ValueError):
+    pass
+
+
+@dataclass
+class Summary:
+    out: Path
+    rows: list[dict]
+    markdown: str
+    tables: list[dict] = field(default_factory=list)  # an experiment file's tables, cell by cell
+
+    @property
+    def ok(self) -> bool:
+        return all(r.get("status") == "ok" for r in self.rows)
+
+
+def scenario_files(target: Path) -> list[Path]:
+    if target.is_dir():
+        files = sorted(target.glob("*.yaml"))
+        if not files:
+            raise ExperimentError(f"{target}: no scenario files (*.yaml)")
+        return files
+    if not target.exists():
+        raise ExperimentError(f"{target}: no such file or directory")
+    return [target]
+
+
+def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dict:
+    """One summary row from a run's ``metrics.json`` content."""
+    comm = metrics.get("communication", {})
+    fallbacks = comm.get("fallbacks", {})
+    training = comm.get("training")
+    configured = scenario.federation.rounds if scenario.federation is not None else None
+    dropped = sum(row.get("dropped", 0) for kinds in comm.get("links", {}).values() for row in kinds.values())
+    gens = metrics["generators"]
+    return {
+        "scenario": scenario.name,
+        "status": "ok",
+        "engine": engine,
+        "average_stability_time_s": metrics["average_stability_time_s"],
+        "synchronous": metrics["synchronous"],
+        "pole_slips": slip_text(metrics),
+        "worst_nadir": max(gens[g]["nadir"] for g in gens if g != "G1"),
+        "fallback_steps": sum(fallbacks.values()),
+        "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",
+        "rounds": None if training is None else training["rounds"],
+        "partial_rounds": None if training is None else len(training["partial_rounds"]),
+        "rounds_lost": None if training is None else configured - training["rounds"] + (0 if training["contiguous"] else 1),
+        "messages_dropped": dropped,
+        "outages": sum(1 for e in comm.get("outages", []) if e["kind"] in ("process_killed", "process_paused")),
+        "wall_s": wall_s,
+    }
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else f"{v:.2f}" if abs(v) < 100 else f"{v:.0f}"
+    return str(v)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    lines = ["| " + " | ".join(title for _, title in COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
+    for r in rows:
+        if r.get("status") != "ok":
+            lines.append(f"| {r['scenario']} | {r.get('engine', '-')} | failed: {r['status']} |" + " |" * (len(COLUMNS) - 3))
+            continue
+        lines.append("| " + " | ".join(_cell(r.get(key)) for key, _ in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+EXPERIMENT_KEYS = ("experiment", "description", "base", "variants", "tables")
+TABLE_KEYS = ("title", "rows", "columns", "value", "paper", "digits")
+
+
+@dataclass
+class Experiment:
+    name: str
+    description: str
+    axes: dict[str, list[str]]  # axis -> labels, in order
+    cells: list[tuple[dict[str, str], Scenario]]  # (label per axis, scenario)
+    tables: list[dict]
+
+
+def deep_merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base`` (mappings merged key by key, ``None`` deletes)."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if v is None:
+            out.pop(k, None)
+        elif isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def is_experiment_file(path: Path) -> bool:
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return False
+    return isinstance(raw, dict) and "experiment" in raw
+
+
+def load_experiment(path: Path) -> Experiment:
+    """Read and check an experiment file and every scenario of its grid (ExperimentError)."""
+    raw = yaml.safe_load(path.read_text())
+    problems = [f"{path}: unknown key {k!r} (known: {', '.join(EXPERIMENT_KEYS)})" for k in raw if k not in EXPERIMENT_KEYS]
+    name = raw.get("experiment")
+    if not isinstance(name, str) or not name.strip():
+        problems.append(f"{path}: experiment: expected a name")
+    base = raw.get("base", {})
+    if isinstance(base, str):
+        try:
+            base = yaml.safe_load((path.parent / base).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ExperimentError(f"{path}: base: cannot read the scenario {base!r} ({type(exc).__name__}: {exc})") from None
+    variants = raw.get("variants") or {}
+    if not isinstance(base, dict) or not isinstance(variants, dict) or not all(
+            isinstance(labels, dict) and labels and all(isinstance(o, dict) for o in labels.values())
+            for labels in variants.values()):
+        problems.append(f"{path}: base must be a scenario mapping (or file) and variants a mapping of axes to labels to overrides")
+    if problems:
+        raise ExperimentError("\n".join(problems))
+    axes = {axis: [str(label) for label in labels] for axis, labels in variants.items()}
+    cells = []
+    for combo in itertools.product(*(list(labels.items()) for labels in variants.values())):
+        labels = {axis: str(label) for axis, (label, _) in zip(variants, combo)}
+        merged = base
+        for _, over in combo:
+            merged = deep_merge(merged, over)
+        merged = {**merged, "name": "_".join([name, *labels.values()])}
+        try:
+            cells.append((labels, parse_scenario(merged, source=f"{path} {labels}")))
+        except ScenarioError as exc:
+            problems.append(str(exc))
+    tables = raw.get("tables") or []
+    for i, t in enumerate(tables):
+        where = f"{path}: tables[{i}]"
+        if not isinstance(t, dict) or any(k not in TABLE_KEYS for k in t) or not {"rows", "columns", "value"} <= t.keys():
+            problems.append(f"{where}: expected a mapping with rows, columns, value (and title, paper, digits)")
+            continue
+        used = [t[k] for k in ("rows", "columns") if isinstance(t[k], str)]
+        if any(a not in axes for a in used) or set(used) != set(axes):
+            problems.append(f"{where}: rows and columns must name every axis ({', '.join(axes)}) or list labels")
+    if problems:
+        raise ExperimentError("\n".join(problems))
+    return Experiment(name, raw.get("description", ""), axes, cells, tables)
+
+
+def metric_value(metrics: dict, path: str):
+    """A value of ``metrics.json`` by dotted path; ``top.<field>.<n>``: the n-th of G2..G10 by
+    that per-generator field (largest first) as (generator, value, hops to the fault);
+    ``pole_slips``: who slipped poles, and how many (``none`` when synchronous)."""
+    if path == "pole_slips":
+        return slip_text(metrics)
+    parts = path.split(".")
+    if parts[0] == "top" and len(parts) == 3:
+        gens = {g: v for g, v in metrics["generators"].items() if g != "G1"}
+        ranked = sorted(gens, key=lambda g: -gens[g][parts[1]])
+        g = ranked[int(parts[2]) - 1]
+        return (g, gens[g][parts[1]], gens[g]["hops"])
+    v = metrics
+    for part in parts:
+        v = v[part]
+    return v
+
+
+def _value_text(v, digits: int) -> str:
+    if isinstance(v, tuple):
+        return f"{v[0]} {_value_text(v[1], digits)} ({v[2]} hops)"
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else f"{v:.{digits}f}"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return "-" if v is None else str(v)
+
+
+def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) -> list[dict]:
+    """Each table of ``exp`` as {title, rows, columns, cells: [[{here, paper}]]}."""
+    out = []
+    for t in exp.tables:
+        rows = exp.axes[t["rows"]] if isinstance(t["rows"], str) else [str(r) for r in t["rows"]]
+        cols = exp.axes[t["columns"]] if isinstance(t["columns"], str) else [str(c) for c in t["columns"]]
+        digits = int(t.get("digits", 1))
+        grid = []
+        for r in rows:
+            line = []
+            for j, c in enumerate(cols):
+                labels = {}
+                if isinstance(t["rows"], str):
+                    labels[t["rows"]] = r
+                if isinstance(t["columns"], str):
+                    labels[t["columns"]] = c
+                name = "_".join([exp.name, *(labels[a] for a in exp.axes)])
+                m = metrics_by_cell.get(name)
+                try:
+                    here = None if m is None else metric_value(m, t["value"].format(row=r, col=c))
+                except (KeyError, IndexError, TypeError, ValueError):
+                    here = None
+                paper = (t.get("paper") or {}).get(r)
+                paper = paper[j] if isinstance(paper, list) and j < len(paper) else None
+                line.append({"here": here, "here_text": "failed" if m is None else _value_text(here, digits),
+                             "paper": paper})
+            grid.append(line)
+        out.append({"title": t.get("title", t["value"]), "rows": rows, "columns": cols, "cells": grid})
+    return out
+
+
+def table_markdown(table: dict) -> str:
+    lines = [f"### {table['title']}", "", "| | " + " | ".join(table["columns"]) + " |",
+             "|---|" + "---|" * len(table["columns"])]
+    for r, line in zip(table["rows"], table["cells"]):
+        cells = [c["here_text"] + ("" if c["paper"] is None else f" / {c['paper']}") for c in line]
+        lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    has_paper = any(c["paper"] is not None for line in table["cells"] for c in line)
+    return "\n".join(lines) + ("\n\nEach cell: here / paper.\n" if has_paper else "\n")
+
+
+def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
+    from fedgrid.plant.model import GridModel
+    from fedgrid.testbed.runs.orchestrator import up
+    from fedgrid.testbed.runs.pipeline import run_to_dir
+
+    exp = load_experiment(target) if target.is_file() and is_experiment_file(target) else None
+    if exp is not None:
+        files = [target] * len(exp.cells)
+        scenarios = [sc for _, sc in exp.cells]
+    else:
+        files = scenario_files(target)
+        scenarios, problems = [], []
+        for f in files:
+            try:
+                scenarios.append(load_scenario(f))
+            except ScenarioError as exc:
+                problems.append(str(exc))
+        if problems:
+            raise ExperimentError("\n".join(problems))
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise ExperimentError(f"{target}: scenario names must differ (they name the run directories): {names}")
+    # the model cache: the one of testbed run / up (logs/cache) by default, or DIR/cache with --out DIR
+    cache = model_cache.cache_in(Path("logs") if out is None else out)
+    out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
+    out.mkdir(parents=True, exist_ok=True)
+    model = GridModel.ieee39()
+    rows = []
+    metrics_by_cell: dict[str, dict | None] = {}
+    interrupted = False
+    for f, sc in zip(files, scenarios):
+        metrics_by_cell[sc.name] = None
+        engine = "up" if sc.outages else "run"
+        say(f"== {sc.name} ({f}, testbed {engine})")
+        t0 = time.perf_counter()
+        run_dir = out / sc.name
+        try:
+            if engine == "up":
+                result = up(sc, run_dir, progress_stream=sys.stdout, cache=cache)
+                if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
+                    raise KeyboardInterrupt
+                if result.code != 0:
+                    rows.append({"scenario": sc.name, "engine": engine, "status": result.reason or f"exit {result.code}"})
+                    continue
+                metrics = result.metrics
+            else:
+                metrics = run_to_dir(sc, run_dir, model, say=say, cache=cache)
+        except KeyboardInterrupt:
+            rows.append({"scenario": sc.name, "engine": engine, "status": "interrupted"})
+            interrupted = True
+            break
+        except Exception as exc:  # one failed scenario must not lose the others' results
+            rows.append({"scenario": sc.name, "engine": engine, "status": f"{type(exc).__name__}: {exc}"})
+            continue
+        rows.append(row_of(sc, metrics, engine, time.perf_counter() - t0))
+        metrics_by_cell[sc.name] = metrics
+        try:
+            from fedgrid.testbed.tools.report import make_report
+
+            make_report(run_dir)
+        except Exception as exc:  # the run stands without its figures
+            say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")
+    table = markdown_table(rows)
+    tables = experiment_tables(exp, metrics_by_cell) if exp is not None else []
+    head = f"# Experiment {exp.name if exp else target}\n\n" + (f"{exp.description}\n\n" if exp and exp.description else "")
+    text = head + "".join(table_markdown(t) + "\n" for t in tables)
+    text += f"## Runs\n\nOne row per scenario; run directories under `{out}`.\n\n{table}\n"
+    (out / "summary.md").write_text(text)
+    (out / "summary.json").write_text(json.dumps(_json_safe({"target": str(target), "rows": rows, "tables": tables}),
+                                                 indent=1) + "\n")
+    if interrupted:  # what finished is summarized; the scenarios after it never started
+        say(f"interrupted: {len(rows) - 1} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
+        raise KeyboardInterrupt
+    return Summary(out, rows, "".join(table_markdown(t) + "\n" for t in tables) + table, tables)

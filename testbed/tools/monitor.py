@@ -1,0 +1,278 @@
+"""``testbed monitor [--connect ENDPOINT] [--run RUN_ID]``: a live, read-only view of a run.
+
+It attaches to the run's Zenoh key space (from any terminal, while ``testbed up`` runs) and
+only listens: the processes' telemetry (``telemetry/<role>``, published with congestion
+control DROP, twice a second), the run's events (``events``, from the plant and the
+orchestrator) and the liveliness tokens (``alive/<role>``). Subscriber callbacks only queue
+what arrives; the screen is redrawn four times a second from the latest state, so a slow
+terminal loses frames, never slows the plant.
+
+The view (``render``): the phase (data collection, round r of R, execution), simulated time
+and speed against real time; per generator its control source (CPFL, NN, DPFL, none,
+missing; ``offline`` when its agent's token is gone), omega (rad/s), delta - delta* (rad),
+P_u (pu), its WAN link (ok, degraded, down) and a trend of omega; the FL panel (round,
+participants, weights, loss); the last events. ``q`` or Ctrl-C leaves (the terminal is
+restored); it also leaves on its own a moment after the run ends. ``testbed up`` shows the
+same view under its progress bars when stdout is a terminal.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fedgrid.plant.trajectory import GEN_NAMES
+
+TREND = 40  # omega samples per generator in the trend (telemetry at 2 Hz)
+SPARK = "▁▂▃▄▅▆▇█"
+SOURCE_LABEL = {"cpfl": "CPFL", "nn": "NN", "dpfl": "DPFL", "none": "none", "missing": "missing"}
+PHASE_LABEL = {"collect": "data collection", "train": "federated training", "execute": "execution"}
+END_LINGER_S = 1.5
+TEXT_KEYS = ("state", "phase")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+
+
+def readable(stats: dict) -> dict:
+    """The telemetry entries the view can use: text where it reads text, finite numbers
+    elsewhere; anything else (a foreign or broken publisher) is left out, never drawn."""
+    out = {}
+    for k, v in stats.items():
+        if k in TEXT_KEYS or k.startswith(("src:", "wan:")):
+            if isinstance(v, str):
+                out[k] = v[:20]
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[k] = v
+    return out
+
+
+@dataclass
+class MonitorState:
+    """What the view shows, updated from telemetry, events and liveliness (no I/O)."""
+
+    run_id: str = ""
+    phase: str = "starting"
+    plant: dict = field(default_factory=dict)
+    aggregator: dict = field(default_factory=dict)
+    alive: set[str] = field(default_factory=set)
+    trend: dict[str, deque] = field(default_factory=lambda: {g: deque(maxlen=TREND) for g in GEN_NAMES})
+    events: deque = field(default_factory=lambda: deque(maxlen=8))
+    ended_at: float | None = None  # wall s (monotonic) when the run's end was seen
+    _speed_ref: tuple[float, float] | None = None  # (wall s, sim s) at the first stepping telemetry
+
+    def on_telemetry(self, role: str, stats: dict) -> None:
+        stats = readable(stats)
+        if role == "plant":
+            self.plant = stats
+            if stats.get("state") == "stepping" and self._speed_ref is None:
+                self._speed_ref = (stats.get("wall_time", 0.0), stats.get("t", 0.0))
+            for g in GEN_NAMES:
+                if f"w:{g}" in stats:
+                    self.trend[g].append(stats[f"w:{g}"])
+        elif role == "aggregator":
+            self.aggregator = stats
+        elif role == "orchestrator" and stats.get("phase", self.phase) != self.phase:
+            self.on_event("phase", stats["phase"], None)
+
+    def on_event(self, kind: str, what: str, t: float | None) -> None:
+        if kind == "phase":
+            self.phase = what
+            self.plant, self._speed_ref = {}, None
+            for g in GEN_NAMES:
+                self.trend[g].clear()
+            return
+        when = f"t = {t:7.2f} s" if t is not None else " " * 11
+        self.events.append(f"{when}  {kind}: {what}")
+        if kind == "end" and self.phase == "execute":
+            self.ended_at = time.monotonic()
+
+    def on_alive(self, role: str, alive: bool) -> None:
+        (self.alive.add if alive else self.alive.discard)(role)
+        if role == "plant" and not alive and self.phase == "execute" and self.ended_at is None:
+            self.ended_at = time.monotonic()  # the run is over (or its plant is gone)
+
+    def speed(self) -> float | None:
+        """Simulated seconds per wall second since stepping began."""
+        s, ref = self.plant, self._speed_ref
+        if ref is None or "t" not in s or s.get("wall_time", 0.0) <= ref[0]:
+            return None
+        return (s["t"] - ref[1]) / (s["wall_time"] - ref[0])
+
+    def source(self, gen: str) -> str:
+        """The generator's control source; ``offline`` while its agent is gone mid-run (at
+        the end, when every agent has left, the last source stays shown)."""
+        if gen != "G1" and self.phase == "execute" and f"agent/{gen}" not in self.alive \
+                and self.plant.get("state") != "done":
+            return "offline"
+        return SOURCE_LABEL.get(self.plant.get(f"src:{gen}"), "-")
+
+
+def sparkline(values) -> str:
+    vals = list(values)
+    if not vals:
+        return ""
+    lo, hi = min(vals), max(vals)
+    span = hi - lo or 1.0
+    return "".join(SPARK[min(len(SPARK) - 1, int((v - lo) / span * (len(SPARK) - 1) + 0.5))] for v in vals)
+
+
+def render(state: MonitorState, hint: str = "q or Ctrl-C: leave (the run goes on)"):
+    """The view as a rich renderable, with ``hint`` (the keys) at the bottom."""
+    from rich.console import Group
+    from rich.table import Table
+    from rich.text import Text
+
+    p, a = dict(state.plant), dict(state.aggregator)
+    head = f"fedgrid run {state.run_id}   phase: {PHASE_LABEL.get(state.phase, state.phase)}"
+    if state.phase == "train" and a.get("rounds"):
+        head += f", round {min(a.get('round', 0) + 1, a['rounds'])} of {a['rounds']} ({a.get('round', 0)} done)"
+    if p.get("horizon"):
+        head += f"   t = {p.get('t', 0.0):.2f} / {p['horizon']:g} s ({p.get('state', '?')})"
+        speed = state.speed()
+        if speed:
+            head += f", {speed:.2f}x real time"
+    gens = Table(box=None, pad_edge=False, header_style="bold")
+    for col in ("gen", "control", "omega rad/s", "delta-delta* rad", "P_u pu", "link", "alive", "omega trend"):
+        gens.add_column(col, justify="right" if col not in ("gen", "control", "link", "alive", "omega trend") else "left")
+    for g in GEN_NAMES:
+        name = "plant" if g == "G1" else f"agent/{g}"
+        w, dev, pu = p.get(f"w:{g}"), p.get(f"dev:{g}"), p.get(f"pu:{g}")
+        gens.add_row(g, state.source(g), "-" if w is None else f"{w:+.4f}", "-" if dev is None else f"{dev:+.3f}",
+                     "-" if pu is None else f"{pu:+.3f}", p.get(f"wan:{g}", "-"),
+                     "yes" if name in state.alive else "no", sparkline(state.trend[g]))
+    parts = [Text(head, style="bold"), gens]
+    if a.get("phase") == "train" or state.phase == "train":
+        weights = " ".join(f"{k[7:]} {v:.3f}" for k, v in sorted(a.items()) if k.startswith("weight:"))
+        loss = a.get("last_loss")
+        parts.append(Text(f"FL: round {a.get('round', 0)} / {a.get('rounds', '?')} done, participants "
+                          f"{a.get('participants', '-')}, updates in {a.get('updates_in', 0)}, mean local loss "
+                          f"{'-' if loss is None else f'{loss:.3e}'}" + (f"\n    weights: {weights}" if weights else "")))
+    events = list(state.events)  # one copy: under testbed up, Zenoh threads append while this draws
+    parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in events) or "  (none yet)")))
+    parts.append(Text(hint, style="dim"))
+    return Group(*parts)
+
+
+def find_run(logs: Path, run_id: str | None) -> tuple[str, str]:
+    """(endpoint, run id) from the ``processes.json`` of the run (newest live one without an id)."""
+    candidates = sorted(list(logs.glob("*/processes.json")) + list(logs.glob("experiments/*/*/processes.json")),
+                        key=lambda p: p.stat().st_mtime, reverse=True)
+    for path in candidates:
+        try:
+            info = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if run_id is not None and info.get("run_id") == run_id:
+            return info["endpoint"], run_id
+        if run_id is None and _alive(info.get("orchestrator")):
+            return info["endpoint"], info["run_id"]
+    raise LookupError(f"no {'run ' + run_id if run_id else 'running testbed'} under {logs} (give --run and --connect)")
+
+
+def _alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+        return True
+    except (OSError, TypeError, ValueError):
+        return False
+
+
+def run_monitor(endpoint: str, run_id: str, stream=sys.stdout) -> int:
+    """Attach, draw until q / Ctrl-C / the end of the run; returns the exit code (0)."""
+    from rich.console import Console
+    from rich.live import Live
+
+    from fedgrid.testbed.contracts import wire
+    from fedgrid.testbed.shells.bus import key, open_client
+
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    state = MonitorState(run_id)
+    session = open_client(endpoint)
+    prefix = key(run_id, "")
+
+    def on_sample(sample):
+        inbox.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
+
+    def on_alive(sample):
+        import zenoh
+
+        inbox.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    subs = [session.declare_subscriber(key(run_id, "telemetry/**"), on_sample),
+            session.declare_subscriber(key(run_id, "events"), on_sample),
+            session.liveliness().declare_subscriber(key(run_id, "alive/**"), on_alive, history=True)]
+    keys = _Keys(sys.stdin)
+    try:
+        with keys, Live(render(state), console=Console(file=stream), refresh_per_second=4, transient=False) as live:
+            while True:
+                for _ in range(1000):  # at most this many per frame: the rest waits, nothing blocks
+                    try:
+                        what, k, data = inbox.get_nowait()
+                    except queue.Empty:
+                        break
+                    topic = k[len(prefix):] if k.startswith(prefix) else k
+                    if what == "alive":
+                        state.on_alive(topic[len("alive/"):], data)
+                        continue
+                    try:
+                        msg = wire.decode(data, frozenset({"telemetry", "event"}))
+                    except wire.DecodeError:
+                        continue
+                    if msg.kind == "telemetry":
+                        state.on_telemetry(msg.body["role"], msg.body["stats"])
+                    else:
+                        state.on_event(msg.body["kind"], msg.body["what"], msg.t)
+                live.update(render(state))
+                if keys.pressed("q") or (state.ended_at is not None and time.monotonic() - state.ended_at > END_LINGER_S):
+                    break
+                time.sleep(0.25)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        del subs
+        session.close()
+    return 0
+
+
+class _Keys:
+    """Single key presses from a terminal (cbreak mode, restored on exit); nothing otherwise."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.saved = None
+
+    def __enter__(self):
+        try:
+            import termios
+            import tty
+
+            fd = self.stream.fileno()
+            if os.isatty(fd):
+                self.saved = termios.tcgetattr(fd)
+                tty.setcbreak(fd)
+        except (ImportError, OSError, ValueError):
+            self.saved = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            import termios
+
+            termios.tcsetattr(self.stream.fileno(), termios.TCSADRAIN, self.saved)
+        return False
+
+    def pressed(self, char: str) -> bool:
+        if self.saved is None:
+            return False
+        import select
+
+        fd = self.stream.fileno()
+        while select.select([fd], [], [], 0)[0]:
+            if os.read(fd, 1).decode(errors="ignore").lower() == char:
+                return True
+        return False

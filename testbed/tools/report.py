@@ -1,0 +1,184 @@
+"""``testbed report RUN_DIR``: ``report.md`` and PNG figures of a finished run.
+
+Figures (``FIGURE_PX`` pixels each, under ``RUN_DIR/figures/``):
+
+| file | what |
+| --- | --- |
+| ``omega.png`` | speed deviation omega_i (rad/s) of every generator, whole run and the first seconds (the paper's Fig. 3 panels) |
+| ``delta.png`` | rotor angle relative to the centre of inertia, delta_i - delta_COI (rad), likewise |
+| ``p_u.png`` | ESS set-points P_u,i (pu) |
+| ``sources.png`` | the control source of every generator over time (none, DPFL, CPFL, NN, missing) with the grid events, emulated link faults and process outages of the run |
+| ``fl_loss.png`` | mean local loss and participants per federated round (runs that trained) |
+
+``report.md`` has the scenario, the metrics table, the communication summary and the
+figures. Trajectories are drawn from at most ``MAX_POINTS`` samples per line (every n-th
+sample), which keeps a report of a 300 s run around a second.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from fedgrid.testbed.contracts.rundir import read_run_dir
+
+FIGURE_PX = (1200, 500)
+DPI = 100
+MAX_POINTS = 4000
+ZOOM_S = 20.0  # the right-hand panels: the first seconds
+SOURCE_NAMES = ("none", "dpfl", "cpfl", "nn", "missing")
+SOURCE_COLORS = ("#d9d9d9", "#4c72b0", "#55a868", "#c44e52", "#000000")
+MARKED = {"fault": "red", "clear": "green", "trip": "orange", "process_killed": "black", "process_paused": "purple",
+          "process_restarted": "gray", "process_resumed": "gray", "peer_lost": "brown", "peer_back": "teal"}
+
+
+def _figure(panels: int = 1):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, panels, figsize=(FIGURE_PX[0] / DPI, FIGURE_PX[1] / DPI), dpi=DPI, squeeze=False)
+    return plt, fig, axes[0]
+
+
+def _save(plt, fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def _thin(t: np.ndarray) -> slice:
+    return slice(None, None, max(1, math.ceil(len(t) / MAX_POINTS)))
+
+
+def _trajectory_figure(path: Path, t, y, gens, ylabel: str, title: str) -> None:
+    plt, fig, (full, zoom) = _figure(2)
+    s = _thin(t)
+    n_zoom = int(np.searchsorted(t, min(ZOOM_S, t[-1]), side="right"))
+    for i, g in enumerate(gens):
+        full.plot(t[s], y[s, i], lw=0.8, label=g)
+        zoom.plot(t[:n_zoom], y[:n_zoom, i], lw=0.8, label=g)
+    full.set(xlabel="t (s)", ylabel=ylabel, title=title)
+    zoom.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}, first {t[n_zoom - 1]:g} s")
+    zoom.legend(ncol=2, fontsize=7, loc="best")
+    for ax in (full, zoom):
+        ax.grid(alpha=0.3)
+    _save(plt, fig, path)
+
+
+def coi_angles(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """delta_i - delta_COI (rad), the centre of inertia weighted by H."""
+    return delta - (delta @ inertia / inertia.sum())[:, None]
+
+
+def _sources_figure(path: Path, t, source, gens, events: list[dict]) -> None:
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    plt, fig, (ax,) = _figure(1)
+    s = _thin(t)
+    ax.imshow(source[s].T, aspect="auto", interpolation="nearest", cmap=ListedColormap(SOURCE_COLORS),
+              vmin=-0.5, vmax=len(SOURCE_NAMES) - 0.5, extent=(t[0], t[-1], len(gens) - 0.5, -0.5))
+    ax.set_yticks(range(len(gens)), list(gens))
+    for ev in events:
+        color = MARKED.get(ev.get("kind"))
+        if color is not None and ev.get("t") is not None:
+            ax.axvline(ev["t"], color=color, lw=1.0, ls="--")
+    opened: dict[str, float] = {}
+    for ev in events:  # emulated link faults as shaded windows
+        if ev.get("kind") == "link_fault":
+            opened[ev["what"]] = ev["t"]
+        elif ev.get("kind") == "link_restored" and ev["what"].removesuffix(" ends") in opened:
+            ax.axvspan(opened.pop(ev["what"].removesuffix(" ends")), ev["t"], color="yellow", alpha=0.25)
+    for t0 in opened.values():
+        ax.axvspan(t0, t[-1], color="yellow", alpha=0.25)
+    handles = [Patch(color=c, label=n) for n, c in zip(SOURCE_NAMES, SOURCE_COLORS)]
+    handles += [Patch(color="yellow", alpha=0.25, label="link fault")]
+    ax.legend(handles=handles, ncol=6, fontsize=8, loc="upper right")
+    ax.set(xlabel="t (s)", title="control source per generator; dashed: grid events (red fault, green clear, orange trip), "
+           "outages (black kill, purple pause, gray back)")
+    _save(plt, fig, path)
+
+
+def _fl_figure(path: Path, rows: list[dict], clients: int) -> None:
+    plt, fig, (loss, part) = _figure(2)
+    r = [row["round"] for row in rows]
+    loss.semilogy(r, [row["mean_local_loss"] for row in rows], "o-")
+    loss.set(xlabel="round", ylabel="mean local loss (scaled MSE)", title="FL loss per round")
+    part.bar(r, [len(row["participants"]) for row in rows])
+    part.axhline(clients, color="gray", ls="--")
+    part.set(xlabel="round", ylabel="participants", title=f"participants per round (of {clients})")
+    for ax in (loss, part):
+        ax.grid(alpha=0.3)
+    _save(plt, fig, path)
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else f"{v:.3g}"
+    return str(v)
+
+
+def make_report(run_dir: Path) -> Path:
+    """Write ``report.md`` and ``figures/*.png`` into ``run_dir``; returns the report's path."""
+    from fedgrid.plant.network import load_ieee39
+    from fedgrid.testbed.runs.run_metrics import slip_text
+
+    run_dir = Path(run_dir)
+    run = read_run_dir(run_dir)
+    tr, m, sc = run.trajectory, run.metrics, run.scenario
+    gens = [str(g) for g in tr["gens"]]
+    figs = run_dir / "figures"
+    figs.mkdir(exist_ok=True)
+    t = tr["t"]
+    inertia = np.asarray(load_ieee39().inertia_s, dtype=float)
+    _trajectory_figure(figs / "omega.png", t, tr["omega"], gens, "omega (rad/s)", "speed deviation")
+    _trajectory_figure(figs / "delta.png", t, coi_angles(tr["delta"], inertia), gens, "delta - delta_COI (rad)",
+                       "rotor angle from the centre of inertia")
+    _trajectory_figure(figs / "p_u.png", t, tr["p_u"], gens, "P_u (pu)", "ESS set-point")
+    _sources_figure(figs / "sources.png", t, tr["source"], gens, run.events)
+    rounds_file = run_dir / "fl_rounds.jsonl"
+    rows = [json.loads(line) for line in rounds_file.read_text().splitlines() if line.strip()] if rounds_file.exists() else []
+    if rows:
+        clients = len((sc.get("federation") or {}).get("clients") or [1] * 9)
+        _fl_figure(figs / "fl_loss.png", rows, clients)
+    lines = [f"# {sc['name']}", "", sc.get("description") or "", "",
+             f"Average stability time over G2..G10: **{_fmt(m['average_stability_time_s'])} s**; "
+             f"synchronous: **{'yes' if m['synchronous'] else 'no'}** (pole slips against G1: {slip_text(m)}; "
+             f"max angle spread from the centre of inertia {m['max_angle_spread_rad']:.2f} rad); "
+             f"window {m['window_s']:g} s, control from {m['activation_time_s']:g} s.",
+             "", "| generator | deployment | nadir (rad/s) | stability time (s) | DF (%) | hops | pole slips | steps by source |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    steps = m.get("control_steps", {})
+    for g in gens:
+        row = m["generators"][g]
+        by_source = ", ".join(f"{s} {n}" for s, n in steps.get(g, {}).items())
+        lines.append(f"| {g} | {sc['deployment'].get(g, '-')} | {_fmt(row['nadir'])} | {_fmt(row['stability_time_s'])} | "
+                     f"{_fmt(row['df_percent'])} | {_fmt(row['hops'])} | {row.get('pole_slips', '-')} | {by_source} |")
+    comm = m.get("communication", {})
+    if comm.get("links"):
+        lines += ["", "## Emulated links", "", "| link | kind | sent | delivered | late | dropped | duplicated |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for link, kinds in sorted(comm["links"].items()):
+            for kind, c in sorted(kinds.items()):
+                lines.append(f"| {link} | {kind} | {c['sent']} | {c['delivered']} | {c['late']} | {c['dropped']} | {c['duplicated']} |")
+    if comm.get("outages"):
+        lines += ["", "## Outages", ""] + [f"- t = {_fmt(e.get('t'))} s: {e['what']}" for e in comm["outages"]]
+    if rows:
+        partial = [r["round"] for r in rows if len(r["participants"]) < clients]
+        lines += ["", "## Federated training", "",
+                  f"{len(rows)} rounds, final mean local loss {rows[-1]['mean_local_loss']:.3e}; "
+                  f"rounds without every client: {', '.join(map(str, partial)) or 'none'}."]
+    lines += ["", "## Figures", ""]
+    for name in ("omega", "delta", "p_u", "sources", "fl_loss"):
+        if (figs / f"{name}.png").exists():
+            lines.append(f"![{name}](figures/{name}.png)")
+    out = run_dir / "report.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out

@@ -1,0 +1,125 @@
+"""Helpers shared by the tests (imported as ``tests.support``; fixtures live in conftest.py)."""
+
+import json
+import os
+import pty
+import select
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "scenarios"
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Run the installed ``testbed`` console script (as a user would)."""
+    exe = shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
+    return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout)
+
+
+def cli_exe() -> str:
+    return shutil.which("testbed") or str(Path(sys.executable).parent / "testbed")
+
+
+def write_scenario(path: Path, raw: dict) -> Path:
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def pid_alive(pid: int) -> bool:
+    """True if ``pid`` is a live (non-zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tuple[int, str]:
+    """Run ``argv`` with a real pseudo-terminal as its stdin/stdout/stderr; (exit code, output)."""
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(argv, stdin=slave, stdout=slave, stderr=slave, cwd=cwd, close_fds=True,
+                            env={**os.environ, "COLUMNS": "160", "TERM": "xterm-256color"})
+    os.close(slave)
+    chunks, end = [], time.monotonic() + timeout
+    try:
+        while time.monotonic() < end:
+            ready, _, _ = select.select([master], [], [], 0.2)
+            if ready:
+                try:
+                    data = os.read(master, 65536)
+                except OSError:  # the child closed the terminal
+                    data = b""
+                if not data:
+                    break
+                chunks.append(data)
+            elif proc.poll() is not None:
+                break
+    finally:
+        stop_with_sigint(proc)
+        os.close(master)
+    return proc.returncode, b"".join(chunks).decode(errors="replace")
+
+
+def stop_with_sigint(proc: subprocess.Popen, grace: float = 30) -> None:
+    """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    proc.wait()
+
+
+def start_up(scenario_file, out, *extra):
+    return subprocess.Popen([cli_exe(), "up", str(scenario_file), "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@contextmanager
+def stopped_at_exit(*procs):
+    """Whatever happens in the block, the processes are stopped afterwards (SIGINT: the
+    orchestrator stops its group; SIGKILL if that takes too long)."""
+    try:
+        yield
+    finally:
+        for p in procs:
+            stop_with_sigint(p)
+
+
+def processes(out):
+    return json.loads((out / "processes.json").read_text())
+
+
+def assert_group_gone(info):
+    for name, pid in info["pids"].items():
+        assert not pid_alive(pid), f"{name} (pid {pid}) still alive"
+
+
+def port_of(endpoint):
+    return int(endpoint.rsplit(":", 1)[1])
+
+
+def png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])

@@ -1,0 +1,11 @@
+"""The README's scenario reference names every key of the schema."""
+
+
+from tests.support import run_cli
+
+
+def test_bench_plant_runs():
+    r = run_cli("bench", "plant", "--repeats", "1")
+    assert r.returncode == 0, r.stderr
+    assert "x real time" in r.stdout
+

@@ -1,0 +1,107 @@
+"""``testbed chaos``: the plan and the invariant checks on synthetic inputs, and one short
+real run under ``testbed up``."""
+
+import json
+import socket
+import sys
+
+import pytest
+from fedgrid.testbed.contracts.scenario import load_scenario
+from fedgrid.testbed.tools import chaos
+from fedgrid.testbed.tools.chaos import (
+    Shot,
+    plan_trials,
+    victims_by_phase,
+)
+
+from tests.support import SCENARIOS, pid_alive, run_cli
+
+PHASES = ("collect", "train", "execute")
+DURATIONS = {"collect": 10.0, "train": 40.0, "execute": 50.0}
+
+
+@pytest.fixture(scope="module")
+def trained():
+    return load_scenario(SCENARIOS / "f2_full_decentral.yaml")
+
+
+@pytest.fixture(scope="module")
+def plain():
+    return load_scenario(SCENARIOS / "f2_cpfl.yaml")
+
+
+HUNG_UP = """
+import json, os, signal, subprocess, sys, time
+signal.signal(signal.SIGTERM, signal.SIG_IGN)  # only SIGKILL stops it
+run_dir, port = sys.argv[1], sys.argv[2]
+kids = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"]) for _ in range(2)]
+info = {"run_id": "x", "endpoint": f"tcp/127.0.0.1:{port}", "orchestrator": os.getpid(), "phase": "execute",
+        "pids": {"router": kids[0].pid, "agent/G2": kids[1].pid}}
+with open(os.path.join(run_dir, "processes.json.tmp"), "w") as fh:
+    fh.write(json.dumps(info))
+os.replace(os.path.join(run_dir, "processes.json.tmp"), os.path.join(run_dir, "processes.json"))
+print("up", flush=True)
+time.sleep(120)
+"""
+
+
+def plan(trained, n=300, seed=7, roles=None, signals=("kill", "stop", "term"), per_trial=1):
+    return plan_trials(seed, n, PHASES, DURATIONS, victims_by_phase(trained, roles), signals, per_trial)
+
+
+# --- the plan ---------------------------------------------------------------------------------
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path):
+    f = SCENARIOS / "f2_cpfl.yaml"
+    for args, what in ((["--roles", "agent/G1"], "--roles"), (["--signals", "hup"], "--signals"),
+                       ([], "--trials"), (["--trials", "2", "--per-trial", "0"], "--per-trial")):
+        r = run_cli("chaos", str(f), *args, "--out", str(tmp_path / "c"))
+        assert r.returncode == 2, (args, r.stderr)
+        assert r.stderr.strip().startswith(what) and len(r.stderr.strip().splitlines()) == 1
+    r = run_cli("chaos", str(tmp_path / "missing.yaml"), "--trials", "1")
+    assert r.returncode == 2
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain, monkeypatch):
+    monkeypatch.setattr(chaos, "STOP_GRACE_S", 0.5)
+    script = tmp_path / "hung_up.py"
+    script.write_text(HUNG_UP)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    run_dir = tmp_path / "run"
+    trial = chaos.Trial(1, "execute", (Shot("agent/G2", "kill", 0.2), Shot("center", "kill", 0.3)))
+    record = chaos.run_up([sys.executable, str(script), str(run_dir), str(port)], run_dir, trial, bound=3.0)
+    assert record.hung and 3.0 < record.wall_s < 10 and record.stdout == "up\n"
+    assert sorted(record.seen.values()) == ["agent/G2", "orchestrator", "router"]
+    assert [(s["victim"], s["sent"], s["missed"]) for s in record.shots] == [
+        ("agent/G2", True, None), ("center", False, "no center in processes.json")]
+    assert record.fired == ["agent/G2"] and record.endpoint == f"tcp/127.0.0.1:{port}"
+    assert not any(pid_alive(pid) for pid, _ in record.seen)  # the router stand-in too, by its pid
+    assert chaos.check_run(record, plain, 3.0) == ["hang: not ended within 3 s (stopped)"]
+
+
+def test_the_ci_chaos_sample_holds_every_invariant(tmp_path):
+    """The small sample CI runs: the shipped short CPFL scenario, three trials whose plan
+    (seed 24) pauses the plant, pauses the router and sends SIGTERM to agent G2."""
+    out = tmp_path / "chaos"
+    r = run_cli("chaos", str(SCENARIOS / "chaos" / "cpfl_short.yaml"), "--trials", "3", "--seed", "24",
+                "--out", str(out), timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    doc = json.loads((out / "chaos.json").read_text())
+    assert doc["seed"] == 24 and doc["signals"] == ["kill", "stop", "term"] and doc["roles"] is None
+    assert doc["bound_s"] > 30 and doc["baseline"]["invariant_failures"] == []
+    shots = [(t["shots"][0]["victim"], t["shots"][0]["signal"]) for t in doc["trials"]]
+    assert shots == [("plant", "stop"), ("router", "stop"), ("agent/G2", "term")]
+    for t in doc["trials"]:
+        assert t["phase"] == "execute" and t["invariant_failures"] == [], t
+        assert "--trial" in t["replay"]
+    fatal = [t for t in doc["trials"] if t["shots"][0]["victim"] in ("plant", "router") and t["shots"][0]["sent"]]
+    assert all(t["exit_code"] == 1 for t in fatal)
+    assert "| 0 (baseline) |" in (out / "chaos.md").read_text()
+    # passing trials' run directories are gone; the baseline's and the shared cache stay
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["trial-000"]
+    assert (out / "runs" / "trial-000" / "metrics.json").exists()
+

@@ -1,0 +1,112 @@
+"""The two processes every run depends on, the router and the plant, killed or paused in each
+phase under ``testbed up``: the run ends with exit 1 within a bound, the one-line reason
+names the process, no process of the group is left and the router's port is free. Then the
+orchestrator itself killed while the router is paused: nothing outlives it.
+
+Real processes over real Zenoh: the collect and train cells on a short training with lockstep
+collection, the execute cells on F2 under CPFL (the same supervision, without torch's start-up)."""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import yaml
+from fedgrid.testbed.tools.chaos import port_free
+
+from tests.support import (
+    SCENARIOS,
+    cli_exe,
+    pid_alive,
+    port_of,
+    processes,
+    wait_for,
+    write_scenario,
+)
+
+BOUND_S = 45.0  # wall s from the signal to the end of testbed up
+
+
+def short_training(name: str) -> dict:
+    raw = yaml.safe_load((SCENARIOS / "f2_full_decentral.yaml").read_text())
+    raw.update(name=name, plant={"horizon": 10.0})
+    raw["training"].update({"horizon": 10.0, "hidden": [8], "collection": "lockstep"})
+    raw["federation"].update({"rounds": 2, "clients": ["G2", "G3", "G4"]})  # fewer processes that import torch
+    return raw
+
+
+def scenario_for(tmp, phase):
+    if phase == "execute":
+        return write_scenario(tmp / "cpfl.yaml", {"name": "cpfl", "plant": {"horizon": 20.0}, "grid": {"fault": "F2"}})
+    return write_scenario(tmp / "short.yaml", short_training("short"))
+
+
+def phase_started(out, phase):
+    try:
+        info = processes(out)
+    except (OSError, ValueError):
+        return None
+    return info if info["phase"] == phase else None
+
+
+def ready_to_hit(out, phase):
+    """The moment to strike: the plant stepping (collect, execute) or a round done (train)."""
+    info = phase_started(out, phase)
+    if info is None:
+        return None
+    if phase == "train":
+        return info if (out / "fl_rounds.jsonl").exists() else None
+    log = out / "logs" / ("collect/plant.log" if phase == "collect" else "plant.log")
+    return info if log.exists() and "started stepping" in log.read_text() else None
+
+
+CELLS = [(victim, phase, sig) for victim, phases in (("router", ("collect", "train", "execute")),
+                                                      ("plant", ("collect", "execute")))
+         for phase in phases for sig in ("kill", "stop")]
+
+
+@pytest.mark.parametrize("victim,phase,sig", CELLS, ids=[f"{v}-{p}-{s}" for v, p, s in CELLS])
+def test_the_router_or_the_plant_failing_ends_the_run_naming_it(tmp_path, victim, phase, sig):
+    out = tmp_path / "run"
+    argv = [cli_exe(), "up", str(scenario_for(tmp_path, phase)), "--out", str(out)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        info = wait_for(lambda: ready_to_hit(out, phase), 300, f"the {phase} phase to be under way")
+        os.kill(info["pids"][victim], signal.SIGKILL if sig == "kill" else signal.SIGSTOP)
+        t0 = time.monotonic()
+        _, stderr = proc.communicate(timeout=BOUND_S + 30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, stderr[-2000:]
+    reason = stderr.strip().splitlines()[-1]
+    assert reason.startswith("testbed up failed: ") and "Traceback" not in stderr, stderr[-2000:]
+    assert ("router" if victim == "router" else "the plant") in reason, reason
+    assert took < BOUND_S, (took, reason)
+    final = processes(out)
+    pids = {**info["pids"], **final["pids"]}
+    wait_for(lambda: not any(pid_alive(p) for p in pids.values()), 10, "every process of the group to be gone")
+    assert wait_for(lambda: port_free(port_of(final["endpoint"])), 10, "the router's port to be free")
+
+
+def test_a_paused_router_does_not_outlive_a_killed_orchestrator(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([cli_exe(), "up", str(scenario_for(tmp_path, "execute")), "--out", str(out)],
+                            stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        info = wait_for(lambda: ready_to_hit(out, "execute"), 300, "the execution to be under way")
+        os.kill(info["pids"]["router"], signal.SIGSTOP)
+        time.sleep(1.0)
+        proc.kill()  # SIGKILL: no chance to stop anything itself
+        proc.wait()
+        wait_for(lambda: not any(pid_alive(p) for p in info["pids"].values()), 10,
+                 "every child, the paused router included, to be gone")
+        assert wait_for(lambda: port_free(port_of(info["endpoint"])), 10, "the router's port to be free")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

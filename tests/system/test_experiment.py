@@ -1,0 +1,125 @@
+"""`testbed experiment`: a directory of scenarios run one after another, one summary table."""
+
+import json
+
+from tests.support import run_cli, write_scenario
+
+
+def small(name, **extra):
+    return {"name": name, "plant": {"horizon": 6.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}, **extra}
+
+
+def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "a_links.yaml", small("a_links", network=[{"kind": "link_down", "link": "G6<->center",
+                                                                  "window": [1.0, 3.0]}]))
+    write_scenario(d / "b_center.yaml", small("b_center", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"), timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    rows = json.loads((tmp_path / "out" / "summary.json").read_text())["rows"]
+    assert [(row["scenario"], row["engine"], row["status"]) for row in rows] == [("a_links", "run", "ok"),
+                                                                             ("b_center", "up", "ok")]
+    a, b = rows
+    assert a["messages_dropped"] == 400 and a["fell_back"] == "G6" and a["fallback_steps"] == 200
+    assert a["outages"] == 0 and a["rounds"] is None
+    assert b["outages"] == 1 and b["fallback_steps"] > 9 * 400  # every agent on DPFL after 1 s, to the end
+    md = (tmp_path / "out" / "summary.md").read_text()
+    assert "| a_links | run |" in md and "| b_center | up |" in md
+    assert (tmp_path / "out" / "a_links" / "metrics.json").exists() and (tmp_path / "out" / "b_center" / "metrics.json").exists()
+
+
+def test_a_bad_file_in_the_set_stops_it_before_anything_runs(tmp_path):
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "good.yaml", small("good"))
+    write_scenario(d / "bad.yaml", small("bad", outages=[{"process": "plant", "action": "kill", "at": 1.0}]))
+    r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "outages[0].process" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_table4_experiment_reproduces_the_paper_exactly(tmp_path):
+    from tests.support import SCENARIOS
+
+    r = run_cli("experiment", str(SCENARIOS / "experiments" / "table4.yaml"), "--out", str(tmp_path / "t4"), timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    tables = json.loads((tmp_path / "t4" / "summary.json").read_text())["tables"]
+    hops, zones = tables
+    assert hops["columns"] == ["F1", "F2", "F3", "F4", "F5"] and len(hops["rows"]) == 9
+    assert all(c["here"] == c["paper"] for line in hops["cells"] for c in line)  # all 45 hop counts
+    assert all(round(c["here"], 1) == c["paper"] for line in zones["cells"] for c in line)  # the 15 zone weights
+    md = (tmp_path / "t4" / "summary.md").read_text()
+    assert "| G6 | 4 / 4 | 8 / 8 | 1 / 1 | 7 / 7 | 7 / 7 |" in md and "| W_far | 23.4 / 23.4 |" in md
+
+
+def test_every_shipped_experiment_expands_to_valid_scenarios():
+    from fedgrid.testbed.tools.experiment import load_experiment
+
+    from tests.support import SCENARIOS
+
+    sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}
+    assert sizes == {"strategies": 12, "table3": 16, "table4": 5, "table5": 5, "table5_activation0": 5}
+
+
+def test_a_bad_experiment_file_names_its_problem(tmp_path):
+    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": small("b"),
+                                             "variants": {"fault": {"F2": {"grid": {"fault": "F9"}}}},
+                                             "tables": [{"rows": "fault", "columns": "nothing", "value": "x"}]})
+    r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "grid.fault.name" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_experiment_whose_base_file_is_missing_says_so_in_one_line(tmp_path):
+    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": "../nowhere.yaml",
+                                             "variants": {"fault": {"F2": {"grid": {"fault": "F2"}}}}})
+    r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "base" in r.stderr and "nowhere.yaml" in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_stops_the_experiment_its_processes_and_keeps_what_finished(tmp_path):
+    import signal
+    import subprocess
+
+    from tests.support import cli_exe, pid_alive, stop_with_sigint, wait_for
+
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "a_quick.yaml", small("a_quick"))
+    long = {"plant": {"horizon": 300.0}, "outages": [{"process": "center", "action": "kill", "at": 200.0}]}
+    write_scenario(d / "b_long.yaml", small("b_long", **long))
+    write_scenario(d / "c_never.yaml", small("c_never", **long))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        log = out / "b_long" / "logs" / "plant.log"
+        wait_for(lambda: log.exists() and "started stepping" in log.read_text(), 90, "b_long to step")
+        info = json.loads((out / "b_long" / "processes.json").read_text())
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        stop_with_sigint(proc)
+    assert proc.returncode == 130, stdout[-2000:] + stderr
+    assert "interrupted: 1 of 3 scenarios finished" in stdout
+    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert [(r["scenario"], r["status"]) for r in rows] == [("a_quick", "ok"), ("b_long", "interrupted")]
+    assert not (out / "c_never").exists()
+
+
+def test_without_out_an_experiment_shares_the_model_cache_of_testbed_run(tmp_path):
+    """A model `testbed run` trained is not trained again by an experiment (and the other way
+    round): without --out both use logs/cache."""
+    raw = small("shared", plant={"horizon": 5.0}, deployment={"default": "nn"},
+                training={"horizon": 20.0, "hidden": [4], "epochs": 1, "batch_size": 128},
+                federation={"rounds": 2})
+    f = write_scenario(tmp_path / "shared.yaml", raw)
+    first = run_cli("run", str(f), cwd=tmp_path, timeout=300)
+    assert first.returncode == 0 and "train: 2 rounds" in first.stdout, first.stdout[-2000:] + first.stderr
+    again = run_cli("experiment", str(f), cwd=tmp_path, timeout=300)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr
+    assert "global model from the cache" in again.stdout and "train:" not in again.stdout
+    assert len(list((tmp_path / "logs" / "cache" / "models").iterdir())) == 1  # one model, trained once

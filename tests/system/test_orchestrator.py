@@ -1,0 +1,159 @@
+"""Supervision rules of ``testbed up`` on real child processes (no Zenoh needed)."""
+
+import signal
+import sys
+import time
+
+import pytest
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.orchestrator import (
+    Group,
+    PhaseFailed,
+    Progress,
+    Run,
+    _supervise,
+)
+
+from tests.support import pid_alive
+
+SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
+
+
+def run_of(tmp_path):
+    sc = parse_scenario({"name": "x"})
+    return Run(sc, tmp_path, "run", "tcp/127.0.0.1:1", None, (), Progress(sc, stream=open("/dev/null", "w")),
+               Group(tmp_path / "logs"))
+
+
+def test_a_child_that_crashes_on_its_own_stops_the_group(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", SLEEPER)
+    group.start("agent/G4", [sys.executable, "-c", "import sys; sys.exit(3)"])
+    with pytest.raises(PhaseFailed, match="agent/G4 crashed with exit code 3") as failed:
+        _supervise(run_of(tmp_path), group, "execute", "plant")
+    assert failed.value.code == 1
+    pids = [p.pid for p in group.procs.values()]
+    group.stop_all()
+    assert not any(pid_alive(pid) for pid in pids)
+
+
+def sleeper_run(tmp_path, seconds: float = 60):
+    """A run whose restarts start a sleeper instead of a node."""
+    run = run_of(tmp_path)
+    run.argv = lambda name, phase, resume=False: [sys.executable, "-c", f"import time; time.sleep({seconds})"]
+    return run
+
+
+def test_a_killed_agent_is_restarted_and_the_phase_goes_on(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", [sys.executable, "-c", "import time; time.sleep(2.0)"])
+    victim = group.start("agent/G4", SLEEPER)
+    time.sleep(0.3)
+    victim.send_signal(signal.SIGKILL)
+    run = sleeper_run(tmp_path)
+    _supervise(run, group, "execute", "plant")  # returns: the plant finished, a success
+    events = run.events
+    assert [e["kind"] for e in events] == ["process_exit", "process_restarted"]
+    assert events[0]["process"] == "agent/G4" and events[0]["returncode"] == -signal.SIGKILL
+    assert group.procs["agent/G4"].pid != victim.pid and group.procs["agent/G4"].poll() is None
+    group.stop_all()
+
+
+def test_a_node_stopped_by_sigterm_counts_as_killed_not_as_a_crash(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", [sys.executable, "-c", "import time; time.sleep(1.5)"])
+    group.start("center", [sys.executable, "-c", "import sys; sys.exit(143)"])  # 128 + SIGTERM, as a node leaves
+    run = sleeper_run(tmp_path)
+    _supervise(run, group, "execute", "plant")
+    assert [e["kind"] for e in run.events] == ["process_exit", "process_restarted"]
+    assert "stopped by SIGTERM" in run.events[0]["what"]
+    group.stop_all()
+
+
+def test_restarts_are_bounded_then_the_run_goes_on_without_the_process(tmp_path):
+    from fedgrid.testbed.runs.supervision import MAX_RESTARTS
+
+    group = Group(tmp_path / "logs")
+    group.start("plant", [sys.executable, "-c", "import time; time.sleep(4.0)"])
+    group.start("agent/G7", [sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"])
+    run = run_of(tmp_path)
+    run.argv = lambda name, phase, resume=False: [sys.executable, "-c",
+                                                  "import os, signal, time; time.sleep(0.2); os.kill(os.getpid(), signal.SIGKILL)"]
+    _supervise(run, group, "execute", "plant")
+    kinds = [e["kind"] for e in run.events]
+    assert kinds.count("process_restarted") == MAX_RESTARTS
+    assert "the run goes on without it" in run.events[-1]["what"]
+    group.stop_all()
+
+
+def test_a_paused_agent_is_killed_as_hung_and_restarted(tmp_path):
+    group = Group(tmp_path / "logs")
+    group.start("plant", [sys.executable, "-c", "import time; time.sleep(6.0)"])
+    victim = group.start("agent/G3", SLEEPER)
+    time.sleep(0.2)
+    victim.send_signal(signal.SIGSTOP)
+    run = sleeper_run(tmp_path)
+    _supervise(run, group, "execute", "plant")
+    hung = [e for e in run.events if e["kind"] == "process_hung"]
+    assert len(hung) == 1 and hung[0]["process"] == "agent/G3" and "stopped (state T" in hung[0]["what"]
+    assert victim.returncode == -signal.SIGKILL and not pid_alive(victim.pid)
+    assert run.events[-1]["kind"] == "process_restarted"
+    group.stop_all()
+
+
+@pytest.mark.parametrize("victim", ["plant", "router"])
+def test_a_paused_plant_or_router_fails_the_run_naming_it(tmp_path, victim):
+    group = Group(tmp_path / "logs")
+    group.start("plant", SLEEPER)
+    group.start("agent/G2", SLEEPER)
+    run = run_of(tmp_path)
+    run.router.start("router", SLEEPER)
+    target = group.procs["plant"] if victim == "plant" else run.router.procs["router"]
+    target.send_signal(signal.SIGSTOP)
+    t0 = time.monotonic()
+    with pytest.raises(PhaseFailed) as failed:
+        _supervise(run, group, "execute", "plant")
+    took = time.monotonic() - t0
+    name = "the plant" if victim == "plant" else "the Zenoh router"
+    assert failed.value.reason.startswith(name) and "stopped (state T" in failed.value.reason
+    assert took < 10
+    group.stop_all()
+    run.router.stop_all()
+    assert not any(pid_alive(p.pid) for p in [*group.procs.values(), *run.router.procs.values()])
+
+
+def test_an_agent_killed_in_collection_restarts_the_phase(tmp_path):
+    from fedgrid.testbed.runs.orchestrator import RestartPhase
+
+    group = Group(tmp_path / "logs")
+    group.start("plant", SLEEPER)
+    group.start("agent/G5", [sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"])
+    run = run_of(tmp_path)
+    with pytest.raises(RestartPhase, match="agent/G5 was killed by SIGKILL"):
+        _supervise(run, group, "collect", "plant")
+    assert run.disturbed == ["agent/G5 was killed by SIGKILL"]
+    group.stop_all()
+
+
+def test_stop_all_escalates_to_sigkill(tmp_path):
+    group = Group(tmp_path / "logs")
+    stubborn = group.start("center", [sys.executable, "-c",
+                                      "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                                      "print('ready', flush=True); time.sleep(60)"])
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    group.stop_all(grace=0.5)
+    assert stubborn.returncode == -signal.SIGKILL
+    assert time.monotonic() - t0 < 5
+    assert not pid_alive(stubborn.pid)
+
+
+def test_a_checked_up_result_stops_a_caller_on_ctrl_c_and_fails_on_a_failure(tmp_path):
+    from fedgrid.testbed.runs.orchestrator import UpResult
+
+    done = UpResult(0, tmp_path)
+    assert done.checked() is done
+    with pytest.raises(KeyboardInterrupt):
+        UpResult(130, tmp_path, "interrupted (SIGINT)").checked()
+    with pytest.raises(RuntimeError, match="the plant died"):
+        UpResult(1, tmp_path, "the plant died").checked()

@@ -1,0 +1,121 @@
+"""`testbed run` with a training section: collect, train, execute in one process; the cache."""
+
+import json
+
+import numpy as np
+import pytest
+from fedgrid.agents.policy import load_model
+from fedgrid.plant import control
+from fedgrid.plant.reduction import Topology
+from fedgrid.plant.trajectory import GEN_INDEX, step_index
+from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.model_cache import model_key
+from fedgrid.testbed.shells.phase_roles import (
+    build_role,
+    data_path,
+    phase_roles,
+    phases,
+)
+
+from tests.support import run_cli, write_scenario
+from tests.unit.test_paper_tables import PAPER_WEIGHTS
+
+SMALL = {"name": "small_fl", "seed": 1, "plant": {"horizon": 10.0}, "grid": {"fault": "F2"},
+         "deployment": {"default": "nn"},
+         "training": {"horizon": 10.0, "hidden": [8], "epochs": 2, "batch_size": 64},
+         "federation": {"rounds": 3}}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One cold `testbed run` of SMALL: (scenario file, run directory, its stdout)."""
+    tmp = tmp_path_factory.mktemp("pipeline")
+    f = write_scenario(tmp / "small.yaml", SMALL)
+    r = run_cli("run", str(f), "--out", str(tmp / "a"), timeout=300)
+    assert r.returncode == 0, r.stderr
+    return f, tmp / "a", r.stdout
+
+
+def test_the_rounds_are_recorded_and_checkpointed(trained):
+    _, out, stdout = trained
+    assert "collect:" in stdout and "train:" in stdout
+    rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rows] == [1, 2, 3]
+    for r in rows:
+        assert r["participants"] == [f"G{i}" for i in range(2, 11)]
+        assert {g: round(w, 4) for g, w in r["weights"].items()} == PAPER_WEIGHTS
+        assert np.isfinite(r["mean_local_loss"]) and r["rejected"] == {}
+    with np.load(out / "checkpoint.npz") as ck:
+        assert int(ck["__round__"]) == 3 and str(ck["__strategy__"]) == "iiwfedavg"
+        final = {k[2:]: ck[k] for k in ck.files if k.startswith("p/")}
+    spec, params, meta = load_model(out / "model.npz")
+    assert spec.widths == (4, 8, 1) and meta["rounds"] == 3
+    assert all(np.array_equal(params[k], final[k]) for k in params)
+    # the report draws the rounds too
+    from fedgrid.testbed.tools.report import FIGURE_PX
+
+    from tests.support import png_size
+
+    assert png_size(out / "figures" / "fl_loss.png") == FIGURE_PX
+    assert "## Federated training" in (out / "report.md").read_text()
+
+
+def test_each_agent_recorded_exactly_its_own_measurements_and_labels(trained, model):
+    _, out, _ = trained
+    with np.load(out / "training" / "trajectory.npz") as tr:
+        delta, omega = tr["delta"], tr["omega"]
+    sc = parse_scenario(SMALL).training_scenario()
+    k_act = step_index(sc.activation_time, sc.plant.dt)
+    post = model.coupling(Topology(frozenset({model.case.find_branch(a, b) for a, b in sc.fault.trip}), ()))
+    p_a = np.array([control.accelerating_power(d, *post, model.machines.p_mech) for d in delta[k_act:]])
+    for g in [f"G{i}" for i in range(2, 11)]:
+        i = GEN_INDEX[g]
+        with np.load(data_path(out, g)) as d:
+            assert len(d["t"]) == len(delta) - k_act == 926
+            assert np.array_equal(d["omega"], omega[k_act:, i])
+            assert np.array_equal(d["delta_dev"], delta[k_act:, i] - delta[k_act, i])
+            assert np.allclose(d["rocof"], (omega[k_act:, i] - omega[k_act - 1:-1, i]) / sc.plant.dt, rtol=0, atol=1e-9)
+            assert np.allclose(d["p_a"], p_a[:, i], rtol=0, atol=1e-12)
+
+
+def test_a_second_run_takes_the_model_from_the_cache_and_retrain_makes_the_same(trained, tmp_path):
+    f, first, _ = trained
+    warm = run_cli("run", str(f), "--out", str(first.parent / "b"), timeout=300)
+    assert warm.returncode == 0 and "from the cache" in warm.stdout and "collect:" not in warm.stdout
+    again = run_cli("run", str(f), "--out", str(first.parent / "c"), "--retrain", timeout=300)
+    assert again.returncode == 0 and "collect:" in again.stdout
+    a, b, c = (read_run_dir(first.parent / n).trajectory for n in "abc")
+    for key in ("delta", "omega", "p_u"):
+        assert np.array_equal(a[key], b[key]) and np.array_equal(a[key], c[key])
+    assert (a["source"][100:, 1:] == 3).all()  # G2..G10 under "nn" after activation
+    for p in (first.parent / "b" / "model.npz", first.parent / "c" / "model.npz"):
+        assert all(np.array_equal(v, load_model(first / "model.npz")[1][k]) for k, v in load_model(p)[1].items())
+
+
+@pytest.mark.parametrize("change", [{"seed": 2}, {"federation": {"rounds": 4}}, {"plant": {"alpha": 0.4}},
+                                    {"training": {**SMALL["training"], "rocof": False}},
+                                    {"training": {**SMALL["training"], "fault": "F3"}}])
+def test_everything_that_shapes_the_model_is_in_its_cache_key(change):
+    assert model_key(parse_scenario({**SMALL, **change})) != model_key(parse_scenario(SMALL))
+
+
+def test_execution_settings_are_not_in_the_cache_key():
+    same = {**SMALL, "name": "other", "grid": {"fault": "F4"}, "plant": {"horizon": 300.0},
+            "deployment": {"default": "cpfl"}, "runtime": {"step_deadline_s": 5.0}}
+    assert model_key(parse_scenario(same)) == model_key(parse_scenario(SMALL))
+
+
+def test_agents_subscribe_only_to_their_own_topics(trained, model):
+    _, out, _ = trained
+    sc = parse_scenario(SMALL)
+    seen = 0
+    for phase in phases(sc):
+        for name in phase_roles(phase, sc):
+            if not name.startswith("agent/"):
+                continue
+            g = name.split("/")[1]
+            role = build_role(name, sc, model, phase=phase, workdir=out)
+            assert set(role.subscriptions) <= {"ctl/sync", "ctl/end", f"pmu/{g}", f"cmd/{g}", "fl/global"}, (phase, name)
+            seen += 1
+    assert seen == 27
