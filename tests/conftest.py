@@ -4,6 +4,7 @@ whole runs, trainings): ``pytest -m "not system"`` is the fast check."""
 from pathlib import Path
 
 import pytest
+
 from fedgrid.plant.model import GridModel
 
 SYSTEM = Path(__file__).resolve().parent / "system"

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fedgrid.agents.policy import LearnedPolicy, ModelSpec
 from fedgrid.agents.features import LocalData
+from fedgrid.agents.policy import LearnedPolicy, ModelSpec
 from fedgrid.plant.laws import dpfl, feedback_linearizing
 from fedgrid.plant.trajectory import GEN_INDEX, step_index
 from fedgrid.testbed.contracts.netem import Links

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import time
 
-
 from fedgrid.agents.policy import ModelSpec, new_network
 from fedgrid.agents.training import LocalData, TrainSettings, get_params, set_params, train_local
 from fedgrid.plant.trajectory import GEN_INDEX

@@ -20,6 +20,8 @@ import numpy as np
 
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.plant import AGENT_GENS, AGENT_OF, PlantRole
+from fedgrid.plant.roles.reference_loop import run_scenario
+from fedgrid.plant.simulator import Plant
 from fedgrid.testbed.contracts.protocol import Out
 from fedgrid.testbed.contracts.scenario import Scenario
 
@@ -37,8 +39,6 @@ class CollectPlantRole(PlantRole):
         self._simulate()
 
     def _simulate(self) -> None:
-        from fedgrid.plant.roles.reference_loop import run_scenario
-
         result = run_scenario(self.scenario, self.model)
         self.trajectory = result.trajectory
         self.events += [e for e in result.events if e["kind"] != "end"]
@@ -55,7 +55,6 @@ class CollectPlantRole(PlantRole):
 
     def _topology_bodies(self, switches: list[int]) -> dict[int, dict]:
         """The ``grid`` body after each switching step (replayed on a scratch plant)."""
-        from fedgrid.plant.simulator import Plant
 
         scratch = Plant(self.model, self.scenario.plant.dt, np.full(10, self.scenario.plant.damping),
                         list(self.scenario.events))

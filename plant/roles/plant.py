@@ -27,6 +27,7 @@ from collections import deque
 
 import numpy as np
 
+from fedgrid.plant.dynamics import rk4_step
 from fedgrid.plant.laws import dpfl
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.simulator import Plant
@@ -110,7 +111,6 @@ class PlantRole(Role):
     def _warm_up(self) -> None:
         """Run the integrator once on a copy, so that loading its compiled code does not eat
         into the first step's deadline."""
-        from fedgrid.plant.dynamics import rk4_step
 
         p = self.plant
         rk4_step(p.delta.copy(), p.omega.copy(), np.zeros(10), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m, p.dt)

@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 from fedgrid.testbed.contracts.wire import Message
 
+
 class Out(NamedTuple):
     """A message a role wants published on ``topic``."""
 

@@ -1,4 +1,4 @@
-"""The run directory (DESIGN.md): write it and read it back.
+"""The run directory: write it and read it back (docs/ARCHITECTURE.md, "Run directory").
 
 ``scenario.yaml`` (resolved), ``trajectory.npz``, ``metrics.json``, ``events.jsonl``, and
 under ``testbed up`` one log per process in ``logs/``.
@@ -116,23 +116,3 @@ def read_run_dir(path: str | Path) -> RunDir:
 def _read_trajectory(file: Path) -> dict[str, np.ndarray]:
     with np.load(file) as npz:
         return {k: npz[k] for k in npz.files}
-
-
-def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None) -> dict:
-    """Compute the metrics from the stored trajectory (with ``communication``, from the
-    processes' counters ``stats``, see ``testbed.accounting``); write ``metrics.json`` and
-    ``events.jsonl`` (events sorted by simulated time). Returns the metrics."""
-    from fedgrid.plant.trajectory import step_index
-    from fedgrid.testbed.runs.accounting import communication, control_steps
-    from fedgrid.testbed.runs.run_metrics import run_metrics
-
-    with np.load(path / "trajectory.npz") as npz:
-        metrics = run_metrics(npz["t"], npz["delta"], npz["omega"], npz["p_u"], scenario, case)
-        k_act = step_index(scenario.activation_time, scenario.plant.dt)
-        metrics["control_steps"] = control_steps(npz["source"], npz["gens"], k_act)
-    clients = scenario.federation.clients if scenario.federation is not None else ()
-    metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients,
-                                             metrics["control_steps"], scenario.deployment)
-    write_metrics(path, metrics)
-    write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
-    return metrics

@@ -7,12 +7,13 @@ as ``path: expected ..., found ...`` and never stops at the first one.
 
 from __future__ import annotations
 
+import fnmatch
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
-
+import networkx as nx
 import yaml
 
 from fedgrid.plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
@@ -607,8 +608,6 @@ def _entries(raw: Any, section: str, fields: dict[str, Field], problems: list):
 
 
 def _endpoint_problem(side: str) -> bool:
-    import fnmatch
-
     return side == "plant" or not any(fnmatch.fnmatchcase(e, side) for e in ENDPOINTS)
 
 
@@ -809,7 +808,6 @@ def _parse_deployment(raw: Any, problems: list) -> dict[str, str]:
 def _check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], case: Case, problems: list) -> None:
     """Event times on step boundaries and inside the horizon; clears after faults; trips of
     closed lines; the network stays connected."""
-    import networkx as nx
 
     graph = nx.Graph()
     graph.add_nodes_from(int(b) for b in case.bus_ids)

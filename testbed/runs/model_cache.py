@@ -18,8 +18,10 @@ import hashlib
 import json
 import os
 import shutil
+from importlib import resources
 from pathlib import Path
 
+from fedgrid.plant.network import DATA_PACKAGE
 from fedgrid.testbed.contracts.scenario import Scenario
 
 MODEL_FORMAT = 1
@@ -27,10 +29,6 @@ CACHED_FILES = ("model.npz", "fl_rounds.jsonl")
 
 
 def key_material(scenario: Scenario) -> dict:
-    from importlib import resources
-
-    from fedgrid.plant.network import DATA_PACKAGE
-
     td = scenario.to_dict()
     plant = {k: td["plant"][k] for k in ("dt", "damping", "alpha", "beta", "activation", "setpoint", "fault_impedance")}
     data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()

@@ -37,13 +37,29 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fedgrid.testbed.shells.bus import free_port, key, open_client, port_accepts
+import msgpack
+
+from fedgrid.plant.network import load_ieee39
+from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.outages import OutagePlan
-from fedgrid.testbed.runs.supervision import (FAIL, MAX_PHASE_RESTARTS, MAX_RESTARTS, RESTART, Watchdog, died, exit_text, policy,
-                                 proc_state)
-from fedgrid.testbed.contracts.rundir import default_run_dir, finish_run_dir, read_events, write_scenario
-from fedgrid.testbed.tools.progress import Progress
+from fedgrid.testbed.contracts.rundir import default_run_dir, read_events, write_events, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.runs.observer import RunObserver
+from fedgrid.testbed.runs.phases import drive
+from fedgrid.testbed.runs.run_metrics import finish_run_dir
+from fedgrid.testbed.runs.supervision import (
+    FAIL,
+    MAX_PHASE_RESTARTS,
+    MAX_RESTARTS,
+    RESTART,
+    Watchdog,
+    died,
+    exit_text,
+    policy,
+    proc_state,
+)
+from fedgrid.testbed.shells.bus import free_port, key, open_client, port_accepts
+from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 
 STOP_GRACE_S = 3.0
 ROUTER_START_S = 10.0
@@ -164,7 +180,7 @@ class Run:
     endpoint: str
     clock: str | None
     remote: tuple[str, ...]
-    progress: Progress
+    progress: RunObserver
     router: Group
     events: list[dict] = field(default_factory=list)
     group: Group | None = None  # the running phase's processes
@@ -176,6 +192,24 @@ class Run:
     session: object = None  # the orchestrator's Zenoh session: its router link is the router's liveness probe
     watchdog: Watchdog = field(default_factory=Watchdog)
     disturbed: list[str] = field(default_factory=list)  # unscripted deaths and hangs in collect or train
+    current: str = "execute"  # the running phase
+    plant_t: float | None = None  # the simulated time (s) of the plant's latest telemetry
+    labelled: bool = False  # several phases: the progress lines name theirs
+    wall_s: dict = field(default_factory=dict)  # per phase
+    execute_started: float | None = None  # wall clock (s since the epoch)
+
+    def run_phase(self, phase: str) -> None:
+        """One phase as a process group (the phase driver's shell)."""
+        t0 = time.perf_counter()
+        self.current = phase
+        if phase == "execute":
+            self.execute_started = time.time()
+        self.progress.start_phase(phase, self.labelled)
+        self.phase(phase)
+        _run_phase(self, phase)
+        if phase == "collect":
+            _finish_collect(self.out, self.scenario)
+        self.wall_s[phase] = time.perf_counter() - t0
 
     def router_up(self) -> bool | None:
         """Whether the orchestrator's session has a router now (None without a session)."""
@@ -192,7 +226,6 @@ class Run:
         if self.status is None or now - self._status_at < 0.5:
             return
         self._status_at = now
-        from fedgrid.testbed.contracts import wire
 
         try:
             self.status.put(wire.encode("telemetry", "orchestrator", 0, None, None,
@@ -204,10 +237,8 @@ class Run:
         """Record an event of the run (``events.jsonl``) and publish it on ``events``."""
         if record:
             self.events.append(ev)
-        if self.progress.monitor is not None:
-            self.progress.monitor.on_event(ev["kind"], ev["what"], ev.get("t"))
+        self.progress.on_event(ev["kind"], ev["what"], ev.get("t"))
         if self.publisher is not None:
-            from fedgrid.testbed.contracts import wire
 
             try:
                 self.publisher.put(wire.encode("event", "orchestrator", len(self.events), ev.get("step"), ev.get("t"),
@@ -229,11 +260,10 @@ class Run:
 
 
 def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
-       remote: tuple[str, ...] = (), progress_stream=sys.stdout, retrain: bool = False,
+       remote: tuple[str, ...] = (), progress: RunObserver | None = None, retrain: bool = False,
        cache: Path | None = None) -> UpResult:
-    """Run ``scenario`` as separate processes over Zenoh. See the module docstring."""
-    from fedgrid.testbed.runs import model_cache
-    from fedgrid.testbed.shells.phase_roles import phases
+    """Run ``scenario`` as separate processes over Zenoh. See the module docstring.
+    ``progress`` is told what happens (the CLI passes its progress bars and live view)."""
 
     t_command = time.time()
     run_id = f"{time.strftime('%Y%m%d-%H%M%S')}_{scenario.name}_{secrets.token_hex(3)}"
@@ -241,7 +271,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
     write_scenario(out, scenario.to_dict())
     router = Group(out / "logs")
     telemetry: dict[str, dict] = {}  # the last telemetry of every process
-    progress = Progress(scenario, progress_stream)
+    progress = progress or RunObserver()
     session = None
     run: Run | None = None
     result = UpResult(1, out)
@@ -255,9 +285,9 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
             session = open_client(endpoint)
         except Exception as exc:  # zenoh raises its own ZError
             raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
-        session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, progress, telemetry))
         run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)),
-                  session=session)
+                  session=session, labelled=len(phases(scenario)) > 1)
+        session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, run, telemetry))
         session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
         if any(o.phase == "execute" for o in scenario.outages):
             session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
@@ -266,44 +296,14 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         remote_drop = {"congestion_control": zenoh.CongestionControl.DROP, "allowed_destination": zenoh.Locality.REMOTE}
         run.publisher = session.declare_publisher(key(run_id, "events"), **remote_drop)
         run.status = session.declare_publisher(key(run_id, "telemetry/orchestrator"), **remote_drop)
-        if progress.monitor is not None:  # the live view under the bars: the liveliness of every process
-            session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress.monitor),
+        progress.attach(run_id)
+        if progress.wants_liveliness:  # the live view: the liveliness of every process
+            session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress),
                                                     history=True)
-            progress.monitor.run_id = run_id
-        labelled = len(phases(scenario)) > 1
-        if scenario.training is not None:
-            cache = cache or model_cache.cache_root(out)
-            cached = None if retrain else model_cache.lookup(cache, scenario)
-            if cached is not None:
-                model_cache.restore(cached, out)
-                result.model_source = "cache"
-                run.event({"t": 0.0, "step": 0, "kind": "model", "what": f"global model from the cache ({cached.name})"})
-                progress.say(f"global model from the cache ({cached.name}): collection and training skipped")
-            else:
-                for stale in ("checkpoint.npz", "fl_rounds.jsonl", "model.npz"):  # an old run in --out
-                    (out / stale).unlink(missing_ok=True)
-                for phase in ("collect", "train"):
-                    t0 = time.perf_counter()
-                    progress.start_phase(phase, labelled)
-                    run.phase(phase)
-                    _run_phase(run, phase)
-                    result.wall_s[phase] = time.perf_counter() - t0
-                _finish_collect(out, scenario)
-                if run.disturbed:  # who took part in which round depended on wall-clock accidents
-                    progress.say("the trained model is not cached: its training was disturbed ("
-                                 + "; ".join(run.disturbed[:3]) + ")")
-                else:
-                    model_cache.store(cache, out, scenario)
-                result.model_source = "trained"
-                run.event({"t": 0.0, "step": 0, "kind": "model", "what": "global model trained in this run"})
-        t0 = time.perf_counter()
-        t_execute = time.time()
-        progress.start_phase("execute", labelled)
-        run.phase("execute")
-        _run_phase(run, "execute")
-        result.wall_s["execute"] = time.perf_counter() - t0
+        result.model_source = drive(scenario, out, run, retrain=retrain, cache=cache, say=progress.say, event=run.event)
+        result.wall_s = run.wall_s
         result.code = 0
-        result.startup_s = _startup_s(out, t_execute if scenario.training is not None else t_command)
+        result.startup_s = _startup_s(out, run.execute_started if scenario.training is not None else t_command)
         result.steps_per_s = progress.steps_per_s()
     except PhaseFailed as exc:
         result.code, result.reason = exc.code, exc.reason
@@ -326,7 +326,6 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 session.close()
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
     if result.code == 0:
-        from fedgrid.plant.network import load_ieee39
 
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
@@ -336,7 +335,6 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
 
 def _finish_collect(out: Path, scenario: Scenario) -> None:
     """The training run's resolved scenario and events next to its trajectory."""
-    from fedgrid.testbed.contracts.rundir import write_events
 
     tdir = out / "training"
     write_scenario(tdir, scenario.training_scenario().to_dict())
@@ -367,8 +365,6 @@ def _run_phase(run: Run, phase: str) -> None:
 
 
 def _run_phase_once(run: Run, phase: str) -> None:
-    from fedgrid.testbed.shells.phase_roles import phase_roles
-
     names = phase_roles(phase, run.scenario)
     main = names[0]
     run.group = group = Group(run.out / "logs" if phase == "execute" else run.out / "logs" / phase)
@@ -388,8 +384,6 @@ def _run_phase_once(run: Run, phase: str) -> None:
 
 
 def _on_pdc(sample, run: Run) -> None:
-    import msgpack
-
     try:
         step = msgpack.unpackb(sample.payload.to_bytes(), raw=False).get("step")
     except Exception:  # not ours to judge: the center rejects and counts bad frames
@@ -503,7 +497,7 @@ def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: 
         raise PhaseFailed(1, f"the {'Zenoh router' if name == 'router' else name} {how} in the {phase} phase")
     if action != RESTART:
         raise RestartPhase(what)
-    t_sim = (run.progress.last or {}).get("t") if phase == "execute" else None
+    t_sim = run.plant_t if phase == "execute" else None
     n = restarts.get(name, 0)
     ev = {"t": t_sim, "step": None, "kind": kind, "what": what, "process": name, "phase": phase,
           "wall_time": time.time(), **({"returncode": returncode} if returncode is not None else {})}
@@ -556,39 +550,35 @@ def _start_router(group: Group) -> str:
     raise RouterError("the Zenoh router did not start (see logs/router.log)")
 
 
-def _on_telemetry(sample, progress: Progress, telemetry: dict) -> None:
-    from fedgrid.testbed.contracts import wire
-
+def _on_telemetry(sample, run: Run, telemetry: dict) -> None:
     try:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"telemetry"}))
     except wire.DecodeError:
         return
-    role = msg.body["role"]
-    telemetry[role if progress.phase == "execute" else f"{progress.phase}/{role}"] = msg.body["stats"]
-    progress.on_telemetry(msg.body["role"], msg.body["stats"])
+    role, stats = msg.body["role"], msg.body["stats"]
+    telemetry[role if run.current == "execute" else f"{run.current}/{role}"] = stats
+    if role == "plant":
+        run.plant_t = stats.get("t")
+    run.progress.on_telemetry(role, stats)
 
 
 def _on_event(sample, run: Run) -> None:
-    """An event on the bus: the monitor shows it; the aggregator's (``client_lost``,
+    """An event on the bus: observers see it; the aggregator's (``client_lost``,
     ``client_back``) are recorded in ``events.jsonl`` too (the plant writes its own)."""
-    from fedgrid.testbed.contracts import wire
-
     try:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"event"}))
     except wire.DecodeError:
         return
-    if msg.src == "aggregator" and run.progress.phase == "train":
+    if msg.src == "aggregator" and run.current == "train":
         run.events.append({"t": None, "step": None, "kind": msg.body["kind"], "what": msg.body["what"],
                            "process": "aggregator", "phase": "train", "wall_time": time.time()})
-    if run.progress.monitor is not None:
-        run.progress.monitor.on_event(msg.body["kind"], msg.body["what"], msg.t)
+    run.progress.on_event(msg.body["kind"], msg.body["what"], msg.t)
 
 
-def _on_alive(sample, run_id: str, monitor) -> None:
+def _on_alive(sample, run_id: str, progress: RunObserver) -> None:
     import zenoh
 
-    name = str(sample.key_expr)[len(key(run_id, "alive/")):]
-    monitor.on_alive(name, sample.kind == zenoh.SampleKind.PUT)
+    progress.on_alive(str(sample.key_expr)[len(key(run_id, "alive/")):], sample.kind == zenoh.SampleKind.PUT)
 
 
 def _write_processes(run: Run, phase: str) -> None:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import math
 from itertools import groupby
+from pathlib import Path
 
 import numpy as np
 
 from fedgrid.plant import metrics
 from fedgrid.plant.network import Case
 from fedgrid.plant.trajectory import step_index
+from fedgrid.testbed.contracts.rundir import write_events, write_metrics
 from fedgrid.testbed.contracts.scenario import GEN_NAMES, Scenario
+from fedgrid.testbed.runs.accounting import communication, control_steps
 
 CONTROLLED = GEN_NAMES[1:]  # G2..G10: the system figures average over these
 
@@ -65,3 +68,20 @@ def slip_text(metrics: dict) -> str:
         if n:
             parts.append(f"{names[0]} {n}" if len(names) == 1 else f"{names[0]}..{names[-1]} {n}")
     return ", ".join(parts) or "none"
+
+
+def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None) -> dict:
+    """Compute the metrics from the stored trajectory (with ``communication``, from the
+    processes' counters ``stats``, see ``accounting``); write ``metrics.json`` and
+    ``events.jsonl`` (events sorted by simulated time). Returns the metrics."""
+
+    with np.load(path / "trajectory.npz") as npz:
+        metrics = run_metrics(npz["t"], npz["delta"], npz["omega"], npz["p_u"], scenario, case)
+        k_act = step_index(scenario.activation_time, scenario.plant.dt)
+        metrics["control_steps"] = control_steps(npz["source"], npz["gens"], k_act)
+    clients = scenario.federation.clients if scenario.federation is not None else ()
+    metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients,
+                                             metrics["control_steps"], scenario.deployment)
+    write_metrics(path, metrics)
+    write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
+    return metrics

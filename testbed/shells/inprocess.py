@@ -15,9 +15,9 @@ from collections import deque
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire as wire_format
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, topic_matches
-from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.contracts.wire import Message
+from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
 
 
 class StalledError(RuntimeError):

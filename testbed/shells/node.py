@@ -23,10 +23,14 @@ import traceback
 from collections import Counter
 from pathlib import Path
 
+from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic
+from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
+from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
 from fedgrid.testbed.shells.bus import key, open_client
+from fedgrid.testbed.shells.phase_roles import build_role, data_path
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
-from fedgrid.testbed.contracts.protocol import Role, kinds_for_topic
 
 TELEMETRY_PERIOD_S = 0.5
 QUERY_TIMEOUT_MS = 2000
@@ -85,7 +89,6 @@ class ZenohShell:
             self.role.notes.clear()
         events = getattr(self.role, "events", None)
         if events is not None and len(events) > self.events_sent:
-            from fedgrid.testbed.contracts.protocol import Out
 
             new, self.events_sent = events[self.events_sent:], len(events)
             for ev in new:
@@ -212,14 +215,10 @@ class ZenohShell:
 
 
 def _telemetry(name: str, stats: dict):
-    from fedgrid.testbed.contracts.protocol import Out
-
     return Out(f"telemetry/{name}", "telemetry", {"role": name, "stats": stats})
 
 
 def write_plant_outputs(role, shell: ZenohShell, out: Path) -> None:
-    from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
-
     write_trajectory(out, role.trajectory)
     write_events(out / "plant_events.jsonl", role.events)
     status = {"status": role.state, "reason": role.failure, "steps": role.plant.k, "started_wall": shell.started_wall,
@@ -250,10 +249,6 @@ def main(argv=None) -> int:
 
 
 def _run(args, log: logging.Logger) -> int:
-    from fedgrid.plant.model import GridModel
-    from fedgrid.testbed.shells.phase_roles import build_role
-    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
-
     out = Path(args.out) if args.out else None
     if args.phase == "train":
         import torch
@@ -275,7 +270,6 @@ def _run(args, log: logging.Logger) -> int:
             log.error("run failed: %s", role.failure)
             return 3
     if args.phase == "collect" and args.role.startswith("agent/") and out:
-        from fedgrid.testbed.shells.phase_roles import data_path
 
         data = role.dataset()
         data.save(data_path(out, role.gen))

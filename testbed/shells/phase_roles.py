@@ -10,8 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fedgrid.agents.features import LocalData
+from fedgrid.agents.roles.agent import AgentRole
 from fedgrid.plant.model import GridModel
+from fedgrid.plant.roles.collect import CollectPlantRole
 from fedgrid.plant.roles.plant import AGENT_GENS, PlantRole
+from fedgrid.server.roles.aggregator import AggregatorRole
+from fedgrid.server.roles.center import CenterRole
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import Scenario
 
@@ -49,24 +54,19 @@ def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | Non
     grid = scenario.training_scenario() if phase == "collect" else scenario
     if name == "plant":
         if phase == "collect" and scenario.training.collection == "block":
-            from fedgrid.plant.roles.collect import CollectPlantRole
 
             return CollectPlantRole(grid, model, clock, set(names) - {"plant"})
         return PlantRole(grid, model, clock, set(names) - {"plant"})
     if name == "center":
-        from fedgrid.server.roles.center import CenterRole
 
         return CenterRole(grid, model)
     if name == "aggregator":
-        from fedgrid.server.roles.aggregator import AggregatorRole
 
         return AggregatorRole(scenario, phase, workdir, resume)
     gen = name[len("agent/"):]
     if phase == "train":
         from fedgrid.agents.roles.fl_client import FLClientRole
-        from fedgrid.agents.features import LocalData
 
         return FLClientRole(gen, scenario, LocalData.load(data_path(workdir or Path("."), gen)))
-    from fedgrid.agents.roles.agent import AgentRole
 
     return AgentRole(gen, grid, record=phase == "collect")

@@ -18,21 +18,20 @@ import time
 from pathlib import Path
 
 from fedgrid.testbed.contracts.scenario import load_scenario
+from fedgrid.testbed.runs.orchestrator import up
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "f2_full_decentral.yaml"
 
 
 def bench_fl(scenario_file: Path = DEFAULT_SCENARIO) -> dict:
-    from fedgrid.testbed.runs.orchestrator import up
-
     sc = load_scenario(scenario_file)
     if sc.training is None:
         raise ValueError(f"{scenario_file} has no training section")
-    with tempfile.TemporaryDirectory() as tmp, open("/dev/null", "w") as quiet:
+    with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        cold = up(sc, Path(tmp) / "cold", retrain=True, progress_stream=quiet).checked()
+        cold = up(sc, Path(tmp) / "cold", retrain=True).checked()
         t1 = time.perf_counter()
-        warm = up(sc, Path(tmp) / "warm", progress_stream=quiet).checked()
+        warm = up(sc, Path(tmp) / "warm").checked()
         t2 = time.perf_counter()
         tel = json.loads((cold.out / "telemetry.json").read_text())
     rounds = sc.federation.rounds

@@ -21,7 +21,9 @@ import time
 from pathlib import Path
 
 from fedgrid.testbed.contracts import wire
-from fedgrid.testbed.shells.bus import free_port, port_accepts
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.orchestrator import up
+from fedgrid.testbed.shells.bus import free_port, open_client, port_accepts
 
 AGENTS = [f"G{i}" for i in range(2, 11)]
 
@@ -36,8 +38,6 @@ def _act(g: str) -> bytes:
 
 def responder(endpoint: str, gen: str) -> None:
     import zenoh
-
-    from fedgrid.testbed.shells.bus import open_client
 
     s = open_client(endpoint)
     inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -56,8 +56,6 @@ def responder(endpoint: str, gen: str) -> None:
 
 
 def idle(endpoint: str) -> None:
-    from fedgrid.testbed.shells.bus import open_client
-
     s = open_client(endpoint)
     done: queue.SimpleQueue = queue.SimpleQueue()
     s.declare_subscriber("floor/stop", lambda smp: done.put(None))
@@ -68,8 +66,6 @@ def idle(endpoint: str) -> None:
 def floor_steps_per_s(steps: int) -> float:
     """Bare lockstep fan-out, steps per second (starts and stops its own processes)."""
     import zenoh
-
-    from fedgrid.testbed.shells.bus import open_client
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -116,13 +112,11 @@ def floor_steps_per_s(steps: int) -> float:
 
 def testbed_run(steps: int, deployment: str) -> tuple[float, float]:
     """(steps per second, start-up seconds) of ``testbed up`` on F2 under ``deployment``."""
-    from fedgrid.testbed.runs.orchestrator import up
-    from fedgrid.testbed.contracts.scenario import parse_scenario
 
     sc = parse_scenario({"name": f"bench_f2_{deployment}", "plant": {"horizon": steps * 0.01},
                          "grid": {"fault": "F2"}, "deployment": {"default": deployment}})
     with tempfile.TemporaryDirectory() as tmp:
-        r = up(sc, Path(tmp) / "run", progress_stream=open("/dev/null", "w")).checked()
+        r = up(sc, Path(tmp) / "run").checked()
     return r.steps_per_s, r.startup_s
 
 

@@ -46,8 +46,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from fedgrid.testbed.contracts.rundir import default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.supervision import proc_stat
+from fedgrid.testbed.shells.phase_roles import phase_roles, phases
+from fedgrid.testbed.shells.phase_roles import phases as phases_of
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "term": signal.SIGTERM}
 DEFAULT_SIGNALS = ("kill", "stop", "term")
@@ -100,7 +105,6 @@ def victims_by_phase(scenario: Scenario, roles: str | None = None,
     the processes a trial may signal: the router and the phase's roles, those matching one of
     the comma-separated shell patterns ``roles`` (all if None). Phases left without a victim
     are left out; ChaosError if none is left."""
-    from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 
     patterns = [p.strip() for p in (roles or "*").split(",") if p.strip()]
     wanted = [p.strip() for p in (only_phases or ",".join(phases(scenario))).split(",") if p.strip()]
@@ -252,7 +256,6 @@ def check_checkpoint(ck_round: int, ck_history: list[dict], records: list[dict],
     """The checkpoint's round and history (round, participants) agree with ``fl_rounds.jsonl``
     (``records``); if ``model_params`` is given (``model.npz`` of a run that exited 0), it
     equals the checkpoint's parameters ``ck_params`` (both keyed without the ``p/``)."""
-    import numpy as np
 
     out = []
     if ck_round != len(records):
@@ -508,7 +511,6 @@ def check_run(record: RunRecord, scenario: Scenario, bound: float) -> list[str]:
 
 def check_files(run_dir: Path, code: int | None, scenario: Scenario) -> list[str]:
     """``fl_rounds.jsonl``, ``checkpoint.npz`` and ``model.npz`` of a run directory."""
-    import numpy as np
 
     rounds_file, ck_file, model_file = (run_dir / n for n in ("fl_rounds.jsonl", "checkpoint.npz", "model.npz"))
     failures, records = [], []
@@ -623,8 +625,6 @@ def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None,
     writes ``OUT/chaos.json`` and ``OUT/chaos.md``. Returns the exit code: 0 if every run held
     every invariant, 1 otherwise, 130 on Ctrl-C (after the summary of what finished). Raises
     ChaosError on bad arguments."""
-    from fedgrid.testbed.shells.phase_roles import phases as phases_of
-    from fedgrid.testbed.contracts.rundir import default_run_dir
 
     sigs = parse_signals(signals)
     victims = victims_by_phase(scenario, roles, only_phases)

@@ -10,6 +10,24 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from fedgrid.plant.model import GridModel
+from fedgrid.testbed.contracts.rundir import RunDirError, default_run_dir
+from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+from fedgrid.testbed.runs import model_cache
+from fedgrid.testbed.runs.orchestrator import up
+from fedgrid.testbed.runs.pipeline import run_to_dir
+from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.shells.node import main as node_main
+from fedgrid.testbed.shells.phase_roles import ROLE_NAMES
+from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
+from fedgrid.testbed.tools.bench_plant import bench_plant
+from fedgrid.testbed.tools.bench_transport import bench_transport
+from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
+from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
+from fedgrid.testbed.tools.monitor import find_run, run_monitor
+from fedgrid.testbed.tools.progress import Progress
+from fedgrid.testbed.tools.report import make_report
+
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
 
@@ -22,9 +40,6 @@ def _fmt(x, digits=2) -> str:
 
 
 def cmd_validate(args) -> int:
-    from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment
-    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
-
     status = EXIT_OK
     for path in args.files:
         try:
@@ -50,8 +65,6 @@ def summary_table(name: str, metrics: dict) -> Table:
 
 
 def summary_lines(metrics: dict) -> list[str]:
-    from fedgrid.testbed.runs.run_metrics import slip_text
-
     return [
         f"average stability time G2..G10: {_fmt(metrics['average_stability_time_s'], 1)} s "
         f"(stabilized: {'yes' if metrics['stabilized'] else 'no'})",
@@ -70,8 +83,6 @@ def print_summary(name: str, metrics: dict, out) -> None:
 
 def _load_or_report(path: str):
     """The scenario, or None after printing its problems (the caller exits 2)."""
-    from fedgrid.testbed.tools.experiment import is_experiment_file
-    from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(path)
@@ -85,10 +96,6 @@ def _load_or_report(path: str):
 
 
 def cmd_run(args) -> int:
-    from fedgrid.plant.model import GridModel
-    from fedgrid.testbed.runs.pipeline import run_to_dir
-    from fedgrid.testbed.contracts.rundir import default_run_dir
-
     scenario = _load_or_report(args.file)
     if scenario is None:
         return EXIT_USAGE
@@ -105,7 +112,6 @@ def cmd_run(args) -> int:
 
 def _report(out: Path) -> None:
     """The run's report and figures; a failure to draw them is said, not fatal (the run stands)."""
-    from fedgrid.testbed.tools.report import make_report
 
     try:
         print(f"report: {make_report(out)}")
@@ -114,9 +120,6 @@ def _report(out: Path) -> None:
 
 
 def cmd_report(args) -> int:
-    from fedgrid.testbed.tools.report import make_report
-    from fedgrid.testbed.contracts.rundir import RunDirError
-
     try:
         print(f"report: {make_report(Path(args.run_dir))}")
     except RunDirError as exc:
@@ -126,8 +129,6 @@ def cmd_report(args) -> int:
 
 
 def cmd_monitor(args) -> int:
-    from fedgrid.testbed.tools.monitor import find_run, run_monitor
-
     endpoint, run_id = args.connect, args.run
     if endpoint is None or run_id is None:
         try:
@@ -144,8 +145,6 @@ def cmd_monitor(args) -> int:
 
 
 def cmd_experiment(args) -> int:
-    from fedgrid.testbed.tools.experiment import ExperimentError, run_experiment
-
     try:
         summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print)
     except ExperimentError as exc:
@@ -157,9 +156,6 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_up(args) -> int:
-    from fedgrid.testbed.runs.orchestrator import up
-    from fedgrid.testbed.shells.phase_roles import ROLE_NAMES
-
     scenario = _load_or_report(args.file)
     if scenario is None:
         return EXIT_USAGE
@@ -171,12 +167,12 @@ def cmd_up(args) -> int:
     if remote and scenario.training is not None:
         print("--remote: remote roles take part in execution only; train the model first (run the scenario "
               "once without --remote, then it comes from the cache)", file=sys.stderr)
-        from fedgrid.testbed.runs import model_cache
 
         cache = model_cache.cache_root(args.out) if args.out else model_cache.cache_in(Path("logs"))
         if model_cache.lookup(cache, scenario) is None:
             return EXIT_USAGE
-    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote, retrain=args.retrain)
+    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote,
+                progress=Progress(scenario, sys.stdout), retrain=args.retrain)
     if result.code != 0:
         print(f"testbed up failed: {result.reason}", file=sys.stderr)
         return result.code
@@ -188,8 +184,6 @@ def cmd_up(args) -> int:
 
 
 def cmd_chaos(args) -> int:
-    from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
-
     scenario = _load_or_report(args.file)
     if scenario is None:
         return EXIT_USAGE
@@ -203,8 +197,6 @@ def cmd_chaos(args) -> int:
 
 
 def cmd_node(args) -> int:
-    from fedgrid.testbed.shells.node import main as node_main
-
     argv = [args.role, "--run-id", args.run_id, "--connect", args.connect, "--scenario", args.scenario]
     if args.out:
         argv += ["--out", args.out]
@@ -215,10 +207,7 @@ def cmd_node(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from fedgrid.testbed.tools.bench_plant import bench_plant
-
     if args.what == "transport":
-        from fedgrid.testbed.tools.bench_transport import bench_transport
 
         r = bench_transport(steps=args.steps, repeats=args.repeats)
         print(f"transport, {r['steps']} lockstep steps, median of {r['repeats']} runs:")
@@ -228,7 +217,6 @@ def cmd_bench(args) -> int:
         print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
         print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
     if args.what == "fl":
-        from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 
         r = bench_fl(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO)
         print(f"fl, {r['scenario']} under testbed up ({r['rounds']} rounds):")

@@ -48,10 +48,15 @@ from pathlib import Path
 
 import yaml
 
-from fedgrid.testbed.runs import model_cache
-from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.rundir import _json_safe, default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from fedgrid.testbed.runs import model_cache
+from fedgrid.testbed.runs.orchestrator import up
+from fedgrid.testbed.runs.pipeline import run_to_dir
+from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.tools.progress import Progress
+from fedgrid.testbed.tools.report import make_report
 
 COLUMNS = (
     ("scenario", "scenario"),
@@ -295,10 +300,6 @@ def table_markdown(table: dict) -> str:
 
 
 def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
-    from fedgrid.plant.model import GridModel
-    from fedgrid.testbed.runs.orchestrator import up
-    from fedgrid.testbed.runs.pipeline import run_to_dir
-
     exp = load_experiment(target) if target.is_file() and is_experiment_file(target) else None
     if exp is not None:
         files = [target] * len(exp.cells)
@@ -332,7 +333,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
         run_dir = out / sc.name
         try:
             if engine == "up":
-                result = up(sc, run_dir, progress_stream=sys.stdout, cache=cache)
+                result = up(sc, run_dir, progress=Progress(sc, sys.stdout), cache=cache)
                 if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
                     raise KeyboardInterrupt
                 if result.code != 0:
@@ -351,7 +352,6 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
         rows.append(row_of(sc, metrics, engine, time.perf_counter() - t0))
         metrics_by_cell[sc.name] = metrics
         try:
-            from fedgrid.testbed.tools.report import make_report
 
             make_report(run_dir)
         except Exception as exc:  # the run stands without its figures

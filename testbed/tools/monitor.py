@@ -22,13 +22,18 @@ import json
 import math
 import os
 import queue
+import select
 import sys
+import termios
 import time
+import tty
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fedgrid.plant.trajectory import GEN_NAMES
+from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.shells.bus import key, open_client
 
 TREND = 40  # omega samples per generator in the trend (telemetry at 2 Hz)
 SPARK = "▁▂▃▄▅▆▇█"
@@ -187,9 +192,6 @@ def run_monitor(endpoint: str, run_id: str, stream=sys.stdout) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    from fedgrid.testbed.contracts import wire
-    from fedgrid.testbed.shells.bus import key, open_client
-
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     state = MonitorState(run_id)
     session = open_client(endpoint)
@@ -248,8 +250,6 @@ class _Keys:
 
     def __enter__(self):
         try:
-            import termios
-            import tty
 
             fd = self.stream.fileno()
             if os.isatty(fd):
@@ -261,7 +261,6 @@ class _Keys:
 
     def __exit__(self, *exc):
         if self.saved is not None:
-            import termios
 
             termios.tcsetattr(self.stream.fileno(), termios.TCSADRAIN, self.saved)
         return False
@@ -269,7 +268,6 @@ class _Keys:
     def pressed(self, char: str) -> bool:
         if self.saved is None:
             return False
-        import select
 
         fd = self.stream.fileno()
         while select.select([fd], [], [], 0)[0]:

@@ -13,10 +13,12 @@ import time
 from dataclasses import dataclass, field
 
 from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.runs.observer import RunObserver
+from fedgrid.testbed.tools.monitor import MonitorState, render
 
 
 @dataclass
-class Progress:
+class Progress(RunObserver):
     scenario: Scenario
     stream: object = sys.stdout
     period_s: float = 2.0
@@ -34,9 +36,8 @@ class Progress:
     def __post_init__(self):
         if getattr(self.stream, "isatty", lambda: False)():
             from rich.console import Console
-            from rich.progress import BarColumn, Progress as Bars, TaskProgressColumn, TextColumn, TimeElapsedColumn
-
-            from fedgrid.testbed.tools.monitor import MonitorState, render
+            from rich.progress import BarColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn
+            from rich.progress import Progress as Bars
 
             monitor = self.monitor = MonitorState()
 
@@ -51,6 +52,22 @@ class Progress:
             self._bars.start()
 
     # --- input --------------------------------------------------------------------------------
+
+    @property
+    def wants_liveliness(self) -> bool:
+        return self.monitor is not None
+
+    def attach(self, run_id: str) -> None:
+        if self.monitor is not None:
+            self.monitor.run_id = run_id
+
+    def on_event(self, kind: str, what: str, t: float | None) -> None:
+        if self.monitor is not None:
+            self.monitor.on_event(kind, what, t)
+
+    def on_alive(self, name: str, alive: bool) -> None:
+        if self.monitor is not None:
+            self.monitor.on_alive(name, alive)
 
     def start_phase(self, phase: str, labelled: bool) -> None:
         self.phase, self.prefix = phase, f"[{phase}] " if labelled else ""

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.runs.run_metrics import slip_text
 
 FIGURE_PX = (1200, 500)
 DPI = 100
@@ -127,8 +129,6 @@ def _fmt(v) -> str:
 
 def make_report(run_dir: Path) -> Path:
     """Write ``report.md`` and ``figures/*.png`` into ``run_dir``; returns the report's path."""
-    from fedgrid.plant.network import load_ieee39
-    from fedgrid.testbed.runs.run_metrics import slip_text
 
     run_dir = Path(run_dir)
     run = read_run_dir(run_dir)

@@ -6,14 +6,10 @@ import socket
 import sys
 
 import pytest
+
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.tools import chaos
-from fedgrid.testbed.tools.chaos import (
-    Shot,
-    plan_trials,
-    victims_by_phase,
-)
-
+from fedgrid.testbed.tools.chaos import Shot, plan_trials, victims_by_phase
 from tests.support import SCENARIOS, pid_alive, run_cli
 
 PHASES = ("collect", "train", "execute")

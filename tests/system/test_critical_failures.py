@@ -13,17 +13,9 @@ import time
 
 import pytest
 import yaml
-from fedgrid.testbed.tools.chaos import port_free
 
-from tests.support import (
-    SCENARIOS,
-    cli_exe,
-    pid_alive,
-    port_of,
-    processes,
-    wait_for,
-    write_scenario,
-)
+from fedgrid.testbed.tools.chaos import port_free
+from tests.support import SCENARIOS, cli_exe, pid_alive, port_of, processes, wait_for, write_scenario
 
 BOUND_S = 45.0  # wall s from the signal to the end of testbed up
 

@@ -55,7 +55,6 @@ def test_table4_experiment_reproduces_the_paper_exactly(tmp_path):
 
 def test_every_shipped_experiment_expands_to_valid_scenarios():
     from fedgrid.testbed.tools.experiment import load_experiment
-
     from tests.support import SCENARIOS
 
     sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}

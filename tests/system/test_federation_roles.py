@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+
 from fedgrid.agents.chebykan import ChebyKAN
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import LearnedPolicy, ModelSpec, initial_params, load_model

@@ -4,6 +4,7 @@ the same run."""
 
 import numpy as np
 import pytest
+
 from fedgrid.testbed.contracts.netem import LinkEmulator
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import parse_scenario

@@ -3,15 +3,9 @@
 import numpy as np
 import pytest
 import torch
+
 from fedgrid.agents.chebykan import ChebyKAN
-from fedgrid.agents.training import (
-    FeatureScaling,
-    TrainSettings,
-    features,
-    get_params,
-    set_params,
-    train_local,
-)
+from fedgrid.agents.training import FeatureScaling, TrainSettings, features, get_params, set_params, train_local
 
 
 def data(n=2000, seed=0):

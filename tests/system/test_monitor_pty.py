@@ -8,15 +8,7 @@ import signal
 import subprocess
 import time
 
-from tests.support import (
-    cli_exe,
-    processes,
-    start_up,
-    stop_with_sigint,
-    stopped_at_exit,
-    wait_for,
-    write_scenario,
-)
+from tests.support import cli_exe, processes, start_up, stop_with_sigint, stopped_at_exit, wait_for, write_scenario
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[a-zA-Z]")
 

@@ -9,11 +9,11 @@ import time
 
 import numpy as np
 import pytest
+
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.shells.inprocess import run_in_process
-
 from tests.support import (
     SCENARIOS,
     assert_group_gone,
@@ -110,6 +110,7 @@ MALFORMED_TOPICS = ["pmu/G3", "pdc", "grid", "cmd/G4", "act/G6", "cmd/G1", "ctl/
 
 def malformed_payloads():
     import msgpack
+
     from fedgrid.testbed.contracts import wire
 
     good_pmu = {"gen": "G3", "delta": 0.1, "omega": 0.0, "topo": 0}

@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 import yaml
+
 from fedgrid.agents.policy import load_model
 from fedgrid.testbed.contracts.rundir import read_run_dir
-
 from tests.support import (
     SCENARIOS,
     assert_group_gone,

@@ -5,15 +5,10 @@ import sys
 import time
 
 import pytest
-from fedgrid.testbed.contracts.scenario import parse_scenario
-from fedgrid.testbed.runs.orchestrator import (
-    Group,
-    PhaseFailed,
-    Progress,
-    Run,
-    _supervise,
-)
 
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.observer import RunObserver
+from fedgrid.testbed.runs.orchestrator import Group, PhaseFailed, Run, _supervise
 from tests.support import pid_alive
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
@@ -21,7 +16,7 @@ SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 
 def run_of(tmp_path):
     sc = parse_scenario({"name": "x"})
-    return Run(sc, tmp_path, "run", "tcp/127.0.0.1:1", None, (), Progress(sc, stream=open("/dev/null", "w")),
+    return Run(sc, tmp_path, "run", "tcp/127.0.0.1:1", None, (), RunObserver(),
                Group(tmp_path / "logs"))
 
 

@@ -8,8 +8,8 @@ directories); every run here then finds that model and executes only.
 import numpy as np
 import pytest
 import yaml
-from fedgrid.testbed.contracts.rundir import read_run_dir
 
+from fedgrid.testbed.contracts.rundir import read_run_dir
 from tests.support import SCENARIOS, pid_alive, processes, run_cli, write_scenario
 
 SRC = {"none": 0, "dpfl": 1, "cpfl": 2, "nn": 3, "missing": 4}

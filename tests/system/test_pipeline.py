@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from fedgrid.agents.policy import load_model
 from fedgrid.plant import control
 from fedgrid.plant.reduction import Topology
@@ -11,13 +12,7 @@ from fedgrid.plant.trajectory import GEN_INDEX, step_index
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.model_cache import model_key
-from fedgrid.testbed.shells.phase_roles import (
-    build_role,
-    data_path,
-    phase_roles,
-    phases,
-)
-
+from fedgrid.testbed.shells.phase_roles import build_role, data_path, phase_roles, phases
 from tests.support import run_cli, write_scenario
 from tests.unit.test_paper_tables import PAPER_WEIGHTS
 
@@ -54,7 +49,6 @@ def test_the_rounds_are_recorded_and_checkpointed(trained):
     assert all(np.array_equal(params[k], final[k]) for k in params)
     # the report draws the rounds too
     from fedgrid.testbed.tools.report import FIGURE_PX
-
     from tests.support import png_size
 
     assert png_size(out / "figures" / "fl_loss.png") == FIGURE_PX

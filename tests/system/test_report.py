@@ -2,7 +2,6 @@
 
 
 from fedgrid.testbed.tools.report import FIGURE_PX
-
 from tests.support import png_size, run_cli, write_scenario
 
 

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import load_scenario, parse_scenario
 from fedgrid.testbed.shells.inprocess import InProcessShell, run_in_process
 from fedgrid.testbed.shells.phase_roles import ROLE_NAMES, build_role
-
 from tests.support import SCENARIOS
 
 

@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
+
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import GEN_NAMES, load_scenario, parse_scenario
 from fedgrid.testbed.runs.run_metrics import run_metrics
-
 from tests.support import SCENARIOS, run_cli
 
 # scenarios that train a model first take minutes each: their pipeline is tested with a short
@@ -18,6 +18,7 @@ SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.yaml") if load_scenario(p).tr
 @pytest.mark.parametrize("name", SHIPPED)
 def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
     import yaml
+
     from fedgrid.testbed.tools.cli import main
 
     raw = yaml.safe_load((SCENARIOS / name).read_text())

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.shells.phase_roles import AGENT_ROLES
 from fedgrid.testbed.tools import chaos
@@ -30,7 +31,6 @@ from fedgrid.testbed.tools.chaos import (
     read_rounds,
     victims_by_phase,
 )
-
 from tests.support import SCENARIOS, pid_alive
 
 PHASES = ("collect", "train", "execute")

@@ -3,6 +3,7 @@ waits for late agents and fails clearly on silent ones."""
 
 import numpy as np
 import pytest
+
 from fedgrid.plant.roles.collect import BLOCK_STEPS, CollectPlantRole
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.contracts.wire import Message

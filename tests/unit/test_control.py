@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from fedgrid.plant import control
 from fedgrid.plant.dynamics import swing_rhs
 from fedgrid.plant.metrics import angle_spread_from_coi
@@ -12,7 +13,6 @@ from fedgrid.plant.simulator import Plant
 from fedgrid.plant.trajectory import step_index
 from fedgrid.testbed.contracts.scenario import load_scenario, parse_scenario
 from fedgrid.testbed.runs.run_metrics import run_metrics
-
 from tests.support import SCENARIOS
 
 

@@ -1,6 +1,7 @@
 """Equilibrium, RK4 order, and the Kron-reduced network."""
 
 import numpy as np
+
 from fedgrid.plant.dynamics import electrical_power, swing_rhs
 from fedgrid.plant.faults import FAULT_LIBRARY, contingency_events
 from fedgrid.plant.reduction import Topology

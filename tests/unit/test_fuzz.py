@@ -8,6 +8,9 @@ import msgpack
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import ModelSpec, initial_params
 from fedgrid.plant.model import GridModel
@@ -16,9 +19,6 @@ from fedgrid.testbed.contracts.protocol import kinds_for_topic
 from fedgrid.testbed.contracts.scenario import ScenarioError, parse_scenario
 from fedgrid.testbed.contracts.wire import Message
 from fedgrid.testbed.shells.phase_roles import build_role
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from tests.unit.test_wire import VALID
 
 FUZZ = settings(max_examples=120, print_blob=False, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -96,18 +96,19 @@ class Sample:
 @given(payloads())
 def test_the_orchestrator_listeners_ignore_what_they_cannot_read(case):
     from fedgrid.testbed.runs import orchestrator
-    from fedgrid.testbed.tools.progress import Progress
+    from fedgrid.testbed.runs.observer import RunObserver
 
     class FakeRun:
         sim_step = None
+        current = "execute"
+        plant_t = None
+        progress = RunObserver()
 
     run = FakeRun()
     orchestrator._on_pdc(Sample(case[1]), run)
     assert run.sim_step is None or isinstance(run.sim_step, int)
     telemetry = {}
-    import io
-
-    orchestrator._on_telemetry(Sample(case[1]), Progress(parse_scenario({"name": "p"}), io.StringIO()), telemetry)
+    orchestrator._on_telemetry(Sample(case[1]), run, telemetry)
 
 
 MONITOR_KEYS = ["state", "phase", "t", "horizon", "wall_time", "round", "rounds", "participants", "updates_in",
@@ -125,8 +126,9 @@ def test_the_monitor_draws_whatever_wire_valid_telemetry_and_events_it_gets(tele
     the monitor's state takes it and the view draws, without an exception."""
     import io
 
-    from fedgrid.testbed.tools.monitor import MonitorState, render
     from rich.console import Console
+
+    from fedgrid.testbed.tools.monitor import MonitorState, render
 
     state = MonitorState("fuzz")
     for role, stats in telemetry:

@@ -5,15 +5,10 @@ import math
 import numpy as np
 import pytest
 import torch
+
 from fedgrid.agents.chebykan import ChebyKAN, ChebyKANLayer
 from fedgrid.plant.network import load_ieee39
-from fedgrid.server.strategies import (
-    ClientUpdate,
-    FedAvg,
-    IIWFedAvg,
-    SampleWeightedFedAvg,
-)
-
+from fedgrid.server.strategies import ClientUpdate, FedAvg, IIWFedAvg, SampleWeightedFedAvg
 from tests.unit.test_paper_tables import PAPER_WEIGHTS
 
 

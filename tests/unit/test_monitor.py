@@ -8,10 +8,7 @@ import subprocess
 import time
 
 from fedgrid.testbed.tools.monitor import MonitorState, render, sparkline
-
-from tests.support import (
-    stop_with_sigint,
-)
+from tests.support import stop_with_sigint
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[a-zA-Z]")
 

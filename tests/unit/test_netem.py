@@ -1,9 +1,10 @@
 """The link emulator: every fault kind changes delivery exactly as specified (pure, no shells)."""
 
 import pytest
-from fedgrid.testbed.contracts.netem import LinkEmulator, LinkFault
 from hypothesis import given
 from hypothesis import strategies as st
+
+from fedgrid.testbed.contracts.netem import LinkEmulator, LinkFault
 
 STEPS = range(2000)
 

@@ -1,6 +1,7 @@
 """The paper's Table I (inertia weights) and Table IV (hops, weight zones) from the network."""
 
 import pytest
+
 from fedgrid.plant.faults import FAULT_LIBRARY
 from fedgrid.plant.metrics import hop_distances, inertia_weights, weight_zones
 from fedgrid.plant.network import load_ieee39

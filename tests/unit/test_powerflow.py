@@ -1,6 +1,7 @@
 """The AC power flow reproduces MATPOWER's stored case39 solution."""
 
 import numpy as np
+
 from fedgrid.plant.network import load_ieee39
 from fedgrid.plant.powerflow import solve_power_flow
 

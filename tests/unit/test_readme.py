@@ -10,7 +10,6 @@ from fedgrid.testbed.contracts.scenario import (
     TRAINING_FIELDS,
     fault_fields,
 )
-
 from tests.support import ROOT
 
 

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from fedgrid.server.rounds import FederatedRounds
 from fedgrid.server.strategies import ClientUpdate, FedAvg, IIWFedAvg
 

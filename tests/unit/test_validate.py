@@ -4,14 +4,10 @@ import copy
 
 import pytest
 import yaml
-from fedgrid.testbed.contracts.scenario import (
-    ScenarioError,
-    load_scenario,
-    parse_scenario,
-)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario, parse_scenario
 from tests.support import SCENARIOS
 
 GOOD = {"name": "ok", "plant": {"dt": 0.01, "horizon": 10.0}, "grid": {"fault": "F2"},

@@ -3,10 +3,11 @@
 import msgpack
 import numpy as np
 import pytest
-from fedgrid.testbed.contracts import wire
-from fedgrid.testbed.contracts.protocol import kinds_for_topic
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.contracts.protocol import kinds_for_topic
 
 
 def params():

@@ -1,0 +1,65 @@
+"""The phases of a run, written once for both shells (``testbed run`` and ``testbed up``).
+
+A scenario without a training section runs ``execute`` only. One with a training section
+first looks for its global model in the model cache (``model_cache``): found, the model is
+restored into the run directory and collection and training are skipped; not found (or
+``retrain``), the files an earlier run may have left in the directory are removed, then
+``collect`` (the training run, every agent recording its own data) and ``train`` (the
+federated rounds) run, and the model is cached unless its training was disturbed (an
+unscripted death or hang of a process: who took part in which round then depended on
+wall-clock accidents). Then ``execute``.
+
+A shell is any object with ``run_phase(phase)`` (run one phase to its end, writing its
+outputs into the run directory) and ``disturbed`` (what disturbed the training, empty if
+nothing did): ``testbed.runs.pipeline.InProcessPhases`` and
+``testbed.runs.orchestrator.ProcessPhases``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Protocol
+
+from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.runs import model_cache
+
+TRAINING_OUTPUTS = ("checkpoint.npz", "fl_rounds.jsonl", "model.npz")  # removed before a new training
+
+
+class PhaseShell(Protocol):
+    disturbed: list[str]
+
+    def run_phase(self, phase: str) -> None: ...
+
+
+def model_event(what: str) -> dict:
+    return {"t": 0.0, "step": 0, "kind": "model", "what": what}
+
+
+def drive(scenario: Scenario, out: Path, shell: PhaseShell, retrain: bool = False, cache: Path | None = None,
+          say: Callable[[str], None] = lambda line: None,
+          event: Callable[[dict], None] = lambda ev: None) -> str | None:
+    """Run the phases of ``scenario`` in ``out`` with ``shell``. Returns where the global
+    model came from: ``"trained"``, ``"cache"``, or None (no training section)."""
+    source = None
+    if scenario.training is not None:
+        cache = cache or model_cache.cache_root(out)
+        cached = None if retrain else model_cache.lookup(cache, scenario)
+        if cached is not None:
+            model_cache.restore(cached, out)
+            source = "cache"
+            event(model_event(f"global model from the cache ({cached.name})"))
+            say(f"global model from the cache ({cached.name}): collection and training skipped")
+        else:
+            for stale in TRAINING_OUTPUTS:
+                (out / stale).unlink(missing_ok=True)
+            shell.run_phase("collect")
+            shell.run_phase("train")
+            if shell.disturbed:
+                say("the trained model is not cached: its training was disturbed (" + "; ".join(shell.disturbed[:3]) + ")")
+            else:
+                model_cache.store(cache, out, scenario)
+            source = "trained"
+            event(model_event("global model trained in this run"))
+    shell.run_phase("execute")
+    return source
