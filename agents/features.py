@@ -1,6 +1,6 @@
 """What an agent learns from: its recorded samples and the fixed feature scaling (no torch).
 
-Features per sample (DESIGN "Learning conventions"): ``(omega, delta - delta*, RoCoF, t)``,
+Features per sample (docs/ARCHITECTURE.md, "Model conventions"): ``(omega, delta - delta*, RoCoF, t)``,
 or ``(omega, delta - delta*, t)`` without RoCoF; RoCoF is the backward difference of the
 agent's own consecutive PMU samples. Every agent divides by the same fixed constants
 (``FeatureScaling``), which are stored with the model. The target is ``P_a,i`` in pu,

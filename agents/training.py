@@ -14,7 +14,7 @@ from fedgrid.agents.features import FeatureScaling, LocalData, features  # noqa:
 
 @dataclass(frozen=True)
 class TrainSettings:
-    epochs: int = 5
+    epochs: int = 1  # the scenario default (training.epochs); roles always pass the scenario value
     batch_size: int = 256
     learning_rate: float = 1e-3
     fedprox_mu: float = 0.0  # weight of (mu/2) ||theta - theta_global||^2; 0 = plain FedAvg local step

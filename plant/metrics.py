@@ -1,6 +1,6 @@
 """The paper's metrics (Section IV-D) as pure functions of a trajectory and the network.
 
-Conventions (DESIGN.md): omega in rad/s; the metrics window is ``t in [0, T]``; the
+Conventions (docs/ARCHITECTURE.md, "Model conventions"): omega in rad/s; the metrics window is ``t in [0, T]``; the
 stability time counts from controller activation; DF counts the samples from activation to
 the end of the window.
 """
@@ -112,18 +112,19 @@ def angle_spread_from_coi(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
 SLIP_MARGIN_RAD = 1.0  # a slip is counted once the angle is this close to the next pole
 
 
-def pole_slips(delta: np.ndarray) -> np.ndarray:
-    """Pole slips per machine against the first one (G1, the equivalent of the external
-    system, H = 500 s), from the rotor angles ``delta`` [N, n] (rad).
+def pole_slips(delta: np.ndarray, ref: int = 0) -> np.ndarray:
+    """Pole slips per machine against machine ``ref`` (the reference machine; on IEEE 39 G1,
+    the equivalent of the external system, H = 500 s), from the rotor angles ``delta`` [N, n]
+    (rad).
 
-    ``theta_i = (delta_i - delta_1)`` less its first value; the machine sits at pole 0. A
+    ``theta_i = (delta_i - delta_ref)`` less its first value; the machine sits at pole 0. A
     slip is counted, and the machine moves to pole k +- 1, each time ``theta_i`` comes within
     ``SLIP_MARGIN_RAD`` of the next whole turn, ``2 pi (k +- 1)``. So a machine (or a group)
     that falls out of step and back in one pole further on counts 1; one that slips 30 poles
     ahead and is wound 26 back counts 56; a swing that comes back, even from beyond pi (up to
-    ``2 pi - SLIP_MARGIN_RAD``), counts 0. Integers, 0 for G1.
+    ``2 pi - SLIP_MARGIN_RAD``), counts 0. Integers, 0 for the reference.
     """
-    theta = delta - delta[:, [0]]
+    theta = delta - delta[:, [ref]]
     theta = theta - theta[0]
     reach = 2.0 * np.pi - SLIP_MARGIN_RAD
     out = np.zeros(delta.shape[1], dtype=int)

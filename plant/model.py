@@ -8,7 +8,7 @@ import numpy as np
 
 from fedgrid.plant.dynamics import OMEGA_S, coupling
 from fedgrid.plant.faults import GridEvent
-from fedgrid.plant.network import Case, load_ieee39
+from fedgrid.plant.network import DEFAULT_CASE, Case, load_case
 from fedgrid.plant.powerflow import PowerFlowResult, solve_power_flow
 from fedgrid.plant.reduction import MachineModel, Topology, init_machines, reduced_admittance
 
@@ -23,10 +23,19 @@ class GridModel:
     _cache: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def ieee39(cls) -> "GridModel":
-        case = load_ieee39()
+    def from_case(cls, case: Case) -> "GridModel":
+        """The operating point (power flow) and the machines of ``case``."""
         pf = solve_power_flow(case)
         return cls(case, pf, init_machines(case, pf))
+
+    @classmethod
+    def load(cls, source: str = DEFAULT_CASE) -> "GridModel":
+        """The model of a shipped case by name, or of the case in the folder ``source``."""
+        return cls.from_case(load_case(source))
+
+    @classmethod
+    def ieee39(cls) -> "GridModel":
+        return cls.load(DEFAULT_CASE)
 
     @property
     def inertia_m(self) -> np.ndarray:

@@ -1,28 +1,72 @@
-"""The IEEE 39-bus network as plain tables, and its bus admittance matrix.
+"""Network cases as plain tables, and their bus admittance matrix.
 
-Units follow MATPOWER (see ``plant/data/ieee39/README.md``): powers in MW / Mvar in the
-tables, converted to per unit on ``base_mva`` here; impedances in pu; angles in degrees in the
-tables and radians in code.
+A case is a folder of CSV tables in MATPOWER's layout plus classical machine data (the
+shipped one: IEEE 39, ``plant/data/ieee39/``; its README describes every file and column).
+Units follow MATPOWER: powers in MW / Mvar in the tables, converted to per unit on
+``base_mva`` here; impedances in pu; angles in degrees in the tables and radians in code.
 """
 
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
-DATA_PACKAGE = "fedgrid.plant.data.ieee39"
+DEFAULT_CASE = "ieee39"
+SHIPPED_CASES = {"ieee39": "fedgrid.plant.data.ieee39"}  # case name -> package holding its tables
+DATA_PACKAGE = SHIPPED_CASES[DEFAULT_CASE]
+CASE_FILES = ("baseMVA.txt", "bus.csv", "branch.csv", "gen.csv", "gen_dynamics.csv")
+COLUMNS = {  # the columns a case's tables must have (MATPOWER's others may be there too)
+    "bus.csv": ("bus_i", "type", "Pd", "Qd", "Gs", "Bs", "Vm", "Va"),
+    "branch.csv": ("fbus", "tbus", "r", "x", "b", "ratio", "angle", "status"),
+    "gen.csv": ("bus", "Pg", "Vg"),
+    "gen_dynamics.csv": ("gen", "bus", "H_s", "xd_prime_pu"),
+}
 
 
-def _read_csv(name: str) -> dict[str, np.ndarray]:
-    text = resources.files(DATA_PACKAGE).joinpath(name).read_text()
-    rows = list(csv.reader(text.splitlines()))
-    header, body = rows[0], rows[1:]
-    cols = list(zip(*body))
-    return {h: np.array([float(v) for v in c]) for h, c in zip(header, cols)}
+class CaseError(ValueError):
+    """A case folder that cannot be read as a case; the message is one line."""
+
+
+def case_folder(source: str | Path):
+    """The folder of a case: a shipped case by name (``ieee39``), otherwise a path."""
+    if isinstance(source, str) and source in SHIPPED_CASES:
+        return resources.files(SHIPPED_CASES[source])
+    return Path(source)
+
+
+def case_files(source: str | Path) -> list:
+    """The data files of a case (``*.csv``, ``*.txt``), by name: what determines it."""
+    return sorted((p for p in case_folder(source).iterdir() if p.name.endswith((".csv", ".txt"))), key=lambda p: p.name)
+
+
+def _read_csv(folder, name: str) -> dict[str, np.ndarray]:
+    try:
+        text = folder.joinpath(name).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"no readable {name} ({type(exc).__name__})") from None
+    rows = [r for r in csv.reader(text.splitlines()) if r]
+    if len(rows) < 2:
+        raise CaseError(f"{name}: a header and at least one row expected")
+    header, body = [h.strip() for h in rows[0]], rows[1:]
+    missing = [c for c in COLUMNS.get(name, ()) if c not in header]
+    if missing:
+        raise CaseError(f"{name}: no column {', '.join(missing)}")
+    if any(len(r) != len(header) for r in body):
+        raise CaseError(f"{name}: every row needs {len(header)} values")
+    try:
+        cols = list(zip(*body))
+        out = {h: np.array([float(v) for v in c]) for h, c in zip(header, cols)}
+    except ValueError as exc:
+        raise CaseError(f"{name}: {exc}") from None
+    if not all(np.all(np.isfinite(v)) for v in out.values()):
+        raise CaseError(f"{name}: non-finite values")
+    return out
 
 
 @dataclass(frozen=True)
@@ -30,7 +74,8 @@ class Case:
     """A MATPOWER-style network case with classical generator data.
 
     Bus arrays are indexed by position (0..n_bus-1); ``bus_ids`` maps positions to MATPOWER
-    bus numbers. Generator arrays are in paper order G1..G10 (``gen_names``).
+    bus numbers. Generator arrays are in the order of ``gen_dynamics.csv`` (``gen_names``: G1..G10 on
+    IEEE 39, the paper's numbering).
     """
 
     base_mva: float
@@ -50,7 +95,7 @@ class Case:
     tap: np.ndarray  # off-nominal ratio, 1 for lines [n_branch]
     shift_rad: np.ndarray  # phase shift [n_branch]
     branch_on: np.ndarray  # bool [n_branch]
-    gen_names: tuple[str, ...]  # ("G1", ..., "G10")
+    gen_names: tuple[str, ...]  # "G<gen>" per row of gen_dynamics.csv ("G1", ..., "G10" on IEEE 39)
     gen_bus: np.ndarray  # int [n_gen], bus positions
     p_gen: np.ndarray  # pu [n_gen], scheduled (slack: initial guess)
     v_set: np.ndarray  # pu [n_gen]
@@ -88,14 +133,48 @@ class Case:
 
 def load_ieee39() -> Case:
     """The case39 network shipped under ``plant/data/ieee39/``."""
-    base = float(resources.files(DATA_PACKAGE).joinpath("baseMVA.txt").read_text().split()[0])
-    bus = _read_csv("bus.csv")
-    branch = _read_csv("branch.csv")
-    gen = _read_csv("gen.csv")
-    dyn = _read_csv("gen_dynamics.csv")
+    return load_case(DEFAULT_CASE)
+
+
+def load_case(source: str | Path = DEFAULT_CASE) -> Case:
+    """The case named ``source`` (a shipped one, ``ieee39``) or in the folder ``source``;
+    CaseError (one line) when it cannot be read or is not consistent."""
+    folder = case_folder(source)
+    try:
+        if not folder.is_dir():
+            raise CaseError("not a folder")
+    except (OSError, ValueError) as exc:
+        raise CaseError(f"not a folder ({exc})") from None
+    try:
+        base = float(folder.joinpath("baseMVA.txt").read_text().split()[0])
+    except (OSError, UnicodeDecodeError, IndexError, ValueError):
+        raise CaseError("no readable baseMVA.txt (the system base in MVA)") from None
+    if not math.isfinite(base) or base <= 0:
+        raise CaseError("baseMVA.txt: a positive base in MVA expected")
+    bus = _read_csv(folder, "bus.csv")
+    branch = _read_csv(folder, "branch.csv")
+    gen = _read_csv(folder, "gen.csv")
+    dyn = _read_csv(folder, "gen_dynamics.csv")
     bus_ids = bus["bus_i"].astype(int)
     index = {int(b): i for i, b in enumerate(bus_ids)}
-    order = [list(gen["bus"].astype(int)).index(int(b)) for b in dyn["bus"]]
+    if len(index) != len(bus_ids):
+        raise CaseError("bus.csv: bus numbers must differ")
+    for name, table, cols in (("branch.csv", branch, ("fbus", "tbus")), ("gen.csv", gen, ("bus",)),
+                              ("gen_dynamics.csv", dyn, ("bus",))):
+        unknown = sorted({int(b) for c in cols for b in table[c]} - set(index))
+        if unknown:
+            raise CaseError(f"{name}: buses {unknown} are not in bus.csv")
+    gen_buses = list(gen["bus"].astype(int))
+    if sorted(gen_buses) != sorted(int(b) for b in dyn["bus"]) or len(set(gen_buses)) != len(gen_buses):
+        raise CaseError("gen_dynamics.csv: one row per generator of gen.csv (by bus), one generator per bus")
+    names = tuple(f"G{int(g)}" for g in dyn["gen"])
+    if len(set(names)) != len(names) or any(g != int(g) for g in dyn["gen"]):
+        raise CaseError("gen_dynamics.csv: the gen column must hold distinct whole numbers")
+    if not np.any(bus["type"] == 3):
+        raise CaseError("bus.csv: no reference bus (type 3)")
+    if np.any(dyn["H_s"] <= 0) or np.any(dyn["xd_prime_pu"] <= 0):
+        raise CaseError("gen_dynamics.csv: H_s and xd_prime_pu must be positive")
+    order = [gen_buses.index(int(b)) for b in dyn["bus"]]
     ratio = branch["ratio"]
     return Case(
         base_mva=base,
@@ -115,7 +194,7 @@ def load_ieee39() -> Case:
         tap=np.where(ratio == 0.0, 1.0, ratio),
         shift_rad=np.deg2rad(branch["angle"]),
         branch_on=branch["status"] > 0,
-        gen_names=tuple(f"G{int(g)}" for g in dyn["gen"]),
+        gen_names=names,
         gen_bus=np.array([index[int(b)] for b in dyn["bus"]]),
         p_gen=gen["Pg"][order] / base,
         v_set=gen["Vg"][order],

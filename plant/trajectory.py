@@ -8,8 +8,6 @@ import numpy as np
 
 from fedgrid.plant.metrics import rocof
 
-GEN_NAMES = tuple(f"G{i}" for i in range(1, 11))
-GEN_INDEX = {g: i for i, g in enumerate(GEN_NAMES)}
 SOURCES = ("none", "dpfl", "cpfl", "nn", "missing")  # codes of ``source``: who set P_u
 SOURCE_CODE = {s: i for i, s in enumerate(SOURCES)}
 
@@ -22,14 +20,15 @@ def step_index(t: float, dt: float) -> int:
 @dataclass
 class Trajectory:
     """Samples k = 0..N at t_k = k dt. ``p_u[k]`` is the set-point held over [t_k, t_{k+1}];
-    ``source[k, i]`` indexes SOURCES: who computed it (``missing``: no action arrived, 0)."""
+    ``source[k, i]`` indexes SOURCES: who computed it (``missing``: no action arrived, 0).
+    Column i is generator ``gens[i]`` (the case's order)."""
 
     t: np.ndarray  # s [N+1]
-    delta: np.ndarray  # rad [N+1, 10]
-    omega: np.ndarray  # rad/s [N+1, 10]
-    p_u: np.ndarray  # pu [N+1, 10]
-    source: np.ndarray = field(default=None)  # int8 [N+1, 10]
-    gens: tuple[str, ...] = GEN_NAMES
+    delta: np.ndarray  # rad [N+1, n_gen]
+    omega: np.ndarray  # rad/s [N+1, n_gen]
+    p_u: np.ndarray  # pu [N+1, n_gen]
+    source: np.ndarray = field(default=None)  # int8 [N+1, n_gen]
+    gens: tuple[str, ...] = ()
 
     @property
     def rocof(self) -> np.ndarray:
@@ -37,7 +36,7 @@ class Trajectory:
         return rocof(self.omega, float(self.t[1] - self.t[0]))
 
     @classmethod
-    def empty(cls, n_steps: int, dt: float) -> "Trajectory":
-        n = n_steps + 1
-        return cls(np.arange(n) * dt, np.zeros((n, 10)), np.zeros((n, 10)), np.zeros((n, 10)),
-                   np.zeros((n, 10), dtype=np.int8))
+    def empty(cls, n_steps: int, dt: float, gens: tuple[str, ...]) -> "Trajectory":
+        n, m = n_steps + 1, len(gens)
+        return cls(np.arange(n) * dt, np.zeros((n, m)), np.zeros((n, m)), np.zeros((n, m)),
+                   np.zeros((n, m), dtype=np.int8), tuple(gens))

@@ -1,5 +1,5 @@
 # Fault F1 (bus 17, trip 17-18; on at 0.5 s, cleared at 0.75 s) under decentralized PFL at G2..G10;
-# G1 (the equivalent of the rest of the interconnection) keeps CPFL, as DESIGN.md sets.
+# G1 (the equivalent of the rest of the interconnection) keeps CPFL (docs/ARCHITECTURE.md, "Model conventions").
 name: f1_dpfl
 description: F1, DPFL at G2..G10 (local PMU only), G1 CPFL
 seed: 0

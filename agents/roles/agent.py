@@ -9,7 +9,7 @@ An agent that needs the learned model (``nn``, or the ``nn`` fallback) asks the 
 for the global model (``get fl/model``) and answers the plant's ``sync`` only once it has
 one: stepping starts with every model in place, and from then on the agent is fully local.
 
-Emulated links (``testbed.netem``): a command lost or late on ``center->Gi`` is not waited
+Emulated links (``testbed.contracts.netem``): a command lost or late on ``center->Gi`` is not waited
 for; the agent uses its fallback for that step at once (and drops the command if it comes).
 An agent restarted mid-run (its first PMU frame is past the set-point step) asks the plant
 for delta* (``get grid``) and sets its ESS to 0 ("none") until it has delta* and, if it
@@ -29,7 +29,6 @@ import numpy as np
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import LearnedPolicy, ModelSpec
 from fedgrid.plant.laws import dpfl, feedback_linearizing
-from fedgrid.plant.trajectory import GEN_INDEX, step_index
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario
@@ -43,13 +42,15 @@ class AgentRole(Role):
         super().__init__()
         self.gen = gen
         self.name = f"agent/{gen}"
+        self.index = scenario.generators.index(gen)  # its column in per-generator arrays (delta_star of grid)
+        self.n_gen = len(scenario.generators)
         ps, rt = scenario.plant, scenario.runtime
         self.mode = scenario.deployment[gen]
         self.fallback = rt.fallback
         self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == "cpfl" or record else ())
         self.command_deadline = rt.command_deadline_s
         self.alpha, self.beta, self.dt = ps.alpha, ps.beta, ps.dt
-        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.k_act = scenario.activation_step
         self.setpoint = ps.setpoint
         self.needs_model = self.mode == "nn" or (self.mode == "cpfl" and self.fallback == "nn")
         self.spec = ModelSpec.from_training(scenario.training) if scenario.training is not None else None
@@ -197,8 +198,11 @@ class AgentRole(Role):
         """The plant's answer to ``get grid``: delta* in force (once it is fixed)."""
         if msg.step is None or (self.setpoint == "activation" and msg.step < self.k_act):
             return []
+        if len(msg.body["delta_star"]) != self.n_gen:  # decoded without the run's generator count
+            self.rejected += 1
+            return []
         if not self.setpoint_known:
-            self.delta_star = float(msg.body["delta_star"][GEN_INDEX[self.gen]])
+            self.delta_star = float(msg.body["delta_star"][self.index])
             self.setpoint_known = True
         return []
 

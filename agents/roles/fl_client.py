@@ -22,7 +22,6 @@ import time
 
 from fedgrid.agents.policy import ModelSpec, new_network
 from fedgrid.agents.training import LocalData, TrainSettings, get_params, set_params, train_local
-from fedgrid.plant.trajectory import GEN_INDEX
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario
@@ -30,8 +29,10 @@ from fedgrid.testbed.contracts.scenario import Scenario
 MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arrived
 
 
-def round_seed(seed: int, gen: str, round_: int) -> int:
-    return (seed * 1_000_003 + GEN_INDEX[gen] * 10_007 + round_) % (2**31)
+def round_seed(seed: int, gen_index: int, round_: int) -> int:
+    """The seed of a client's local training in a round: from the scenario seed, the client's
+    column among the case's generators (``gen_index``) and the round."""
+    return (seed * 1_000_003 + gen_index * 10_007 + round_) % (2**31)
 
 
 class FLClientRole(Role):
@@ -43,6 +44,7 @@ class FLClientRole(Role):
             raise ValueError(f"{gen}: no recorded samples to train on")
         tr = scenario.training
         self.gen = gen
+        self.gen_index = scenario.generators.index(gen)
         self.name = f"agent/{gen}"
         self.subscriptions = ("fl/global",)
         self.seed = scenario.seed
@@ -110,7 +112,7 @@ class FLClientRole(Role):
             return [self.last_update._replace(step=msg.step)]
         set_params(self.net, params)
         t0 = time.perf_counter()
-        self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen, r))
+        self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen_index, r))
         self.train_s += time.perf_counter() - t0
         self.trained_round = r
         self.last_update = Out(f"fl/update/{self.gen}", "fl_update",

@@ -1,7 +1,7 @@
 """The plant of a block collection (``training.collection: block``), sans-IO.
 
 The training run is offline in the paper (simulated, then learned from). Here the plant
-simulates it with the reference loop (``testbed.local_run``: the events, CPFL at every
+simulates it with the reference loop (``plant.roles.reference_loop``: the events, CPFL at every
 generator computed from the full state, the same physics as the lockstep run) when it is
 built, before the handshake, and once every process is ready streams it in blocks of at most ``BLOCK_STEPS`` steps, one topology
 version per block: ``grid`` when the breakers changed, ``pdc_block`` to the center (which
@@ -16,10 +16,8 @@ with that reason rather than leave an agent with a truncated data set.
 
 from __future__ import annotations
 
-import numpy as np
-
 from fedgrid.plant.model import GridModel
-from fedgrid.plant.roles.plant import AGENT_GENS, AGENT_OF, PlantRole
+from fedgrid.plant.roles.plant import PlantRole
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.plant.simulator import Plant
 from fedgrid.testbed.contracts.protocol import Out
@@ -56,8 +54,7 @@ class CollectPlantRole(PlantRole):
     def _topology_bodies(self, switches: list[int]) -> dict[int, dict]:
         """The ``grid`` body after each switching step (replayed on a scratch plant)."""
 
-        scratch = Plant(self.model, self.scenario.plant.dt, np.full(10, self.scenario.plant.damping),
-                        list(self.scenario.events))
+        scratch = Plant(self.model, self.scenario.plant.dt, self.scenario.machine_damping, list(self.scenario.events))
         bodies, version = {}, 0
         real = self.plant
         for k in switches:
@@ -85,10 +82,10 @@ class CollectPlantRole(PlantRole):
         t = a * self.scenario.plant.dt
         out.append(Out("pdc_block", "pdc_block", {"delta": tr.delta[a:b], "omega": tr.omega[a:b], "topo": version},
                        step=a, t=t)._replace(topic="pdc"))
-        for i, g in enumerate(AGENT_GENS, start=1):
+        for g, i in zip(self.agent_gens, self.agent_cols.tolist()):
             out.append(Out(f"pmu/{g}", "pmu_block", {"gen": g, "delta": tr.delta[a:b, i].copy(),
                                                       "omega": tr.omega[a:b, i].copy(), "topo": version}, step=a, t=t))
-        self.pending = {g for g, name in AGENT_OF.items() if name in self.alive}
+        self.pending = {g for g, name in self.agent_of.items() if name in self.alive}
         self.block_sent = now
         self.deadline = now + self.scenario.runtime.step_deadline_s
         return out
@@ -96,7 +93,7 @@ class CollectPlantRole(PlantRole):
     def handle(self, topic, msg, now):
         gen = msg.body.get("gen")
         a, b, _ = self.blocks[self.block] if self.block >= 0 else (None, None, None)
-        if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or msg.src != AGENT_OF.get(gen):
+        if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or msg.src != self.agent_of.get(gen):
             self.rejected += 1
             return []
         if msg.step != a or msg.body["n"] != b - a or gen not in self.pending:
@@ -109,7 +106,7 @@ class CollectPlantRole(PlantRole):
         if self.state != "stepping" or self.deadline is None or now < self.deadline:
             return super().on_timer(now)
         rt = self.scenario.runtime
-        late = ", ".join(sorted(self.pending, key=AGENT_GENS.index))
+        late = ", ".join(sorted(self.pending, key=self.agent_gens.index))
         a, b, _ = self.blocks[self.block]
         if now - self.block_sent >= rt.start_timeout_s:
             return self._fail(f"no acknowledgement of steps {a}..{b - 1} from {late} within {rt.start_timeout_s:g} s")

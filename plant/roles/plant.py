@@ -2,8 +2,10 @@
 
 Step k: apply the grid events of t_k (publish ``grid`` when the breakers change), publish
 the aligned PMU frames to the center (``pdc``) and each agent's own PMU frame, collect the
-ESS set-point of every live agent (and the center's command for G1 when G1 is under CPFL),
-then integrate to t_{k+1} with them held.
+ESS set-point of every live agent (and the center's command for the reference machine when
+it is under CPFL), then integrate to t_{k+1} with them held. The generators and the reference
+come from the scenario (``scenario.generators``, ``scenario.reference``: G1..G10 and G1 on
+IEEE 39); the reference machine has no agent: the plant actuates it itself.
 
 - lockstep: the step ends when every expected action is in, or at the wall deadline; a
   missing action (dead per liveliness, or late) means ESS set-point 0, and an event. A peer
@@ -12,13 +14,14 @@ then integrate to t_{k+1} with them held.
 - realtime: the step ends at its wall slot ``t0 + (k+1) dt / speed``; an action that
   arrives late applies from the next step (each ESS holds its last set-point).
 
-Emulated links (``scenario.network``, ``testbed.netem``): the plant is the phasor data
+Emulated links (``scenario.network``, ``testbed.contracts.netem``): the plant is the phasor data
 concentrator's network too, so the PMU link ``Gi->center`` decides each entry of the
 ``pdc`` frame (lost: ``valid = 0``; d steps late: the measurement of step k - d with
 ``age = d``). On the field wiring a lost PMU frame (``pmu_loss``) or set-point
 (``actuator_loss``) is not waited for: that ESS gets set-point 0 for the step. A lost
-``cmd/G1`` makes G1 fall back at once. The plant answers ``get grid`` with the breaker
-state and delta* in force, for a center or agent that (re)starts mid-run.
+command for the reference (``cmd/G1``) makes it fall back at once. The plant answers ``get
+grid`` with the breaker state and delta* in force, for a center or agent that (re)starts
+mid-run.
 """
 
 from __future__ import annotations
@@ -31,24 +34,19 @@ from fedgrid.plant.dynamics import rk4_step
 from fedgrid.plant.laws import dpfl
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.simulator import Plant
-from fedgrid.plant.trajectory import GEN_INDEX, GEN_NAMES, SOURCE_CODE, SOURCES, Trajectory, step_index
+from fedgrid.plant.trajectory import SOURCE_CODE, SOURCES, Trajectory, step_index
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
-from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, check_model
 
-AGENT_GENS = GEN_NAMES[1:]  # G2..G10 have agent processes; G1 is actuated by the plant
 SYNC_PERIOD_S = 0.05
-PMU_TOPICS = tuple(f"pmu/{g}" for g in AGENT_GENS)
-ALL_VALID = np.ones(10, dtype=np.uint8)
 
 
 def agent_name(gen: str) -> str:
     return f"agent/{gen}"
 
 
-AGENT_OF = {g: agent_name(g) for g in AGENT_GENS}
 MISSING = SOURCE_CODE["missing"]
-NO_AGE = np.zeros(10, dtype=np.int64)
 PLANT = "plant"
 
 class PlantRole(Role):
@@ -61,30 +59,40 @@ class PlantRole(Role):
         self.scenario = scenario
         ps, rt = scenario.plant, scenario.runtime
         self.model = model
-        self.plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
+        check_model(scenario, model)
+        self.gens = scenario.generators  # the columns of every per-generator array
+        self.index = {g: i for i, g in enumerate(self.gens)}
+        self.ref, self.i_ref = scenario.reference, scenario.reference_index  # no agent: the plant actuates it
+        self.agent_gens = scenario.agents
+        self.agent_of = {g: agent_name(g) for g in self.agent_gens}
+        self.agent_cols = np.array([self.index[g] for g in self.agent_gens])
+        self.pmu_topics = tuple(f"pmu/{g}" for g in self.agent_gens)
+        n = len(self.gens)
+        self.all_valid, self.no_age = np.ones(n, dtype=np.uint8), np.zeros(n, dtype=np.int64)
+        self.plant = Plant(model, ps.dt, scenario.machine_damping, list(scenario.events))
         self.n_steps = ps.n_steps
         self.clock = clock or rt.clock
         self.speed = rt.speed
-        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.k_act = scenario.activation_step
         self.delta_star = model.machines.delta0.copy()
-        self.g1_mode = scenario.deployment["G1"]
-        self.subscriptions = ("ctl/ready", "act/*") + (("cmd/G1",) if self.g1_mode == "cpfl" else ())
+        self.ref_mode = scenario.deployment[self.ref]
+        self.subscriptions = ("ctl/ready", "act/*") + ((f"cmd/{self.ref}",) if self.ref_mode == "cpfl" else ())
         # the processes that must be ready before stepping starts
-        self.expected = set(peers) if peers is not None else {"center", "aggregator", *(agent_name(g) for g in AGENT_GENS)}
+        self.expected = set(peers) if peers is not None else {"center", "aggregator", *self.agent_of.values()}
         self.ready: set[str] = set()
         self.alive: set[str] = set()
         self.lost: set[str] = set()  # peers seen gone (a restart comes back as peer_back)
         self.state = "syncing"
         self.failure: str | None = None
-        self.trajectory = Trajectory.empty(self.n_steps, ps.dt)
+        self.trajectory = Trajectory.empty(self.n_steps, ps.dt, self.gens)
         self.events: list[dict] = []
         self.topo_version = 0
         self.pending: set[str] = set()
         self.unresponsive: set[str] = set()  # timed out: not waited for until an action arrives
-        self.p_u = np.zeros(10)
-        self.held = np.zeros(10)  # realtime: last set-point received per generator, and its source
-        self.held_src = np.full(10, SOURCE_CODE["missing"], dtype=np.int8)
-        self.src = np.zeros(10, dtype=np.int8)
+        self.p_u = np.zeros(n)
+        self.held = np.zeros(n)  # realtime: last set-point received per generator, and its source
+        self.held_src = np.full(n, SOURCE_CODE["missing"], dtype=np.int8)
+        self.src = np.zeros(n, dtype=np.int8)
         self.deadline: float | None = None
         self.start_deadline: float | None = None
         self.t0_wall: float | None = None
@@ -94,7 +102,7 @@ class PlantRole(Role):
         self.emulated = self.links.emulator is not None
         depth = 1 + sum(f.steps + (f.kind == "reorder") for f in scenario.network)
         self.history: deque = deque(maxlen=depth)  # (delta, omega) of the last steps, newest last
-        self.lost_here: set[str] = set()  # generators whose action (or G1's command) is lost this step
+        self.lost_here: set[str] = set()  # generators whose action (or the reference's command) is lost this step
         self.network_events: dict[int, list[tuple[str, str]]] = {}  # step -> (kind, what): link faults on / off
         for f in scenario.network:
             if f.rounds is not None:
@@ -113,7 +121,8 @@ class PlantRole(Role):
         into the first step's deadline."""
 
         p = self.plant
-        rk4_step(p.delta.copy(), p.omega.copy(), np.zeros(10), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m, p.dt)
+        rk4_step(p.delta.copy(), p.omega.copy(), np.zeros_like(p.omega), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m,
+                 p.dt)
 
     def answer(self, topic: str) -> list[Out]:
         """``get grid``: the breaker state and delta* in force now."""
@@ -139,12 +148,12 @@ class PlantRole(Role):
             self.deadline = now + SYNC_PERIOD_S
             return [Out("ctl/sync", "sync", {})]
         if self.clock == "lockstep":
-            for gen in sorted(self.pending, key=GEN_NAMES.index):
+            for gen in sorted(self.pending, key=self.index.__getitem__):
                 wait = self.scenario.runtime.step_deadline_s
-                if gen == "G1":  # the center's command for G1 is late: G1 falls back
-                    self._g1_fallback()
-                    self.events.append(self._event("action_timeout", f"no command for G1 within {wait:g} s: "
-                                                   "G1 uses its fallback until the center answers again", gen=gen))
+                if gen == self.ref:  # the center's command for the reference is late: it falls back
+                    self._ref_fallback()
+                    self.events.append(self._event("action_timeout", f"no command for {gen} within {wait:g} s: "
+                                                   f"{gen} uses its fallback until the center answers again", gen=gen))
                 else:
                     self._missing(gen, "action_timeout", f"no action from {gen} within {wait:g} s: "
                                   "ESS set-point 0 until it answers again")
@@ -185,19 +194,19 @@ class PlantRole(Role):
             return []
         if gen in self.lost_here and msg.step == self.plant.k:
             return []  # lost on its emulated link: counted there, not waited for
-        if msg.kind == "cmd":  # the center's command for G1
-            if gen != "G1" or self.g1_mode != "cpfl":
+        if msg.kind == "cmd":  # the center's command for the reference machine
+            if gen != self.ref or self.ref_mode != "cpfl":
                 self.rejected += 1
                 return []
             source = "cpfl" if msg.step is not None and msg.step >= self.k_act else "none"
-            return self._on_action("G1", msg.step, msg.body["p_u"], source, now)
-        if msg.kind == "act" and msg.src == AGENT_OF.get(gen):
+            return self._on_action(gen, msg.step, msg.body["p_u"], source, now)
+        if msg.kind == "act" and msg.src == self.agent_of.get(gen):
             return self._on_action(gen, msg.step, msg.body["p_u"], msg.body["source"], now)
         self.rejected += 1
         return []
 
     def _on_action(self, gen: str, step: int | None, p_u: float, source: str, now: float) -> list[Out]:
-        i = GEN_INDEX[gen]
+        i = self.index[gen]
         k = self.plant.k
         if self.clock == "realtime" and step is not None and step <= k:
             self.held[i] = p_u
@@ -233,17 +242,17 @@ class PlantRole(Role):
         self.events.append(self._event("peer_lost", f"{peer} is gone (liveliness)", peer=peer))
         if self.state != "stepping":
             return []
-        gen = "G1" if peer == "center" and self.g1_mode == "cpfl" else peer.split("/")[-1]
+        gen = self.ref if peer == "center" and self.ref_mode == "cpfl" else peer.split("/")[-1]
         if gen in self.pending:
-            if gen == "G1":
-                self._g1_fallback()
+            if gen == self.ref:
+                self._ref_fallback()
             else:
                 self._missing(gen, None, None)
             self.pending.discard(gen)
             if not self.pending and self.clock == "lockstep":
                 return self._finish_step(now)
         if peer.startswith("agent/"):
-            i = GEN_INDEX[gen]
+            i = self.index[gen]
             self.held[i], self.held_src[i] = 0.0, SOURCE_CODE["missing"]
         return []
 
@@ -267,15 +276,17 @@ class PlantRole(Role):
             self.events.append(self._event(kind, what))
         topo = self.topo_version
         alive, unresponsive = self.alive, self.unresponsive
-        self.pending = {g for g, name in AGENT_OF.items() if name in alive and g not in unresponsive}
+        self.pending = {g for g, name in self.agent_of.items() if name in alive and g not in unresponsive}
         if self.emulated:
             out.append(self._pdc_emulated(k, t, topo))
             self.lost_here = set()
         else:
-            out.append(Out("pdc", "pdc", {"delta": plant.delta.copy(), "omega": plant.omega.copy(), "valid": ALL_VALID,
-                                          "age": NO_AGE, "topo": topo}, step=k, t=t))
+            out.append(Out("pdc", "pdc", {"delta": plant.delta.copy(), "omega": plant.omega.copy(),
+                                          "valid": self.all_valid, "age": self.no_age, "topo": topo}, step=k, t=t))
         links = self.links
-        for g, topic, d, w in zip(AGENT_GENS, PMU_TOPICS, plant.delta[1:].tolist(), plant.omega[1:].tolist()):
+        delta, omega = plant.delta.tolist(), plant.omega.tolist()
+        for g, topic, i in zip(self.agent_gens, self.pmu_topics, self.agent_cols.tolist()):
+            d, w = delta[i], omega[i]
             if self.emulated and g in self.pending:
                 if not links.fate(PLANT, g, "pmu", k, t):  # the agent gets no frame, so no action
                     self.pending.discard(g)
@@ -284,13 +295,13 @@ class PlantRole(Role):
                     self.pending.discard(g)
                     self.lost_here.add(g)
             out.append(Out(topic, "pmu", {"gen": g, "delta": d, "omega": w, "topo": topo}, step=k, t=t))
-        self.p_u = np.zeros(10)
-        self.src = np.full(10, MISSING, dtype=np.int8)
-        if len(self.pending) < len(AGENT_GENS):
-            for g in AGENT_GENS:
+        self.p_u = np.zeros(len(self.gens))
+        self.src = np.full(len(self.gens), MISSING, dtype=np.int8)
+        if len(self.pending) < len(self.agent_gens):
+            for g in self.agent_gens:
                 if g not in self.pending:
                     self._missing(g, None, None)
-        self._g1_local()
+        self._ref_local()
         if self.clock == "realtime":
             self.deadline = self.t0_wall + (k + 1) * self.scenario.plant.dt / self.speed
         else:
@@ -302,9 +313,9 @@ class PlantRole(Role):
         plant = self.plant
         self.history.append((plant.delta.copy(), plant.omega.copy()))
         delta, omega = plant.delta.copy(), plant.omega.copy()
-        valid = np.ones(10, dtype=np.uint8)
-        age = np.zeros(10, dtype=np.int64)
-        for i, g in enumerate(GEN_NAMES):
+        valid = np.ones(len(self.gens), dtype=np.uint8)
+        age = np.zeros(len(self.gens), dtype=np.int64)
+        for i, g in enumerate(self.gens):
             copies = self.links.fate(g, "center", "pmu", k, t)
             if not copies or copies[0] >= len(self.history):
                 valid[i] = 0
@@ -314,36 +325,37 @@ class PlantRole(Role):
                 delta[i], omega[i] = old_delta[i], old_omega[i]
         return Out("pdc", "pdc", {"delta": delta, "omega": omega, "valid": valid, "age": age, "topo": topo}, step=k, t=t)
 
-    def _g1_local(self) -> None:
-        """G1's set-point when the plant computes it (dpfl, none, or cpfl without a center)."""
-        i = 0
-        g1_cmd_lost = (self.emulated and self.g1_mode == "cpfl" and self.plant.k >= self.k_act
-                       and self.links.fate("center", "G1", "cmd", self.plant.k, self.plant.t) != [0])
-        if g1_cmd_lost:
-            self.lost_here.add("G1")
-        if self.g1_mode == "cpfl" and "center" in self.alive and "G1" not in self.unresponsive and not g1_cmd_lost:
-            self.pending.add("G1")  # waited for every step, so that the center keeps the lockstep too
-        elif self.plant.k < self.k_act or self.g1_mode == "none":
+    def _ref_local(self) -> None:
+        """The reference machine's set-point when the plant computes it (dpfl, none, or cpfl
+        without a center)."""
+        i, ref = self.i_ref, self.ref
+        ref_cmd_lost = (self.emulated and self.ref_mode == "cpfl" and self.plant.k >= self.k_act
+                        and self.links.fate("center", ref, "cmd", self.plant.k, self.plant.t) != [0])
+        if ref_cmd_lost:
+            self.lost_here.add(ref)
+        if self.ref_mode == "cpfl" and "center" in self.alive and ref not in self.unresponsive and not ref_cmd_lost:
+            self.pending.add(ref)  # waited for every step, so that the center keeps the lockstep too
+        elif self.plant.k < self.k_act or self.ref_mode == "none":
             self.p_u[i], self.src[i] = 0.0, SOURCE_CODE["none"]
-        elif self.g1_mode == "cpfl":
-            self._g1_fallback()
+        elif self.ref_mode == "cpfl":
+            self._ref_fallback()
         else:
-            self._g1_dpfl()
+            self._ref_dpfl()
 
-    def _g1_dpfl(self) -> None:
-        ps = self.scenario.plant
-        self.p_u[0] = dpfl(self.plant.omega[0], self.plant.delta[0] - self.delta_star[0], ps.alpha, ps.beta)
-        self.src[0] = SOURCE_CODE["dpfl"]
+    def _ref_dpfl(self) -> None:
+        ps, i = self.scenario.plant, self.i_ref
+        self.p_u[i] = dpfl(self.plant.omega[i], self.plant.delta[i] - self.delta_star[i], ps.alpha, ps.beta)
+        self.src[i] = SOURCE_CODE["dpfl"]
 
-    def _g1_fallback(self) -> None:
-        # G1 has no agent and no learned model: its fallback under "nn" is DPFL
+    def _ref_fallback(self) -> None:
+        # the reference has no agent and no learned model: its fallback under "nn" is DPFL
         if self.scenario.runtime.fallback in ("dpfl", "nn") and self.plant.k >= self.k_act:
-            self._g1_dpfl()
+            self._ref_dpfl()
         else:
-            self.p_u[0], self.src[0] = 0.0, SOURCE_CODE["none"]
+            self.p_u[self.i_ref], self.src[self.i_ref] = 0.0, SOURCE_CODE["none"]
 
     def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
-        i = GEN_INDEX[gen]
+        i = self.index[gen]
         self.p_u[i] = 0.0
         self.src[i] = SOURCE_CODE["missing"]
         self.missing_actions += 1
@@ -357,9 +369,10 @@ class PlantRole(Role):
         while True:
             plant, k = self.plant, self.plant.k
             if self.clock == "realtime":  # every ESS holds the last set-point it received
-                self.p_u[1:], self.src[1:] = self.held[1:], self.held_src[1:]
-                if self.g1_mode == "cpfl" and "center" in self.alive and k >= self.k_act:
-                    self.p_u[0], self.src[0] = self.held[0], self.held_src[0]
+                a, r = self.agent_cols, self.i_ref
+                self.p_u[a], self.src[a] = self.held[a], self.held_src[a]
+                if self.ref_mode == "cpfl" and "center" in self.alive and k >= self.k_act:
+                    self.p_u[r], self.src[r] = self.held[r], self.held_src[r]
             self.pending = set()
             tr = self.trajectory
             tr.delta[k] = plant.delta
@@ -376,7 +389,7 @@ class PlantRole(Role):
             out += self._begin_step(now)
             if self.clock == "realtime" or self.pending:
                 return out
-            if any(AGENT_OF.get(g, "center") in self.alive for g in self.unresponsive):
+            if any(self.agent_of.get(g, "center") in self.alive for g in self.unresponsive):
                 self.deadline = now  # hung, not gone: let the shell read its inbox (it may be back) every step
                 return out
 
@@ -408,7 +421,7 @@ class PlantRole(Role):
         p, k = self.plant, max(self.plant.k - 1, 0)
         tr = self.trajectory
         out = {}
-        for i, g in enumerate(GEN_NAMES):
+        for i, g in enumerate(self.gens):
             out[f"w:{g}"] = float(p.omega[i])
             out[f"dev:{g}"] = float(p.delta[i] - self.delta_star[i])
             out[f"pu:{g}"] = float(tr.p_u[k, i])
@@ -418,5 +431,6 @@ class PlantRole(Role):
 
     def stats(self) -> dict:
         return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
+                "reference": self.ref,
                 "missing_actions": self.missing_actions, "late_actions": self.late_actions, "rejected": self.rejected,
                 **self.links.stats(), **self.snapshot()}

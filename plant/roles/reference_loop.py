@@ -15,8 +15,8 @@ import numpy as np
 from fedgrid.plant import control
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.simulator import Plant
-from fedgrid.plant.trajectory import SOURCES, Trajectory, step_index
-from fedgrid.testbed.contracts.scenario import GEN_NAMES, Scenario
+from fedgrid.plant.trajectory import SOURCES, Trajectory
+from fedgrid.testbed.contracts.scenario import Scenario, check_model, grid_model
 
 
 @dataclass
@@ -32,16 +32,17 @@ SOURCE_CODE = {m: SOURCES.index(m) for m in MODE_CODES}
 
 def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
     """Simulate ``scenario`` to its horizon with its deployment (cpfl / dpfl / none)."""
-    model = model or GridModel.ieee39()
-    ps = scenario.plant
-    plant = Plant(model, ps.dt, np.full(10, ps.damping), list(scenario.events))
-    codes = np.array([MODE_CODES[scenario.deployment[g]] for g in GEN_NAMES])
-    active_sources = np.array([SOURCE_CODE[scenario.deployment[g]] for g in GEN_NAMES], dtype=np.int8)
-    k_act = step_index(scenario.activation_time, ps.dt)
+    model = model or grid_model(scenario)
+    ps, gens = scenario.plant, scenario.generators
+    check_model(scenario, model)
+    plant = Plant(model, ps.dt, scenario.machine_damping, list(scenario.events))
+    codes = np.array([MODE_CODES[scenario.deployment[g]] for g in gens])
+    active_sources = np.array([SOURCE_CODE[scenario.deployment[g]] for g in gens], dtype=np.int8)
+    k_act = scenario.activation_step
     delta_star = model.machines.delta0.copy()
-    traj = Trajectory.empty(ps.n_steps, ps.dt)
+    traj = Trajectory.empty(ps.n_steps, ps.dt, gens)
     events: list[dict] = []
-    zeros = np.zeros(10)
+    zeros = np.zeros(len(gens))
     for k in range(ps.n_steps + 1):
         for ev in plant.switch():
             events.append({"t": plant.t, "step": k, "kind": ev.kind, "what": ev.describe()})

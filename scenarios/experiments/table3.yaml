@@ -1,5 +1,5 @@
 # The paper's Table III: average stability time (s) over G2..G10 under the unseen faults
-# F2..F5 for CPFL, DPFL (G1 keeps CPFL, the DESIGN convention) and IIWFedAvg trained on F1
+# F2..F5 for CPFL, DPFL (G1 keeps CPFL, the testbed convention) and IIWFedAvg trained on F1
 # without and with RoCoF, at 100 % decentralized deployment. The two IIWFedAvg models are
 # trained once each (the model cache) and used for all four faults.
 experiment: table3

@@ -1,5 +1,5 @@
 # Table V again with the controllers switched on at t = 0 (plant.activation: 0: during the
-# fault, in training and in the test) instead of at clearing (DESIGN's convention). Not in the
+# fault, in training and in the test) instead of at clearing (the testbed's convention). Not in the
 # paper: it tests whether the paper's far-field nadirs come from controllers that act during
 # the fault. Stability times count from activation, so they are not comparable with table5.yaml.
 experiment: table5_activation0

@@ -20,7 +20,7 @@ round closes as soon as every client it waits for has answered (still with at le
 waited for again from the open round, which it fetches (``get fl/model``). Each change is an
 event (``client_lost``, ``client_back``) in ``events``.
 
-Emulated links (``testbed.netem``): every broadcast of a round is an attempt (its number
+Emulated links (``testbed.contracts.netem``): every broadcast of a round is an attempt (its number
 travels as the envelope's ``step``); the fate of the model on ``aggregator->Gi`` and of
 the answer on ``Gi->aggregator`` is a hash of round and attempt, so the aggregator knows
 which clients can answer and closes the round as soon as they all have (with at least
@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from fedgrid.agents.policy import ModelSpec, initial_params, load_model, save_model
-from fedgrid.plant.network import load_ieee39
+from fedgrid.plant.network import load_case
 from fedgrid.server.rounds import FederatedRounds
-from fedgrid.server.strategies import ClientUpdate, make_strategy
+from fedgrid.server.strategies import ClientUpdate, Context, make_strategy
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario
@@ -81,16 +81,15 @@ class AggregatorRole(Role):
         self.spec = ModelSpec.from_training(scenario.training)
         if phase == "train":
             fed = scenario.federation
-            case = load_ieee39()
+            case = load_case(scenario.case)  # the inertia constants of the scenario's case
             inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
-            strategy = make_strategy(fed.strategy, {g: inertia[g] for g in fed.clients})
+            self.strategy = make_strategy(fed.strategy, Context(fed.clients, inertia), fed.strategy_params)
             if not resume and (self.workdir / "checkpoint.npz").exists():
                 raise ValueError(f"{self.workdir / 'checkpoint.npz'} exists: pass --resume to continue it")
-            self.rounds = FederatedRounds.resume(strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
+            self.rounds = FederatedRounds.resume(self.strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
                                                  fed.rounds, fed.min_participants, self.workdir)
             self.timeout = fed.round_timeout_s
             self.join_timeout = scenario.runtime.start_timeout_s
-            self.strategy = fed.strategy
             if self.rounds.completed:
                 self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
                                   f"of {fed.rounds}: round {self.rounds.current} is open")
@@ -269,7 +268,7 @@ class AggregatorRole(Role):
         if now is not None:
             self.train_wall_s = now - self.started
         save_model(self.workdir / "model.npz", self.spec, r.global_params,
-                   {"rounds": r.completed, "strategy": self.strategy})
+                   {"rounds": r.completed, "strategy": self.strategy.name})
         self.deadline = None
         self.done = True
         return [self._global()]

@@ -24,12 +24,10 @@ import numpy as np
 from fedgrid.plant import control
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.reduction import Topology
-from fedgrid.plant.trajectory import GEN_NAMES, step_index
 from fedgrid.testbed.contracts.protocol import Out, Role
-from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, check_model
 
 GRID_WAIT_S = 0.5  # wall s: a frame taken under an unknown breaker state waits at most this
-CMD_TOPICS = tuple(f"cmd/{g}" for g in GEN_NAMES)
 
 
 class CenterRole(Role):
@@ -38,17 +36,22 @@ class CenterRole(Role):
 
     def __init__(self, scenario: Scenario, model: GridModel):
         super().__init__()
+        check_model(scenario, model)
         self.dt = scenario.plant.dt
         self.model = model
         ps = scenario.plant
+        self.gens = scenario.generators  # the columns of the frames and of every array here
+        self.n_gen = n = len(self.gens)
+        self.i_ref = scenario.reference_index  # the plant's own machine: no cmd_block in a block collection
+        self.cmd_topics = tuple(f"cmd/{g}" for g in self.gens)
         self.alpha, self.beta = ps.alpha, ps.beta
-        self.k_act = step_index(scenario.activation_time, ps.dt)
+        self.k_act = scenario.activation_step
         self.setpoint = ps.setpoint
         self.p_mech = model.machines.p_mech
         self.delta = model.machines.delta0.copy()
-        self.omega = np.zeros(10)
+        self.omega = np.zeros(n)
         self.delta_star = model.machines.delta0.copy()
-        self.measured_step = np.full(10, -1)  # step of the last valid measurement per generator
+        self.measured_step = np.full(n, -1)  # step of the last valid measurement per generator
         self.k = -1  # the last step seen
         self.waiting_topo: int | None = None  # a frame waits for this breaker-state version
         self.deadline: float | None = None
@@ -60,7 +63,7 @@ class CenterRole(Role):
         self.stale_pmus = 0  # generators whose value in the last frame is not of its step
         self.max_pmu_age = 0  # steps: the oldest value used for the last command
         # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
-        self.cmd_to = [i for i, g in enumerate(GEN_NAMES) if scenario.deployment.get(g) == "cpfl"]
+        self.cmd_to = [i for i, g in enumerate(self.gens) if scenario.deployment.get(g) == "cpfl"]
         control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
 
     def start(self, now):
@@ -80,7 +83,7 @@ class CenterRole(Role):
         return []
 
     def _on_block(self, msg, now) -> list[Out]:
-        if msg.step <= self.k:
+        if msg.step <= self.k or msg.body["delta"].shape[1] != self.n_gen:  # stale, or not this run's generators
             self.rejected += 1
             return []
         out = self._label_block() if self.block is not None else []
@@ -98,8 +101,8 @@ class CenterRole(Role):
         # specialization of accelerating_power on the first block (~2 s, past the plant's deadline)
         delta, omega = np.array(msg.body["delta"]), np.array(msg.body["omega"])
         n = len(delta)
-        p_a = np.empty((n, 10))
-        p_u = np.zeros((n, 10))
+        p_a = np.empty((n, self.n_gen))
+        p_u = np.zeros((n, self.n_gen))
         for j in range(n):
             k = msg.step + j
             if k == self.k_act and self.setpoint == "activation":
@@ -110,12 +113,13 @@ class CenterRole(Role):
         self.k = msg.step + n - 1
         self.commands += n
         t = msg.step * self.dt
-        return [Out(CMD_TOPICS[i], "cmd_block", {"gen": GEN_NAMES[i], "p_a": p_a[:, i].copy(), "p_u": p_u[:, i].copy()},
-                    step=msg.step, t=t) for i in self.cmd_to if i > 0]
+        return [Out(self.cmd_topics[i], "cmd_block", {"gen": self.gens[i], "p_a": p_a[:, i].copy(),
+                                                      "p_u": p_u[:, i].copy()}, step=msg.step, t=t)
+                for i in self.cmd_to if i != self.i_ref]
 
     def _on_frame(self, msg, now) -> list[Out]:
-        if msg.step <= self.k:
-            self.rejected += 1  # late or duplicate
+        if msg.step <= self.k or len(msg.body["delta"]) != self.n_gen:
+            self.rejected += 1  # late or duplicate, or not this run's generators
             return []
         out = self._compute() if self.waiting_topo is not None and self.block is None else []  # never got its breaker state
         measured = msg.step - msg.body["age"]
@@ -132,6 +136,9 @@ class CenterRole(Role):
 
     def _on_grid(self, msg) -> list[Out]:
         case = self.model.case
+        if len(msg.body["delta_star"]) != self.n_gen:
+            self.rejected += 1
+            return []
         try:
             tripped = frozenset(case.find_branch(int(a), int(b)) for a, b in msg.body["tripped"])
             faults = tuple(sorted(
@@ -176,7 +183,7 @@ class CenterRole(Role):
         if k >= self.k_act:
             p_u = control.feedback_linearizing(p_a, self.omega, self.delta - self.delta_star, self.alpha, self.beta)
         else:
-            p_u = np.zeros(10)
+            p_u = np.zeros(self.n_gen)
         age = k - self.measured_step
         self.commands += 1
         self.stale_pmus = int(np.count_nonzero(age))
@@ -184,7 +191,8 @@ class CenterRole(Role):
         self.stale_commands += int(self.max_pmu_age > 0)
         t = k * self.dt
         p_u, p_a, age = p_u.tolist(), p_a.tolist(), age.tolist()
-        return [Out(CMD_TOPICS[i], "cmd", {"gen": GEN_NAMES[i], "p_u": p_u[i], "p_a": p_a[i], "stale": age[i]}, step=k, t=t)
+        return [Out(self.cmd_topics[i], "cmd", {"gen": self.gens[i], "p_u": p_u[i], "p_a": p_a[i], "stale": age[i]},
+                    step=k, t=t)
                 for i in self.cmd_to]
 
     def stats(self) -> dict:

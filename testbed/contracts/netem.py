@@ -15,9 +15,10 @@ acts inside a window of simulated seconds (execution) or a range of rounds (trai
 | ``pmu_loss`` | field wiring ``plant->Gi`` (the PMU frame to the agent): lost with probability ``p`` |
 | ``actuator_loss`` | field wiring ``Gi->plant`` (the ESS set-point): lost with probability ``p`` |
 
-Endpoints are ``G1`` .. ``G10``, ``center``, ``aggregator`` and ``plant``. The WAN kinds
-never touch the field wiring (a link with ``plant`` at one end), and the field kinds touch
-nothing else: a wildcard cannot take a generator's local wiring down by accident.
+Endpoints are the generators (``G1`` .. ``G10`` on IEEE 39), ``center``, ``aggregator`` and
+``plant``. The WAN kinds never touch the field wiring (a link with ``plant`` at one end), and
+the field kinds touch nothing else: a wildcard cannot take a generator's local wiring down by
+accident.
 
 Every random choice is a hash of (seed, fault, link, kind, step, round), never of arrival
 order or of a shell's sequence numbers: the same scenario and seed decide the same fate for

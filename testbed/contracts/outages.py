@@ -17,13 +17,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 ACTIONS = ("kill", "pause")
-TRAIN_PROCESSES = ("aggregator",) + tuple(f"agent/G{i}" for i in range(2, 11))
-EXECUTE_PROCESSES = ("center", "aggregator") + tuple(f"agent/G{i}" for i in range(2, 11))
+
+
+def outage_processes(agents: tuple[str, ...]) -> tuple[str, ...]:
+    """The processes an outage may take down: the center, the aggregator and the agent of
+    each of ``agents`` (generator names), never the plant (it is the clock)."""
+    return ("center", "aggregator") + tuple(f"agent/{g}" for g in agents)
 
 
 @dataclass(frozen=True)
 class Outage:
-    process: str  # role name: center, aggregator, agent/G2 .. agent/G10
+    process: str  # role name: center, aggregator, agent/<Gi> (agent/G2 .. agent/G10 on IEEE 39)
     action: str  # kill | pause
     at: float | None = None  # simulated s (execution)
     after_round: int | None = None  # completed rounds (training)

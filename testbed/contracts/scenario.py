@@ -14,15 +14,24 @@ from pathlib import Path
 from typing import Any, Callable
 
 import networkx as nx
+import numpy as np
 import yaml
 
 from fedgrid.plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S, FaultSpec, GridEvent, contingency_events
-from fedgrid.plant.network import Case, load_ieee39
-from fedgrid.plant.trajectory import GEN_NAMES
+from fedgrid.plant.model import GridModel
+from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, load_case
+from fedgrid.plant.powerflow import PowerFlowError
+from fedgrid.plant.reduction import Topology
+from fedgrid.plant.trajectory import step_index
+from fedgrid.server.strategies import REGISTRY as STRATEGIES
+from fedgrid.server.strategies import StrategyError
+from fedgrid.server.strategies import resolve as resolve_strategy
+from fedgrid.testbed.contracts.controllers import CONTROLLERS, FALLBACK_MODES, MODEL_FREE_MODES, MODES, REFERENCE_MODES
 from fedgrid.testbed.contracts.netem import FAULT_KINDS, FIELD_KINDS, LinkFault, parse_link
-from fedgrid.testbed.contracts.outages import ACTIONS, EXECUTE_PROCESSES, Outage
+from fedgrid.testbed.contracts.outages import ACTIONS, Outage, outage_processes
 
 INVALID = object()  # returned by a parser when it recorded a problem
+DEFAULT_REFERENCE = "G1"  # grid.reference: the machine without an agent (IEEE 39's G1, the external system)
 
 
 @dataclass(frozen=True)
@@ -120,12 +129,50 @@ def widths(v, path, problems):
 
 
 def generators(v, path, problems):
-    """A non-empty list of distinct agent generators (G2..G10)."""
-    ok = isinstance(v, list) and v and len(set(map(str, v))) == len(v) and all(g in GEN_NAMES[1:] for g in v)
+    """A non-empty list of distinct generator names (that each has an agent is checked
+    against the case, see ``_parse_learning``)."""
+    ok = isinstance(v, list) and v and all(isinstance(g, str) for g in v) and len(set(v)) == len(v)
     if not ok:
-        problems.append(Problem(path, "a non-empty list of distinct generators among G2..G10", describe(v)))
+        problems.append(Problem(path, "a non-empty list of distinct generators with an agent", describe(v)))
         return INVALID
-    return tuple(sorted(v, key=GEN_NAMES.index))
+    return tuple(v)
+
+
+def span(names) -> str:
+    """``G2..G10``: how a run of generator names reads in messages (the first and the last)."""
+    names = list(names)
+    return names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
+
+
+def strategy_name(v, path, problems):
+    """A registry name, or ``module:Class`` naming a Strategy subclass (imported to check)."""
+    if isinstance(v, str):
+        try:
+            resolve_strategy(v)
+            return v
+        except StrategyError as exc:
+            problems.append(Problem(path, str(exc), describe(v)))
+            return INVALID
+    problems.append(Problem(path, f"one of {', '.join(STRATEGIES)}, or module:Class", describe(v)))
+    return INVALID
+
+
+def strategy_params(cls, raw, path: str, problems: list) -> dict[str, float] | None:
+    """``federation.strategy_params`` against the parameters ``cls`` declares."""
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        problems.append(Problem(path, "a mapping of parameter names to numbers", describe(raw)))
+        return None
+    out = {}
+    for key, value in raw.items():
+        if key not in cls.parameters:
+            problems.append(Problem(_join(path, key), f"a parameter of {cls.__name__} (known: "
+                                    + (", ".join(cls.parameters) or "none") + ")", "an unknown key"))
+            continue
+        lo = cls.parameters[key].lo
+        out[key] = number(lo, what=f"a number >= {lo:g}" if lo is not None else "a number")(value, _join(path, key), problems)
+    return None if INVALID in out.values() else out
 
 
 def choice(*options: str) -> Parser:
@@ -260,13 +307,15 @@ RUNTIME_FIELDS = {
     "step_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 2.0, "wall s", "the plant waits at most this long for an agent's action"),
     "command_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 0.5, "wall s", "an agent waits at most this long for the center's command"),
     "start_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 30.0, "wall s", "every process must be ready within this"),
-    "fallback": Field(choice("dpfl", "none", "nn"), None, "", "what an agent does without the center's command: dpfl | none | nn (the learned model); default nn when the scenario trains a model, else dpfl"),
+    "fallback": Field(choice(*FALLBACK_MODES), None, "", "what an agent does without the center's command: " + " | ".join(FALLBACK_MODES) + " (nn: the learned model); default nn when the scenario trains a model, else dpfl"),
 }
 
 
 def fault_fields(case: Case) -> dict[str, Field]:
     return {
-        "name": Field(choice(*FAULT_LIBRARY), None, "", "library fault F1..F5 (gives bus and trip)"),
+        # null: no library fault (as a resolved scenario writes a fault given by bus and trip)
+        "name": Field(lambda v, p, pr: None if v is None else choice(*FAULT_LIBRARY)(v, p, pr), None, "",
+                      "library fault F1..F5 (gives bus and trip)"),
         "bus": Field(bus_number(case), None, "", "faulted bus (required without name)"),
         "trip": Field(line_list(case), None, "", "lines tripped at clearing (required without name)"),
         "t_fault": Field(number(0.0, what="a time >= 0 in seconds"), T_FAULT_S, "s", "fault inception"),
@@ -307,9 +356,12 @@ TRAINING_FIELDS = {
 }
 
 FEDERATION_FIELDS = {
-    "strategy": Field(choice("iiwfedavg", "fedavg", "fedavg_samples"), "iiwfedavg", "", "aggregation: iiwfedavg (H_i / sum H), fedavg (uniform mean), fedavg_samples (by sample count)"),
+    "strategy": Field(strategy_name, "iiwfedavg", "", "aggregation: " + "; ".join(f"{n}: {c.summary}" for n, c in STRATEGIES.items())
+                      + "; or a user's class as module:Class"),
+    "strategy_params": Field(lambda v, p, pr: v, None, "", "the strategy's declared parameters (name: number), defaults for those not given"),
     "rounds": Field(integer(1, "an integer >= 1"), 20, "", "federated rounds"),
-    "clients": Field(generators, tuple(GEN_NAMES[1:]), "", "the generators that take part (default G2..G10)"),
+    "clients": Field(generators, None, "", "the generators that take part (default: every one with an agent, "
+                     "G2..G10 on IEEE 39)"),
     "min_participants": Field(integer(1, "an integer >= 1"), None, "", "a round closes at its timeout only with this many updates (default: a majority of clients)"),
     "round_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 120.0, "wall s", "how long a round waits for missing updates"),
 }
@@ -317,8 +369,8 @@ FEDERATION_FIELDS = {
 
 NETWORK_FIELDS = {
     "kind": Field(choice(*FAULT_KINDS), REQUIRED, "", "link_down | loss | latency | jitter | duplicate | reorder (WAN links); pmu_loss | actuator_loss (a generator's field wiring)"),
-    "link": Field(text, None, "", "WAN kinds: 'A<->B' (both ways) or 'A->B'; A, B among G1..G10, center, aggregator, shell wildcards allowed ('*<->aggregator')"),
-    "gen": Field(text, None, "", "field kinds: the generator(s), G2..G10 or a wildcard"),
+    "link": Field(text, None, "", "WAN kinds: 'A<->B' (both ways) or 'A->B'; A, B among the generators (G1..G10 on IEEE 39), center, aggregator, shell wildcards allowed ('*<->aggregator')"),
+    "gen": Field(text, None, "", "field kinds: the generator(s) with an agent (G2..G10 on IEEE 39) or a wildcard"),
     "window": Field(interval(0.0, "[t0, t1] in simulated seconds, 0 <= t0 < t1"), None, "s", "active for t0 <= t < t1 of the execution (links to the center, the PMUs, field wiring)"),
     "rounds": Field(interval(1, "[r0, r1], whole rounds, 1 <= r0 <= r1", integral=True), None, "rounds", "active in rounds r0..r1 of the training (links to the aggregator)"),
     "p": Field(number(0.0, hi=1.0, what="a probability, 0 <= p <= 1"), None, "", "probability per message (loss, duplicate, reorder, pmu_loss, actuator_loss)"),
@@ -327,10 +379,9 @@ NETWORK_FIELDS = {
 }
 NEEDS_P = ("loss", "duplicate", "reorder") + FIELD_KINDS
 NEEDS_STEPS = ("latency", "jitter")
-ENDPOINTS = tuple(GEN_NAMES) + ("center", "aggregator")
 
 OUTAGE_FIELDS = {
-    "process": Field(choice(*EXECUTE_PROCESSES), REQUIRED, "", "center | aggregator | agent/G2 .. agent/G10 (the plant is the clock: it cannot be taken down)"),
+    "process": Field(text, REQUIRED, "", "center | aggregator | agent/<Gi> of a generator with an agent (agent/G2 .. agent/G10 on IEEE 39; the plant is the clock: it cannot be taken down)"),
     "action": Field(choice(*ACTIONS), REQUIRED, "", "kill: SIGKILL, then a restart; pause: SIGSTOP, then SIGCONT (a hung host)"),
     "at": Field(number(0.0, what="a time >= 0 in seconds"), None, "s", "simulated time of the outage in the execution"),
     "after_round": Field(integer(1, "a round >= 1"), None, "rounds", "training: the outage begins once this many rounds are complete"),
@@ -339,22 +390,28 @@ OUTAGE_FIELDS = {
 }
 
 
-def deployment_fields() -> dict[str, Field]:
-    modes = choice("cpfl", "dpfl", "none", "nn")  # "nn" needs a training section: see parse_scenario
-    fields = {"default": Field(modes, "cpfl", "", "mode of G2..G10 not listed")}
-    fields["G1"] = Field(choice("cpfl", "dpfl", "none"), "cpfl", "", "G1 keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
-    for g in GEN_NAMES[1:]:
+def deployment_fields(generators: tuple[str, ...], reference: str) -> dict[str, Field]:
+    """``default`` and one key per generator of the case: the reference machine first
+    (``grid.reference``, G1 on IEEE 39), then the others in the case's order."""
+    modes = choice(*MODES)  # a mode that needs a model needs a training section: see parse_scenario
+    fields = {"default": Field(modes, "cpfl", "", "mode of the generators with an agent not listed (G2..G10 on IEEE 39)")}
+    fields[reference] = Field(choice(*REFERENCE_MODES), "cpfl", "", "the reference machine keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
+    for g in (g for g in generators if g != reference):
         fields[g] = Field(modes, None, "", "default: deployment.default")
     return fields
 
 
+# The settings below take their defaults from the schema tables above (written once there);
+# a default that depends on other keys (runtime.fallback, federation.min_participants) is
+# resolved by parse_scenario, and the dataclass holds the value without those keys.
+
 @dataclass(frozen=True)
 class RuntimeSettings:
-    clock: str = "lockstep"
-    speed: float = 1.0
-    step_deadline_s: float = 2.0
-    command_deadline_s: float = 0.5
-    start_timeout_s: float = 30.0
+    clock: str = RUNTIME_FIELDS["clock"].default
+    speed: float = RUNTIME_FIELDS["speed"].default
+    step_deadline_s: float = RUNTIME_FIELDS["step_deadline_s"].default
+    command_deadline_s: float = RUNTIME_FIELDS["command_deadline_s"].default
+    start_timeout_s: float = RUNTIME_FIELDS["start_timeout_s"].default
     fallback: str = "dpfl"
 
 
@@ -363,15 +420,15 @@ class TrainingSettings:
     """How the agents' model is made: the training run, the architecture, local training."""
 
     fault: "FaultRef"
-    horizon: float = 1000.0
-    collection: str = "block"
-    rocof: bool = True
-    hidden: tuple[int, ...] = (32, 16)
-    degree: int = 4
-    epochs: int = 1
-    batch_size: int = 256
-    learning_rate: float = 1e-3
-    fedprox_mu: float = 0.0
+    horizon: float = TRAINING_FIELDS["horizon"].default
+    collection: str = TRAINING_FIELDS["collection"].default
+    rocof: bool = TRAINING_FIELDS["rocof"].default
+    hidden: tuple[int, ...] = TRAINING_FIELDS["hidden"].default
+    degree: int = TRAINING_FIELDS["degree"].default
+    epochs: int = TRAINING_FIELDS["epochs"].default
+    batch_size: int = TRAINING_FIELDS["batch_size"].default
+    learning_rate: float = TRAINING_FIELDS["learning_rate"].default
+    fedprox_mu: float = TRAINING_FIELDS["fedprox_mu"].default
 
     @property
     def widths(self) -> tuple[int, ...]:
@@ -381,11 +438,12 @@ class TrainingSettings:
 
 @dataclass(frozen=True)
 class FederationSettings:
-    strategy: str = "iiwfedavg"
-    rounds: int = 20
-    clients: tuple[str, ...] = tuple(GEN_NAMES[1:])
+    strategy: str = FEDERATION_FIELDS["strategy"].default
+    strategy_params: dict = field(default_factory=dict)
+    rounds: int = FEDERATION_FIELDS["rounds"].default
+    clients: tuple[str, ...] = ()  # generators with an agent, in the case's order
     min_participants: int = 5
-    round_timeout_s: float = 120.0
+    round_timeout_s: float = FEDERATION_FIELDS["round_timeout_s"].default
 
 
 # ---------------------------------------------------------------------------------------------
@@ -393,17 +451,17 @@ class FederationSettings:
 
 @dataclass(frozen=True)
 class PlantSettings:
-    dt: float = 0.01
-    horizon: float = 300.0
-    damping: float = 0.1
-    alpha: float = 0.5
-    beta: float = 0.005
-    activation: str | float = "clearing"
-    setpoint: str = "activation"
-    fault_impedance: complex | None = None
-    metrics_window: float = 300.0
-    stability_band: float = 0.01
-    df_tau: float = 0.5
+    dt: float = PLANT_FIELDS["dt"].default
+    horizon: float = PLANT_FIELDS["horizon"].default
+    damping: float = PLANT_FIELDS["damping"].default
+    alpha: float = PLANT_FIELDS["alpha"].default
+    beta: float = PLANT_FIELDS["beta"].default
+    activation: str | float = PLANT_FIELDS["activation"].default
+    setpoint: str = PLANT_FIELDS["setpoint"].default
+    fault_impedance: complex | None = PLANT_FIELDS["fault_impedance"].default
+    metrics_window: float = PLANT_FIELDS["metrics_window"].default
+    stability_band: float = PLANT_FIELDS["stability_band"].default
+    df_tau: float = PLANT_FIELDS["df_tau"].default
 
     @property
     def n_steps(self) -> int:
@@ -430,12 +488,30 @@ class Scenario:
     plant: PlantSettings
     fault: FaultRef | None
     events: tuple[GridEvent, ...]  # every grid event, sorted by time (the fault's included)
-    deployment: dict[str, str] = field(default_factory=dict)  # G1..G10 -> mode
+    deployment: dict[str, str] = field(default_factory=dict)  # generator -> mode, every generator of the case
     runtime: RuntimeSettings = RuntimeSettings()
     training: TrainingSettings | None = None  # with federation: the run first makes a model
     federation: FederationSettings | None = None
-    network: tuple[LinkFault, ...] = ()  # emulated link faults (testbed.netem)
-    outages: tuple[Outage, ...] = ()  # scripted process outages (testbed.outages), under testbed up
+    network: tuple[LinkFault, ...] = ()  # emulated link faults (testbed.contracts.netem)
+    outages: tuple[Outage, ...] = ()  # scripted process outages (testbed.contracts.outages), under testbed up
+    case: str = DEFAULT_CASE  # grid.case: a shipped case's name, or the absolute path of a case folder
+    generators: tuple[str, ...] = ()  # the case's generators in its order: the columns of every per-generator array
+    reference: str = DEFAULT_REFERENCE  # grid.reference: the machine without an agent (the plant drives it)
+
+    @property
+    def agents(self) -> tuple[str, ...]:
+        """The generators with an agent process: every one but the reference, in the case's order."""
+        return tuple(g for g in self.generators if g != self.reference)
+
+    @property
+    def reference_index(self) -> int:
+        """The reference machine's column in the per-generator arrays."""
+        return self.generators.index(self.reference)
+
+    @property
+    def machine_damping(self) -> np.ndarray:
+        """D_i of every machine [n_gen] (pu power per rad/s): ``plant.damping`` for each."""
+        return np.full(len(self.generators), self.plant.damping)
 
     def training_scenario(self) -> "Scenario":
         """The training run: the training fault, its horizon, CPFL at every generator."""
@@ -445,7 +521,8 @@ class Scenario:
         events = tuple(contingency_events(FaultSpec(f.bus, f.trip), f.t_fault, f.t_clear, f.impedance))
         plant = replace(self.plant, horizon=tr.horizon)
         return Scenario(f"{self.name}_training", f"training run of {self.name}", self.seed, plant, f, events,
-                        {g: "cpfl" for g in GEN_NAMES}, replace(self.runtime, fallback="dpfl"))
+                        {g: "cpfl" for g in self.generators}, replace(self.runtime, fallback="dpfl"),
+                        case=self.case, generators=self.generators, reference=self.reference)
 
     @property
     def activation_time(self) -> float:
@@ -455,11 +532,17 @@ class Scenario:
         clears = [e.t for e in self.events if e.kind == "clear"]
         return min(clears) if clears else 0.0
 
+    @property
+    def activation_step(self) -> int:
+        """The step at ``activation_time``: control starts there (and delta* is taken there
+        under ``plant.setpoint: activation``)."""
+        return step_index(self.activation_time, self.plant.dt)
+
     def to_dict(self) -> dict:
         """The resolved scenario as plain YAML-able data (what ``scenario.yaml`` holds)."""
         plant = asdict(self.plant)
         plant["fault_impedance"] = _z_out(self.plant.fault_impedance)
-        grid: dict[str, Any] = {"fault": None, "events": []}
+        grid: dict[str, Any] = {"case": self.case, "reference": self.reference, "fault": None, "events": []}
         extra = list(self.events)
         if self.fault is not None:
             f = self.fault
@@ -475,6 +558,8 @@ class Scenario:
             tr["hidden"] = list(self.training.hidden)
             fed = asdict(self.federation)
             fed["clients"] = list(self.federation.clients)
+            if not fed["strategy_params"]:
+                del fed["strategy_params"]  # the model cache key of a run without them stays what it was
             out.update(training=tr, federation=fed)
         if self.network:
             out["network"] = [_link_fault_out(f) for f in self.network]
@@ -540,8 +625,9 @@ def _mapping_no_duplicates(loader, node, deep=False):
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_no_duplicates)
 
 
-def load_scenario(path: str | Path, case: Case | None = None) -> Scenario:
-    """Read and validate a scenario file; raises ScenarioError listing every problem."""
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises ScenarioError listing every problem. A
+    relative ``grid.case`` is a folder relative to the file's own folder."""
     path = Path(path)
     try:
         raw = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
@@ -549,12 +635,14 @@ def load_scenario(path: str | Path, case: Case | None = None) -> Scenario:
         raise ScenarioError([Problem("(file)", "a readable scenario file", str(exc))], str(path)) from None
     except yaml.YAMLError as exc:
         raise ScenarioError([Problem("(file)", "valid YAML", " ".join(str(exc).split()))], str(path)) from None
-    return parse_scenario(raw, case, source=str(path))
+    return parse_scenario(raw, source=str(path), base=path.parent)
 
 
-def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario") -> Scenario:
-    """Validate already-loaded scenario data; raises ScenarioError listing every problem."""
-    case = case or load_ieee39()
+def parse_scenario(raw: Any, source: str = "scenario", base: Path | None = None) -> Scenario:
+    """Validate already-loaded scenario data; raises ScenarioError listing every problem. A
+    relative ``grid.case`` is a folder relative to ``base`` (default: the working directory).
+    ``grid.case`` and ``grid.reference`` are checked first (the case names the buses, lines and
+    generators everything else refers to); a problem with either is reported alone."""
     problems: list[Problem] = []
     top = parse_mapping(raw, "", {
         "name": Field(text, REQUIRED, "", "scenario name, used in the run directory name"),
@@ -571,28 +659,96 @@ def parse_scenario(raw: Any, case: Case | None = None, source: str = "scenario")
     }, problems)
     if top is None:
         raise ScenarioError(problems, source)
+    case_name, case, reference = _parse_case(top["grid"], base, problems)
+    if case is None:
+        raise ScenarioError(problems, source)
+    gens = case.gen_names
+    agents = tuple(g for g in gens if g != reference)
     plant_raw = parse_mapping(top["plant"], "plant", PLANT_FIELDS, problems)
     plant = _build_plant(plant_raw, problems)
     fault, events = _parse_grid(top["grid"], case, plant, problems)
-    deployment = _parse_deployment(top["deployment"], problems)
+    deployment = _parse_deployment(top["deployment"], gens, reference, problems)
     runtime = parse_mapping(top["runtime"], "runtime", RUNTIME_FIELDS, problems)
-    training, federation = _parse_learning(top["training"], top["federation"], case, plant, problems)
+    training, federation = _parse_learning(top["training"], top["federation"], case, agents, plant, problems)
     if plant is not None and events is not None:
         _check_timeline(plant, events, case, problems)
     if training is None:
         for key, mode in (top["deployment"] if isinstance(top["deployment"], dict) else {}).items():
-            if mode == "nn":
-                problems.append(Problem(f"deployment.{key}", "cpfl | dpfl | none ('nn' deploys the learned model: add a training section)", describe(mode)))
-        if runtime is not None and runtime["fallback"] == "nn":
-            problems.append(Problem("runtime.fallback", "dpfl | none ('nn' needs a training section)", describe("nn")))
-    network = _parse_network(top["network"], plant, runtime, federation, problems)
-    outages = _parse_outages(top["outages"], plant, federation, problems)
+            if isinstance(mode, str) and mode in CONTROLLERS and CONTROLLERS[mode].needs_model:
+                problems.append(Problem(f"deployment.{key}", " | ".join(MODEL_FREE_MODES) + f" ('{mode}' deploys the learned model: add a training section)", describe(mode)))
+        fallback = runtime["fallback"] if runtime is not None else None
+        if isinstance(fallback, str) and fallback in CONTROLLERS and CONTROLLERS[fallback].needs_model:
+            problems.append(Problem("runtime.fallback", " | ".join(m for m in FALLBACK_MODES if m in MODEL_FREE_MODES) + f" ('{fallback}' needs a training section)", describe(fallback)))
+    network = _parse_network(top["network"], plant, runtime, federation, gens, agents, problems)
+    outages = _parse_outages(top["outages"], plant, federation, agents, problems)
     if problems:
         raise ScenarioError(problems, source)
     if runtime["fallback"] is None:
         runtime["fallback"] = "nn" if training is not None else "dpfl"
     return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
-                    deployment, RuntimeSettings(**runtime), training, federation, network, outages)
+                    deployment, RuntimeSettings(**runtime), training, federation, network, outages, case_name, gens,
+                    reference)
+
+
+def grid_model(scenario: Scenario) -> GridModel:
+    """The grid model of the scenario's case (``grid.case``): the one place where shells,
+    runs and tools load the network they simulate."""
+    return GridModel.load(scenario.case)
+
+
+def check_model(scenario: Scenario, model: GridModel) -> None:
+    """ValueError unless ``model`` is a model of the scenario's case (its generators, in order)."""
+    if model.case.gen_names != scenario.generators:
+        raise ValueError(f"the grid model's generators {', '.join(model.case.gen_names)} are not those of "
+                         f"{scenario.name}'s case {scenario.case} ({', '.join(scenario.generators)})")
+
+
+CASE_EXPECTED = (" or ".join(f"'{n}'" for n in SHIPPED_CASES) + " or a case folder with " + ", ".join(CASE_FILES)
+                 + " (as plant/data/ieee39/)")
+
+
+def _case_path(v: str, base: Path | None) -> str:
+    """A shipped case's name as it is; a folder as an absolute path (relative to ``base``)."""
+    if v in SHIPPED_CASES:
+        return v
+    p = Path(v).expanduser()
+    return str((p if p.is_absolute() else Path(base if base is not None else Path.cwd()) / p).resolve())
+
+
+def _parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None, Case | None, str | None]:
+    """``grid.case`` (loaded, and for a user's case its power flow and network reduction
+    tried) and ``grid.reference`` (a generator of it): (case name or path, case, reference),
+    the case None after a problem."""
+    grid = raw if isinstance(raw, dict) else {}
+    v = grid.get("case", DEFAULT_CASE)
+    if not isinstance(v, str) or not v.strip():
+        problems.append(Problem("grid.case", CASE_EXPECTED, describe(v)))
+        return None, None, None
+    try:
+        name = _case_path(v, base)
+        case = load_case(name)
+    except (CaseError, OSError, ValueError, RuntimeError) as exc:
+        problems.append(Problem("grid.case", CASE_EXPECTED, f"{describe(v)}: " + " ".join(str(exc).split())))
+        return None, None, None
+    if case.n_gen < 2:
+        problems.append(Problem("grid.case", "a case with two generators or more (the reference and one with an agent)",
+                                f"{describe(v)} with {case.n_gen}"))
+        return None, None, None
+    if name not in SHIPPED_CASES:  # a user's case: the operating point and the reduced network must exist
+        try:
+            c_mat, s_mat = GridModel.from_case(case).coupling(Topology())
+            if not (np.all(np.isfinite(c_mat)) and np.all(np.isfinite(s_mat))):
+                raise ArithmeticError("the reduced network is not finite")
+        except (PowerFlowError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            problems.append(Problem("grid.case", "a case whose power flow converges and whose network reduces to its "
+                                    "machines", f"{describe(v)}: " + " ".join(str(exc).split())))
+            return None, None, None
+    reference = grid.get("reference", DEFAULT_REFERENCE)
+    if not isinstance(reference, str) or reference not in case.gen_names:
+        problems.append(Problem("grid.reference", f"a generator of the case ({', '.join(case.gen_names)})",
+                                describe(reference)))
+        return None, None, None
+    return name, case, reference
 
 
 def _entries(raw: Any, section: str, fields: dict[str, Field], problems: list):
@@ -607,8 +763,8 @@ def _entries(raw: Any, section: str, fields: dict[str, Field], problems: list):
             yield path, values
 
 
-def _endpoint_problem(side: str) -> bool:
-    return side == "plant" or not any(fnmatch.fnmatchcase(e, side) for e in ENDPOINTS)
+def _endpoint_problem(side: str, endpoints: tuple[str, ...]) -> bool:
+    return side == "plant" or not any(fnmatch.fnmatchcase(e, side) for e in endpoints)
 
 
 def latency_steps(ms: float, dt: float, speed: float) -> int:
@@ -618,7 +774,8 @@ def latency_steps(ms: float, dt: float, speed: float) -> int:
 
 
 def _parse_network(raw: Any, plant: PlantSettings | None, runtime: dict | None, fed: FederationSettings | None,
-                   problems: list) -> tuple:
+                   gens: tuple[str, ...], agents: tuple[str, ...], problems: list) -> tuple:
+    endpoints = tuple(gens) + ("center", "aggregator")
     out = []
     for path, f in _entries(raw, "network", NETWORK_FIELDS, problems):
         kind = f["kind"]
@@ -627,15 +784,17 @@ def _parse_network(raw: Any, plant: PlantSettings | None, runtime: dict | None, 
         if field_kind:
             if f["link"] is not None:
                 problems.append(Problem(f"{path}.link", f"nothing ({kind} acts on a generator's field wiring: name it with gen)", describe(f["link"])))
-            if f["gen"] is None or _endpoint_problem(f["gen"]) or f["gen"] in ("center", "aggregator"):
-                problems.append(Problem(f"{path}.gen", "a generator G2..G10 or a wildcard over them", describe(f["gen"])))
+            if f["gen"] is None or _endpoint_problem(f["gen"], endpoints) or f["gen"] in ("center", "aggregator"):
+                problems.append(Problem(f"{path}.gen", f"a generator {span(agents)} or a wildcard over them",
+                                        describe(f["gen"])))
             link = f"plant->{f['gen']}" if kind == "pmu_loss" else f"{f['gen']}->plant"
         else:
             parsed = parse_link(f["link"]) if isinstance(f["link"], str) else None
             if f["gen"] is not None:
                 problems.append(Problem(f"{path}.gen", f"nothing ({kind} acts on a WAN link: name it with link)", describe(f["gen"])))
-            if parsed is None or any(_endpoint_problem(side) for side in parsed[:2]):
-                problems.append(Problem(f"{path}.link", "'A<->B' or 'A->B' with A, B among G1..G10, center, aggregator (wildcards allowed)", describe(f["link"])))
+            if parsed is None or any(_endpoint_problem(side, endpoints) for side in parsed[:2]):
+                problems.append(Problem(f"{path}.link", f"'A<->B' or 'A->B' with A, B among {span(gens)}, center, "
+                                        "aggregator (wildcards allowed)", describe(f["link"])))
                 continue
             link = f["link"]
             fl = "aggregator" in parsed[:2]
@@ -668,10 +827,15 @@ def _parse_network(raw: Any, plant: PlantSettings | None, runtime: dict | None, 
     return tuple(out)
 
 
-def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, problems: list) -> tuple:
+def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, agents: tuple[str, ...],
+                   problems: list) -> tuple:
     out = []
+    processes = outage_processes(agents)
     for path, o in _entries(raw, "outages", OUTAGE_FIELDS, problems):
         n = len(problems)
+        if o["process"] not in processes:
+            problems.append(Problem(f"{path}.process", "one of " + " | ".join(processes), describe(o["process"])))
+            continue
         if (o["at"] is None) == (o["after_round"] is None):
             problems.append(Problem(path, "exactly one of at (simulated s, execution) and after_round (training)", "both" if o["at"] is not None else "neither"))
         if o["back_at"] is not None and o["back_after_s"] is not None:
@@ -696,8 +860,10 @@ def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSetting
     return tuple(out)
 
 
-def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, plant: PlantSettings | None, problems: list):
-    """The training and federation sections (both or neither)."""
+def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, agents: tuple[str, ...], plant: PlantSettings | None,
+                    problems: list):
+    """The training and federation sections (both or neither); the clients are generators
+    with an agent (``agents``, default all of them), in the case's order."""
     if tr_raw is None and fed_raw is None:
         return None, None
     if tr_raw is None:
@@ -717,6 +883,15 @@ def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, plant: PlantSettings 
             for name, t in (("t_fault", fault.t_fault), ("t_clear", fault.t_clear)):
                 if abs(t / plant.dt - round(t / plant.dt)) > 1e-6 or t >= tr["horizon"]:
                     problems.append(Problem(f"training.fault.{name}", f"a time on a step boundary before training.horizon ({tr['horizon']:g} s)", describe(t)))
+    fed["strategy_params"] = strategy_params(resolve_strategy(fed["strategy"]), fed["strategy_params"],
+                                             "federation.strategy_params", problems)
+    if fed["clients"] is None:
+        fed["clients"] = tuple(agents)
+    elif not set(fed["clients"]) <= set(agents):
+        problems.append(Problem("federation.clients", f"a non-empty list of distinct generators among {span(agents)} "
+                                "(those with an agent)", describe(list(fed["clients"]))))
+        return None, None
+    fed["clients"] = tuple(g for g in agents if g in fed["clients"])
     n = len(fed["clients"])
     if fed["min_participants"] is None:
         fed["min_participants"] = n // 2 + 1
@@ -736,6 +911,11 @@ def _parse_fault(raw: Any, path: str, case: Case, default_z: complex | None, pro
     spec = FAULT_LIBRARY.get(f["name"])
     bus = f["bus"] if f["bus"] is not None else (spec.bus if spec else None)
     trip = f["trip"] if f["trip"] is not None else (spec.trip if spec else None)
+    if spec is not None and (bus not in case.bus_index
+                             or any(frozenset(line) not in case.branch_index for line in trip)):
+        problems.append(Problem(f"{path}.name", "a library fault whose bus and lines the case has (F1..F5 are "
+                                "IEEE 39's); on another case give bus and trip", describe(f["name"])))
+        return None
     if bus is None:
         problems.append(Problem(f"{path}.bus", "a bus number (or a library name)", "nothing"))
     if trip is None:
@@ -766,6 +946,8 @@ def _parse_grid(raw: Any, case: Case, plant: PlantSettings | None, problems: lis
     grid = parse_mapping(raw, "grid", {
         "fault": Field(lambda v, p, pr: v, None, "", "the main contingency: a library name or a mapping"),
         "events": Field(lambda v, p, pr: v, [], "", "further grid events"),
+        "case": Field(lambda v, p, pr: v, DEFAULT_CASE, "", "the network case (checked first, see _parse_case)"),
+        "reference": Field(lambda v, p, pr: v, DEFAULT_REFERENCE, "", "the machine without an agent (checked first)"),
     }, problems)
     if grid is None:
         return None, None
@@ -798,11 +980,11 @@ def _parse_grid(raw: Any, case: Case, plant: PlantSettings | None, problems: lis
     return fault, sorted(events, key=lambda item: item[0].t)
 
 
-def _parse_deployment(raw: Any, problems: list) -> dict[str, str]:
-    d = parse_mapping(raw, "deployment", deployment_fields(), problems)
+def _parse_deployment(raw: Any, gens: tuple[str, ...], reference: str, problems: list) -> dict[str, str]:
+    d = parse_mapping(raw, "deployment", deployment_fields(gens, reference), problems)
     if d is None or INVALID in d.values():
         return {}
-    return {g: d["G1"] if g == "G1" else (d[g] or d["default"]) for g in GEN_NAMES}
+    return {g: d[g] if g == reference else (d[g] or d["default"]) for g in gens}
 
 
 def _check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], case: Case, problems: list) -> None:

@@ -4,7 +4,10 @@ Envelope: ``{"v": 1, "kind": str, "src": str, "seq": int, "step": int|None, "t":
 "body": map}``. numpy arrays travel as ``{"dtype": str, "shape": [int], "data": bytes}``
 (never pickle). ``decode`` validates everything (version, kind, field types, array dtype and
 shape, finiteness, size) and raises ``DecodeError`` with a short reason; it never raises
-anything else.
+anything else. Arrays with one entry per generator (``GEN_DIM``) and generator names are
+checked against the run's generators when the decoder is given them (``gens``); without,
+every such dimension of a message must have the same length, and the role checks it
+against its scenario.
 """
 
 from __future__ import annotations
@@ -74,8 +77,19 @@ class StrField:
         return v
 
 
+GEN_DIM = "gen"  # an array dimension with one entry per generator of the run (in the case's order)
+
+
+class GenField(StrField):
+    """A generator's name (one of the run's when the decoder knows them, see ``decode``)."""
+
+    def __init__(self):
+        super().__init__(max_len=32)
+
+
 class ArrayField:
-    """A numpy array of ``dtype`` whose shape matches ``shape`` (None = any length)."""
+    """A numpy array of ``dtype`` whose shape matches ``shape``: per dimension a length, None
+    (any length) or ``GEN_DIM`` (the run's generator count, checked by ``decode``)."""
 
     def __init__(self, dtype: str, shape: tuple[int | None, ...]):
         self.dtype = np.dtype(dtype)
@@ -89,7 +103,7 @@ class ArrayField:
         shape = v["shape"]
         if (not isinstance(shape, list) or len(shape) != len(self.shape)
                 or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in shape)
-                or any(want is not None and s != want for s, want in zip(shape, self.shape))):
+                or any(want is not None and want != GEN_DIM and s != want for s, want in zip(shape, self.shape))):
             raise DecodeError("bad_array", f"shape {shape!r}, expected {self.shape}")
         data = v["data"]
         if not isinstance(data, bytes) or len(data) != math.prod(shape) * self.dtype.itemsize:
@@ -98,6 +112,10 @@ class ArrayField:
         if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
             raise DecodeError("not_finite", "non-finite array element")
         return arr
+
+    def gen_sizes(self, arr: np.ndarray) -> list[int]:
+        """The lengths of ``arr``'s generator dimensions."""
+        return [s for s, want in zip(arr.shape, self.shape) if want == GEN_DIM]
 
 
 class ParamsField:
@@ -140,7 +158,7 @@ def pack_array(a: np.ndarray) -> dict:
     return {"dtype": a.dtype.name, "shape": list(a.shape), "data": a.tobytes()}
 
 
-GEN = StrField(tuple(f"G{i}" for i in range(1, 11)))
+GEN = GenField()
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     # plant -> everyone: are you there? / everyone -> plant: here I am
@@ -151,12 +169,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # plant (phasor data concentrator) -> center: every PMU of step k, aligned; valid[i] = 0
     # where the PMU of generator i did not arrive, age[i] > 0 where it arrived that many
     # steps late (the entry is then the measurement of step k - age[i])
-    "pdc": {"delta": ArrayField("float64", (10,)), "omega": ArrayField("float64", (10,)),
-            "valid": ArrayField("uint8", (10,)), "age": ArrayField("int64", (10,)), "topo": IntField()},
+    "pdc": {"delta": ArrayField("float64", (GEN_DIM,)), "omega": ArrayField("float64", (GEN_DIM,)),
+            "valid": ArrayField("uint8", (GEN_DIM,)), "age": ArrayField("int64", (GEN_DIM,)), "topo": IntField()},
     # plant -> center: the breaker state after a switching event, version-numbered, and the
     # set-point delta* in force (also the answer to ``get grid``, for a (re)started process)
     "grid": {"version": IntField(), "tripped": ArrayField("int64", (None, 2)),
-             "faults": ArrayField("float64", (None, 3)), "delta_star": ArrayField("float64", (10,))},
+             "faults": ArrayField("float64", (None, 3)), "delta_star": ArrayField("float64", (GEN_DIM,))},
     # center -> agent Gi (and the plant for G1): the CPFL set-point and the label P_a,i
     "cmd": {"gen": GEN, "p_u": FloatField(), "p_a": FloatField(), "stale": IntField()},
     # agent Gi -> plant: the ESS set-point for step k and who computed it
@@ -166,7 +184,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # center's labels for them, and each agent's acknowledgement that it recorded the block
     "pmu_block": {"gen": GEN, "delta": ArrayField("float64", (None,)), "omega": ArrayField("float64", (None,)),
                   "topo": IntField()},
-    "pdc_block": {"delta": ArrayField("float64", (None, 10)), "omega": ArrayField("float64", (None, 10)),
+    "pdc_block": {"delta": ArrayField("float64", (None, GEN_DIM)), "omega": ArrayField("float64", (None, GEN_DIM)),
                   "topo": IntField()},
     "cmd_block": {"gen": GEN, "p_a": ArrayField("float64", (None,)), "p_u": ArrayField("float64", (None,))},
     "ack": {"gen": GEN, "n": IntField(1)},
@@ -184,6 +202,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
+# per kind: the fields with generator dimensions, and the generator names
+_GEN_ARRAYS = {kind: tuple((k, f) for k, f in schema.items() if isinstance(f, ArrayField) and GEN_DIM in f.shape)
+               for kind, schema in SCHEMAS.items()}
+_GEN_KEYS = {kind: tuple(k for k, f in schema.items() if isinstance(f, GenField)) for kind, schema in SCHEMAS.items()}
 _ENVELOPE_KEYS = {"v", "kind", "src", "seq", "step", "t", "body"}
 _SRC, _COUNT, _FLOAT = StrField(), IntField(), FloatField()
 
@@ -202,8 +224,10 @@ def encode(kind: str, src: str, seq: int, step: int | None, t: float | None, bod
 _PACKER = msgpack.Packer(use_bin_type=True, default=_default)
 
 
-def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None) -> Message:
-    """Validate and decode one payload; raises DecodeError only."""
+def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None, gens: tuple[str, ...] | None = None) -> Message:
+    """Validate and decode one payload; raises DecodeError only. ``gens``: the run's
+    generators (the length of every generator dimension, the names a ``gen`` field may
+    hold); without them every generator dimension of the message must have one length."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise DecodeError("oversize", f"{len(payload)} bytes")
     try:
@@ -231,4 +255,16 @@ def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None) -> Messa
     schema = SCHEMAS[kind]
     if body.keys() != schema.keys():
         raise DecodeError("bad_body", f"{kind} body keys {sorted(map(str, body))[:8]}")
-    return Message(kind, src, seq, step, t, {key: field.check(body[key]) for key, field in schema.items()})
+    out = {key: field.check(body[key]) for key, field in schema.items()}
+    n = None if gens is None else len(gens)
+    for key, f in _GEN_ARRAYS[kind]:
+        for size in f.gen_sizes(out[key]):
+            if n is None:
+                n = size
+            elif size != n:
+                raise DecodeError("bad_array", f"{key}: {size} generators, expected {n}")
+    if gens is not None:
+        for key in _GEN_KEYS[kind]:
+            if out[key] not in gens:
+                raise DecodeError("bad_value", f"{out[key][:32]!r} is not a generator of the run")
+    return Message(kind, src, seq, step, t, out)

@@ -3,9 +3,9 @@
 The key hashes (sha256 of canonical JSON): the training and federation sections, the seed,
 the plant settings the training run uses (dt, damping, gains, activation, set-point, fault
 impedance), the emulated faults of the aggregator's links (they decide who takes part in
-which round), the network data files, and ``MODEL_FORMAT`` (bumped when the training code
-changes what it makes). A second run with the same settings finds the model and skips
-collection and training; ``--retrain`` ignores the cache. The cache is
+which round), the data files of the scenario's case (``grid.case``), ``MODEL_FORMAT`` (bumped when the training code
+changes what it makes), and for a user's strategy (``module:Class``) the source of its
+module. A second run with the same settings finds the model and skips collection and training; ``--retrain`` ignores the cache. The cache is
 ``<run dir parent>/cache/models/<key>/`` (``logs/cache/models/`` by default; ``testbed
 experiment`` gives its own root) and holds
 ``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed). A scenario with
@@ -15,13 +15,16 @@ process outages in training is never looked up: those runs exist to watch the tr
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
 import shutil
-from importlib import resources
+import sys
 from pathlib import Path
 
-from fedgrid.plant.network import DATA_PACKAGE
+from fedgrid.plant.network import case_files
+from fedgrid.server.strategies import REGISTRY as STRATEGIES
+from fedgrid.server.strategies import resolve as resolve_strategy
 from fedgrid.testbed.contracts.scenario import Scenario
 
 MODEL_FORMAT = 1
@@ -31,14 +34,15 @@ CACHED_FILES = ("model.npz", "fl_rounds.jsonl")
 def key_material(scenario: Scenario) -> dict:
     td = scenario.to_dict()
     plant = {k: td["plant"][k] for k in ("dt", "damping", "alpha", "beta", "activation", "setpoint", "fault_impedance")}
-    data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(resources.files(DATA_PACKAGE).iterdir(), key=lambda p: p.name)
-            if p.name.endswith((".csv", ".txt"))}
+    data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in case_files(scenario.case)}
     out = {"format": MODEL_FORMAT, "seed": scenario.seed, "training": td["training"],
            "federation": td["federation"], "plant": plant, "data": data}
     fl_faults = [raw for f, raw in zip(scenario.network, td.get("network", [])) if f.rounds is not None]
     if fl_faults:
         out["fl_network"] = fl_faults
+    if scenario.federation.strategy not in STRATEGIES:  # a user's class: its code decides the model too
+        source = inspect.getsource(sys.modules[resolve_strategy(scenario.federation.strategy).__module__])
+        out["strategy_source_sha256"] = hashlib.sha256(source.encode()).hexdigest()
     return out
 
 

@@ -1,6 +1,6 @@
 """``testbed up``: the router and one OS process per role, run to the horizon, then stopped.
 
-A scenario with a training section runs in phases (``testbed.roles``): ``collect`` (the
+A scenario with a training section runs in phases (``testbed.shells.phase_roles``): ``collect`` (the
 training run; ends when the plant finishes), ``train`` (the federated rounds; ends when the
 aggregator has written the final model) and ``execute``; each phase's processes are stopped
 before the next starts, the router stays. A cached model (``model_cache``) skips the first
@@ -12,12 +12,12 @@ stopped by its own PID: SIGTERM, then SIGKILL after a grace period. Outcomes:
   router endpoint and every PID, ``telemetry.json`` the last telemetry of every process,
   ``<phase>/<role>`` for the collect and train phases);
 - Ctrl-C / SIGTERM: everything stops, exit 130;
-- a process dies, hangs or crashes: what follows is ``testbed.supervision``'s policy (the
+- a process dies, hangs or crashes: what follows is ``testbed.runs.supervision``'s policy (the
   router or the plant: exit 1 with a one-line reason naming it; an agent, the center or the
   aggregator: restarted, the run carrying the outage meanwhile; in the collect phase the
   phase starts again); a crash of its own (a non-zero exit) or a failed start: exit 1.
 
-The scenario's ``outages`` are carried out here, with real signals (``testbed.outages``):
+The scenario's ``outages`` are carried out here, with real signals (``testbed.contracts.outages``):
 SIGKILL and a restart (an aggregator with ``--resume``), or SIGSTOP and SIGCONT. Execution
 outages are timed by the simulated time of the plant's ``pdc`` frames (the orchestrator
 listens to them; an action lands within a poll, ~50 ms of wall time, after its time),
@@ -39,11 +39,10 @@ from pathlib import Path
 
 import msgpack
 
-from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.outages import OutagePlan
 from fedgrid.testbed.contracts.rundir import default_run_dir, read_events, write_events, write_scenario
-from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.runs.observer import RunObserver
 from fedgrid.testbed.runs.phases import drive
 from fedgrid.testbed.runs.run_metrics import finish_run_dir
@@ -329,7 +328,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
 
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
-        result.metrics = finish_run_dir(out, scenario, load_ieee39(), plant_events + run.events, telemetry)
+        result.metrics = finish_run_dir(out, scenario, grid_model(scenario).case, plant_events + run.events, telemetry)
     return result
 
 
@@ -441,7 +440,7 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
 
 def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
     """Watch the phase's processes until ``main`` exits 0 (then return); apply the policy of
-    ``testbed.supervision`` to every other exit and to every hang. Raises PhaseFailed or
+    ``testbed.runs.supervision`` to every other exit and to every hang. Raises PhaseFailed or
     RestartPhase."""
     restarts: dict[str, int] = {}
     while True:

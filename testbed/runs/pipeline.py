@@ -13,7 +13,7 @@ from typing import Callable
 
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.rundir import write_events, write_scenario, write_trajectory
-from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.runs.phases import drive
 from fedgrid.testbed.runs.run_metrics import finish_run_dir
 from fedgrid.testbed.shells.inprocess import run_phase
@@ -87,7 +87,7 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
     to ``events``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    shell = InProcessPhases(scenario, out, model or GridModel.ieee39(), say)
+    shell = InProcessPhases(scenario, out, model or grid_model(scenario), say)
     drive(scenario, out, shell, retrain=retrain, cache=cache, say=say,
           event=(events if events is not None else []).append)
     return shell
@@ -96,7 +96,7 @@ def run_pipeline(scenario: Scenario, out: Path, model: GridModel | None = None, 
 def run_to_dir(scenario: Scenario, out: Path, model: GridModel | None = None, retrain: bool = False,
                say=lambda line: None, cache: Path | None = None) -> dict:
     """``testbed run``: the pipeline, then the run directory completed; returns the metrics."""
-    model = model or GridModel.ieee39()
+    model = model or grid_model(scenario)
     out = Path(out)
     write_scenario(out, scenario.to_dict())
     events: list[dict] = []

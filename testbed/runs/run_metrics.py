@@ -12,38 +12,41 @@ from fedgrid.plant import metrics
 from fedgrid.plant.network import Case
 from fedgrid.plant.trajectory import step_index
 from fedgrid.testbed.contracts.rundir import write_events, write_metrics
-from fedgrid.testbed.contracts.scenario import GEN_NAMES, Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, span
 from fedgrid.testbed.runs.accounting import communication, control_steps
-
-CONTROLLED = GEN_NAMES[1:]  # G2..G10: the system figures average over these
 
 
 def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.ndarray,
                 scenario: Scenario, case: Case) -> dict:
     """Per-generator nadir (rad/s), stability time (s), DF (%), hops to the fault, and the
-    system figures, over the window ``t in [0, min(metrics_window, horizon)]``."""
-    ps = scenario.plant
+    system figures, over the window ``t in [0, min(metrics_window, horizon)]``. The system
+    figures average over the generators with an agent (``scenario.agents``: G2..G10 on IEEE
+    39); pole slips count against the reference machine."""
+    ps, gens, controlled_gens = scenario.plant, scenario.generators, scenario.agents
+    if tuple(case.gen_names) != gens:
+        raise ValueError(f"the case's generators {case.gen_names} are not the scenario's {gens}")
     n = step_index(min(ps.metrics_window, ps.horizon), ps.dt) + 1
     t, delta, omega, p_u = t[:n], delta[:n], omega[:n], p_u[:n]
     t_act = scenario.activation_time
-    k_act = step_index(t_act, ps.dt)
+    k_act = scenario.activation_step
     nadir = metrics.nadir(omega)
     st = metrics.stability_time(t, omega, t_act, ps.stability_band)
     df = metrics.destabilizing_fraction(p_u, metrics.rocof(omega, ps.dt), ps.dt, ps.df_tau, k_act)
-    hops = metrics.hop_distances(case, scenario.fault.bus) if scenario.fault else {g: None for g in GEN_NAMES}
+    hops = metrics.hop_distances(case, scenario.fault.bus) if scenario.fault else {g: None for g in gens}
     spread = metrics.angle_spread_from_coi(delta, case.inertia_s)
-    slips = metrics.pole_slips(delta)
-    controlled = np.array([GEN_NAMES.index(g) for g in CONTROLLED])
+    slips = metrics.pole_slips(delta, scenario.reference_index)
+    controlled = np.array([gens.index(g) for g in controlled_gens])
     avg = metrics.system_stability_time(st[controlled])
     zones = None
-    if scenario.fault is not None:  # the IIWFedAvg weight budget of G2..G10 by distance to the fault (Table IV)
-        w = metrics.inertia_weights({g: float(h) for g, h in zip(case.gen_names, case.inertia_s) if g in CONTROLLED})
+    if scenario.fault is not None:  # the IIWFedAvg weight budget of the agents by distance to the fault (Table IV)
+        w = metrics.inertia_weights({g: float(h) for g, h in zip(case.gen_names, case.inertia_s)
+                                     if g in controlled_gens})
         zones = {z: 100.0 * v for z, v in metrics.weight_zones({g: hops[g] for g in w}, w).items()}
     return {
         "generators": {
             g: {"nadir": float(nadir[i]), "stability_time_s": float(st[i]), "df_percent": float(df[i]), "hops": hops[g],
                 "pole_slips": int(slips[i])}
-            for i, g in enumerate(GEN_NAMES)
+            for i, g in enumerate(gens)
         },
         "average_stability_time_s": avg,
         "stabilized": bool(math.isfinite(avg)),
@@ -53,9 +56,9 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
         "activation_time_s": t_act,
         "window_s": float(t[-1]),
         "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
-                  "pole_slips": "times delta_i - delta_G1 reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
+                  "pole_slips": f"times delta_i - delta_{scenario.reference} reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
                   "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
-                  "weight_zones_percent": "% of the IIWFedAvg weight of G2..G10 within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
+                  "weight_zones_percent": f"% of the IIWFedAvg weight of {span(controlled_gens)} within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }
 
 
@@ -77,8 +80,7 @@ def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[s
 
     with np.load(path / "trajectory.npz") as npz:
         metrics = run_metrics(npz["t"], npz["delta"], npz["omega"], npz["p_u"], scenario, case)
-        k_act = step_index(scenario.activation_time, scenario.plant.dt)
-        metrics["control_steps"] = control_steps(npz["source"], npz["gens"], k_act)
+        metrics["control_steps"] = control_steps(npz["source"], npz["gens"], scenario.activation_step)
     clients = scenario.federation.clients if scenario.federation is not None else ()
     metrics["communication"] = communication(stats or {}, events, path / "fl_rounds.jsonl", clients,
                                              metrics["control_steps"], scenario.deployment)

@@ -3,7 +3,8 @@
 Deterministic: messages are delivered in the order they were sent, to subscribers in role
 order. The virtual clock only moves when nothing is in flight and a role waits on a
 deadline (which a complete lockstep run never does). ``wire=True`` passes every message
-through the msgpack encoder and decoder, as the Zenoh shell does. A query (``get``) is
+through the msgpack encoder and decoder, as the Zenoh shell does (with the run's generators,
+``gens``). A query (``get``) is
 answered at once by the role that serves it, and the replies go to the asking role only.
 Role notes are collected in ``notes`` as ``(role, line)``.
 """
@@ -15,7 +16,7 @@ from collections import deque
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire as wire_format
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, topic_matches
-from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.contracts.wire import Message
 from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
 
@@ -25,9 +26,10 @@ class StalledError(RuntimeError):
 
 
 class InProcessShell:
-    def __init__(self, roles: list[Role], wire: bool = False):
+    def __init__(self, roles: list[Role], wire: bool = False, gens: tuple[str, ...] | None = None):
         self.roles = roles
         self.wire = wire
+        self.gens = gens
         self.now = 0.0
         self.queue: deque[tuple[str, Message, Role | None]] = deque()  # (topic, message, only this role)
         self.seq = 0
@@ -46,7 +48,7 @@ class InProcessShell:
         self.seq += 1
         if self.wire:
             payload = wire_format.encode(o.kind, src, self.seq, o.step, o.t, o.body)
-            return wire_format.decode(payload, kinds_for_topic(o.topic))
+            return wire_format.decode(payload, kinds_for_topic(o.topic), self.gens)
         return Message(o.kind, src, self.seq, o.step, o.t, o.body)
 
     def send(self, role: Role, outs: list[Out]) -> None:
@@ -104,9 +106,9 @@ def run_phase(scenario: Scenario, phase: str = "execute", model: GridModel | Non
               workdir=None) -> tuple[dict[str, Role], InProcessShell]:
     """All roles of one phase of ``scenario`` in one process: the roles by name, and the shell
     (its ``notes``)."""
-    model = model or GridModel.ieee39()
+    model = model or grid_model(scenario)
     roles = [build_role(name, scenario, model, phase=phase, workdir=workdir) for name in phase_roles(phase, scenario)]
-    shell = InProcessShell(roles, wire=wire)
+    shell = InProcessShell(roles, wire=wire, gens=scenario.generators)
     shell.run(roles[0])
     return {r.name: r for r in roles}, shell
 

@@ -1,6 +1,6 @@
 """The Zenoh shell: one OS process runs one role over a Zenoh session.
 
-``python -m testbed.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR
+``python -m fedgrid.testbed.shells.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR
 [--phase collect|train|execute] [--resume]`` (``testbed node`` is the same). Receive path:
 subscriber callbacks put raw samples on a queue; the main thread decodes and validates each
 one (a bad one is dropped, counted by reason, and logged), then hands it to the role; what
@@ -23,11 +23,10 @@ import traceback
 from collections import Counter
 from pathlib import Path
 
-from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic
 from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
-from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.shells.bus import key, open_client
 from fedgrid.testbed.shells.phase_roles import build_role, data_path
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
@@ -39,8 +38,10 @@ LOG_FIRST_REJECTS = 20  # per reason; after that one line per 1000
 
 
 class ZenohShell:
-    def __init__(self, role: Role, run_id: str, endpoint: str, log: logging.Logger):
+    def __init__(self, role: Role, run_id: str, endpoint: str, log: logging.Logger,
+                 gens: tuple[str, ...] | None = None):
         self.role = role
+        self.gens = gens  # the run's generators: what the decoder checks arrays and names against
         self.run_id = run_id
         self.endpoint = endpoint
         self.log = log
@@ -195,7 +196,7 @@ class ZenohShell:
         if kinds is None:
             kinds = self._kinds[topic] = kinds_for_topic(topic)
         try:
-            msg = wire.decode(data, kinds)
+            msg = wire.decode(data, kinds, self.gens)
         except wire.DecodeError as exc:
             self.reject(topic, exc.reason, str(exc))
             return
@@ -228,7 +229,8 @@ def write_plant_outputs(role, shell: ZenohShell, out: Path) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="testbed node", description="run one role of a testbed over Zenoh")
-    p.add_argument("role", help="plant | center | aggregator | agent/G2 ... agent/G10")
+    p.add_argument("role", help="plant | center | aggregator | agent/<Gi> (a generator with an agent: "
+                                "agent/G2 ... agent/G10 on IEEE 39)")
     p.add_argument("--run-id", required=True)
     p.add_argument("--connect", required=True, help="Zenoh endpoint of the router, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--scenario", required=True, help="the (resolved) scenario file")
@@ -256,12 +258,12 @@ def _run(args, log: logging.Logger) -> int:
         torch.set_num_threads(1)  # nine trainers share the machine's cores
     try:
         scenario = load_scenario(args.scenario)
-        role = build_role(args.role, scenario, GridModel.ieee39(), clock=args.clock, phase=args.phase,
+        role = build_role(args.role, scenario, grid_model(scenario), clock=args.clock, phase=args.phase,
                           workdir=out, resume=args.resume)
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    shell = ZenohShell(role, args.run_id, args.connect, log)
+    shell = ZenohShell(role, args.run_id, args.connect, log, scenario.generators)
     shell.run()
     if args.role == "plant":
         if out:

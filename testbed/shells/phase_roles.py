@@ -14,15 +14,23 @@ from fedgrid.agents.features import LocalData
 from fedgrid.agents.roles.agent import AgentRole
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.collect import CollectPlantRole
-from fedgrid.plant.roles.plant import AGENT_GENS, PlantRole
+from fedgrid.plant.roles.plant import PlantRole
 from fedgrid.server.roles.aggregator import AggregatorRole
 from fedgrid.server.roles.center import CenterRole
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import Scenario
 
-AGENT_ROLES = tuple(f"agent/{g}" for g in AGENT_GENS)
-ROLE_NAMES = ("plant", "center", "aggregator", *AGENT_ROLES)
 PHASES = ("collect", "train", "execute")
+
+
+def agent_roles(scenario: Scenario) -> tuple[str, ...]:
+    """``agent/<Gi>`` for every generator with an agent (all but the reference machine)."""
+    return tuple(f"agent/{g}" for g in scenario.agents)
+
+
+def role_names(scenario: Scenario) -> tuple[str, ...]:
+    """Every role of the execution: plant, center, aggregator and the agents."""
+    return ("plant", "center", "aggregator", *agent_roles(scenario))
 
 
 def phases(scenario: Scenario) -> tuple[str, ...]:
@@ -32,11 +40,11 @@ def phases(scenario: Scenario) -> tuple[str, ...]:
 def phase_roles(phase: str, scenario: Scenario) -> tuple[str, ...]:
     """The roles of ``phase``, the first of which ends it (plant, or aggregator in train)."""
     if phase == "collect":
-        return ("plant", "center", *AGENT_ROLES)
+        return ("plant", "center", *agent_roles(scenario))
     if phase == "train":
         return ("aggregator", *(f"agent/{g}" for g in scenario.federation.clients))
     if phase == "execute":
-        return ROLE_NAMES
+        return role_names(scenario)
     raise ValueError(f"unknown phase {phase!r} ({', '.join(PHASES)})")
 
 

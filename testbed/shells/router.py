@@ -1,4 +1,4 @@
-"""The embedded Zenoh router: ``python -m testbed.router --listen tcp/127.0.0.1:PORT``."""
+"""The embedded Zenoh router: ``python -m fedgrid.testbed.shells.router --listen tcp/127.0.0.1:PORT``."""
 
 from __future__ import annotations
 

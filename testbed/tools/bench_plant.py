@@ -5,9 +5,8 @@ from __future__ import annotations
 import statistics
 import time
 
-from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.reference_loop import run_scenario
-from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.contracts.scenario import grid_model, parse_scenario
 
 
 def bench_plant(repeats: int = 5, horizon: float = 300.0) -> dict:
@@ -19,7 +18,7 @@ def bench_plant(repeats: int = 5, horizon: float = 300.0) -> dict:
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        run_scenario(scenario, GridModel.ieee39())
+        run_scenario(scenario, grid_model(scenario))
         walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
     return {"simulated_s": horizon, "steps": scenario.plant.n_steps, "runs": repeats,

@@ -1,11 +1,12 @@
 """``testbed bench transport``: the testbed's lockstep against bare Zenoh on the same machine.
 
-(a) The floor: one publisher and 9 responders in separate processes through the same kind of
-    router, one round trip per step: the publisher puts 10 PMU-sized messages, each responder
-    answers its own with one action-sized message, the publisher waits for all 9. Two more
-    idle client processes stand for the center and the aggregator, so the process count is
-    the testbed's (12 + router). Same payloads, same congestion control (BLOCK), same
-    receive path (callback, queue, main thread).
+(a) The floor: one publisher and one responder per agent of the F2 scenario (9 on IEEE 39)
+    in separate processes through the same kind of router, one round trip per step: the
+    publisher puts one PMU-sized message per generator (10 on IEEE 39), each responder
+    answers its own with one action-sized message, the publisher waits for all of them. Two
+    more idle client processes stand for the center and the aggregator, so the process count
+    is the testbed's (12 + router on IEEE 39). Same payloads, same congestion control
+    (BLOCK), same receive path (callback, queue, main thread).
 (b) The testbed: ``testbed up`` of F2 with the given deployment, steps per second measured by
     the plant from its first step to its last.
 """
@@ -25,7 +26,11 @@ from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.shells.bus import free_port, open_client, port_accepts
 
-AGENTS = [f"G{i}" for i in range(2, 11)]
+
+def bench_scenario(deployment: str, steps: int = 100):
+    """F2 under ``deployment`` for ``steps`` steps of 0.01 s: what both halves measure."""
+    return parse_scenario({"name": f"bench_f2_{deployment}", "plant": {"horizon": steps * 0.01},
+                           "grid": {"fault": "F2"}, "deployment": {"default": deployment}})
 
 
 def _pmu(g: str) -> bytes:
@@ -73,18 +78,20 @@ def floor_steps_per_s(steps: int) -> float:
     try:
         while not port_accepts(port):
             time.sleep(0.05)
-        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "responder", endpoint, g]) for g in AGENTS]
+        sc = bench_scenario("cpfl")
+        gens, agents = sc.generators, sc.agents
+        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "responder", endpoint, g])
+                  for g in agents]
         procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "idle", endpoint]) for _ in range(2)]
         s = open_client(endpoint)
         alive = set()
         s.liveliness().declare_subscriber("floor/alive/*", lambda smp: alive.add(str(smp.key_expr)), history=True)
         inbox: queue.SimpleQueue = queue.SimpleQueue()
         s.declare_subscriber("floor/act/*", lambda smp: inbox.put(smp.payload.to_bytes()))
-        gens = ["G1", *AGENTS]
         pubs = [s.declare_publisher(f"floor/pmu/{g}", congestion_control=zenoh.CongestionControl.BLOCK) for g in gens]
         payloads = [_pmu(g) for g in gens]
         end = time.monotonic() + 30
-        while len(alive) < len(AGENTS) and time.monotonic() < end:
+        while len(alive) < len(agents) and time.monotonic() < end:
             time.sleep(0.05)
         time.sleep(0.5)
         for step in range(steps + 100):  # 100 warm-up steps
@@ -92,7 +99,7 @@ def floor_steps_per_s(steps: int) -> float:
                 t0 = time.perf_counter()
             for pub, p in zip(pubs, payloads):
                 pub.put(p)
-            for _ in AGENTS:
+            for _ in agents:
                 wire.decode(inbox.get(timeout=10))
         rate = steps / (time.perf_counter() - t0)
         s.put("floor/stop", b"")
@@ -113,8 +120,7 @@ def floor_steps_per_s(steps: int) -> float:
 def testbed_run(steps: int, deployment: str) -> tuple[float, float]:
     """(steps per second, start-up seconds) of ``testbed up`` on F2 under ``deployment``."""
 
-    sc = parse_scenario({"name": f"bench_f2_{deployment}", "plant": {"horizon": steps * 0.01},
-                         "grid": {"fault": "F2"}, "deployment": {"default": deployment}})
+    sc = bench_scenario(deployment, steps)
     with tempfile.TemporaryDirectory() as tmp:
         r = up(sc, Path(tmp) / "run").checked()
     return r.steps_per_s, r.startup_s

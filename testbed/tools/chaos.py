@@ -120,7 +120,7 @@ def victims_by_phase(scenario: Scenario, roles: str | None = None,
             out[phase] = names
     if not out:
         raise ChaosError(f"--roles {roles!r} matches no process of {scenario.name} "
-                         "(router, plant, center, aggregator, agent/G2..agent/G10)")
+                         f"(router, plant, center, aggregator, agent/{scenario.agents[0]}..agent/{scenario.agents[-1]})")
     return out
 
 

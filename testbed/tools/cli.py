@@ -4,21 +4,21 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
 
-from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.rundir import RunDirError, default_run_dir
-from fedgrid.testbed.contracts.scenario import ScenarioError, load_scenario
+from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, span
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.run_metrics import slip_text
 from fedgrid.testbed.shells.node import main as node_main
-from fedgrid.testbed.shells.phase_roles import ROLE_NAMES
+from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 from fedgrid.testbed.tools.bench_plant import bench_plant
 from fedgrid.testbed.tools.bench_transport import bench_transport
@@ -64,19 +64,19 @@ def summary_table(name: str, metrics: dict) -> Table:
     return table
 
 
-def summary_lines(metrics: dict) -> list[str]:
+def summary_lines(metrics: dict, scenario: Scenario) -> list[str]:
     return [
-        f"average stability time G2..G10: {_fmt(metrics['average_stability_time_s'], 1)} s "
+        f"average stability time {span(scenario.agents)}: {_fmt(metrics['average_stability_time_s'], 1)} s "
         f"(stabilized: {'yes' if metrics['stabilized'] else 'no'})",
-        f"pole slips against G1: {slip_text(metrics)}; max angle spread from the centre of inertia: "
+        f"pole slips against {scenario.reference}: {slip_text(metrics)}; max angle spread from the centre of inertia: "
         f"{metrics['max_angle_spread_rad']:.2f} rad",
     ]
 
 
-def print_summary(name: str, metrics: dict, out) -> None:
+def print_summary(scenario: Scenario, metrics: dict, out) -> None:
     console = Console()
-    console.print(summary_table(name, metrics))
-    for line in summary_lines(metrics):
+    console.print(summary_table(scenario.name, metrics))
+    for line in summary_lines(metrics, scenario):
         console.print(line)
     console.print(f"run directory: {out}")
 
@@ -104,8 +104,8 @@ def cmd_run(args) -> int:
               "does not have: use testbed up", file=sys.stderr)
         return EXIT_USAGE
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
-    metrics = run_to_dir(scenario, out, GridModel.ieee39(), retrain=args.retrain, say=print)
-    print_summary(scenario.name, metrics, out)
+    metrics = run_to_dir(scenario, out, grid_model(scenario), retrain=args.retrain, say=print)
+    print_summary(scenario, metrics, out)
     _report(out)
     return EXIT_OK
 
@@ -160,7 +160,7 @@ def cmd_up(args) -> int:
     if scenario is None:
         return EXIT_USAGE
     remote = tuple(r for r in (args.remote or "").split(",") if r)
-    unknown = [r for r in remote if r not in ROLE_NAMES or r == "plant"]
+    unknown = [r for r in remote if r not in role_names(scenario) or r == "plant"]
     if unknown:
         print(f"--remote: unknown or non-remote roles {unknown} (agents, center, aggregator)", file=sys.stderr)
         return EXIT_USAGE
@@ -176,7 +176,7 @@ def cmd_up(args) -> int:
     if result.code != 0:
         print(f"testbed up failed: {result.reason}", file=sys.stderr)
         return result.code
-    print_summary(scenario.name, result.metrics, result.out)
+    print_summary(scenario, result.metrics, result.out)
     if result.steps_per_s:
         print(f"{result.steps_per_s:.0f} steps/s; start-up {result.startup_s:.1f} s")
     _report(result.out)
@@ -254,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
     u.set_defaults(func=cmd_up)
     n = sub.add_parser("node", help="run one role (e.g. an agent on another host) against a router")
-    n.add_argument("role", help="center | aggregator | agent/G2 ... agent/G10 | plant")
+    n.add_argument("role", help="center | aggregator | agent/<Gi> (a generator with an agent: agent/G2 ... agent/G10 "
+                                "on IEEE 39) | plant")
     n.add_argument("--run-id", required=True)
     n.add_argument("--connect", required=True)
     n.add_argument("--scenario", required=True)
@@ -300,6 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # a scenario's module:Class (a user's strategy) imports from the current directory, as
+    # under `python -m`, which is how `testbed up` starts its processes
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -48,9 +48,8 @@ from pathlib import Path
 
 import yaml
 
-from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.rundir import _json_safe, default_run_dir
-from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, parse_scenario
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
@@ -118,7 +117,7 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
         "average_stability_time_s": metrics["average_stability_time_s"],
         "synchronous": metrics["synchronous"],
         "pole_slips": slip_text(metrics),
-        "worst_nadir": max(gens[g]["nadir"] for g in gens if g != "G1"),
+        "worst_nadir": max(gens[g]["nadir"] for g in gens if g != scenario.reference),
         "fallback_steps": sum(fallbacks.values()),
         "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",
         "rounds": None if training is None else training["rounds"],
@@ -192,7 +191,9 @@ def load_experiment(path: Path) -> Experiment:
     if not isinstance(name, str) or not name.strip():
         problems.append(f"{path}: experiment: expected a name")
     base = raw.get("base", {})
+    folder = path.parent  # a relative grid.case is a folder relative to the file that names it
     if isinstance(base, str):
+        folder = (path.parent / base).parent
         try:
             base = yaml.safe_load((path.parent / base).read_text())
         except (OSError, yaml.YAMLError) as exc:
@@ -213,7 +214,7 @@ def load_experiment(path: Path) -> Experiment:
             merged = deep_merge(merged, over)
         merged = {**merged, "name": "_".join([name, *labels.values()])}
         try:
-            cells.append((labels, parse_scenario(merged, source=f"{path} {labels}")))
+            cells.append((labels, parse_scenario(merged, source=f"{path} {labels}", base=folder)))
         except ScenarioError as exc:
             problems.append(str(exc))
     tables = raw.get("tables") or []
@@ -230,15 +231,16 @@ def load_experiment(path: Path) -> Experiment:
     return Experiment(name, raw.get("description", ""), axes, cells, tables)
 
 
-def metric_value(metrics: dict, path: str):
-    """A value of ``metrics.json`` by dotted path; ``top.<field>.<n>``: the n-th of G2..G10 by
-    that per-generator field (largest first) as (generator, value, hops to the fault);
-    ``pole_slips``: who slipped poles, and how many (``none`` when synchronous)."""
+def metric_value(metrics: dict, path: str, reference: str):
+    """A value of ``metrics.json`` by dotted path; ``top.<field>.<n>``: the n-th generator with
+    an agent (all but ``reference``: G2..G10 on IEEE 39) by that per-generator field (largest
+    first) as (generator, value, hops to the fault); ``pole_slips``: who slipped poles, and how
+    many (``none`` when synchronous)."""
     if path == "pole_slips":
         return slip_text(metrics)
     parts = path.split(".")
     if parts[0] == "top" and len(parts) == 3:
-        gens = {g: v for g, v in metrics["generators"].items() if g != "G1"}
+        gens = {g: v for g, v in metrics["generators"].items() if g != reference}
         ranked = sorted(gens, key=lambda g: -gens[g][parts[1]])
         g = ranked[int(parts[2]) - 1]
         return (g, gens[g][parts[1]], gens[g]["hops"])
@@ -261,6 +263,7 @@ def _value_text(v, digits: int) -> str:
 def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) -> list[dict]:
     """Each table of ``exp`` as {title, rows, columns, cells: [[{here, paper}]]}."""
     out = []
+    reference = {sc.name: sc.reference for _, sc in exp.cells}
     for t in exp.tables:
         rows = exp.axes[t["rows"]] if isinstance(t["rows"], str) else [str(r) for r in t["rows"]]
         cols = exp.axes[t["columns"]] if isinstance(t["columns"], str) else [str(c) for c in t["columns"]]
@@ -277,7 +280,7 @@ def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) 
                 name = "_".join([exp.name, *(labels[a] for a in exp.axes)])
                 m = metrics_by_cell.get(name)
                 try:
-                    here = None if m is None else metric_value(m, t["value"].format(row=r, col=c))
+                    here = None if m is None else metric_value(m, t["value"].format(row=r, col=c), reference[name])
                 except (KeyError, IndexError, TypeError, ValueError):
                     here = None
                 paper = (t.get("paper") or {}).get(r)
@@ -321,7 +324,7 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     cache = model_cache.cache_in(Path("logs") if out is None else out)
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
-    model = GridModel.ieee39()
+    models: dict[str, object] = {}  # by case: every scenario of one case shares its grid model
     rows = []
     metrics_by_cell: dict[str, dict | None] = {}
     interrupted = False
@@ -341,6 +344,9 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
                     continue
                 metrics = result.metrics
             else:
+                if sc.case not in models:
+                    models[sc.case] = grid_model(sc)
+                model = models[sc.case]
                 metrics = run_to_dir(sc, run_dir, model, say=say, cache=cache)
         except KeyboardInterrupt:
             rows.append({"scenario": sc.name, "engine": engine, "status": "interrupted"})

@@ -13,7 +13,9 @@ missing; ``offline`` when its agent's token is gone), omega (rad/s), delta - del
 P_u (pu), its WAN link (ok, degraded, down) and a trend of omega; the FL panel (round,
 participants, weights, loss); the last events. ``q`` or Ctrl-C leaves (the terminal is
 restored); it also leaves on its own a moment after the run ends. ``testbed up`` shows the
-same view under its progress bars when stdout is a terminal.
+same view under its progress bars when stdout is a terminal (and tells it the scenario's
+generators); attached from elsewhere, the view takes the generators from the plant's
+telemetry (its ``w:<Gi>`` entries, in the case's order, and ``reference``).
 """
 
 from __future__ import annotations
@@ -31,7 +33,6 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fedgrid.plant.trajectory import GEN_NAMES
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.shells.bus import key, open_client
 
@@ -40,7 +41,8 @@ SPARK = "▁▂▃▄▅▆▇█"
 SOURCE_LABEL = {"cpfl": "CPFL", "nn": "NN", "dpfl": "DPFL", "none": "none", "missing": "missing"}
 PHASE_LABEL = {"collect": "data collection", "train": "federated training", "execute": "execution"}
 END_LINGER_S = 1.5
-TEXT_KEYS = ("state", "phase")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+TEXT_KEYS = ("state", "phase", "reference")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+MAX_GENERATORS = 64  # learned from telemetry: a foreign publisher cannot grow the table without bound
 
 
 def readable(stats: dict) -> dict:
@@ -61,22 +63,39 @@ class MonitorState:
     """What the view shows, updated from telemetry, events and liveliness (no I/O)."""
 
     run_id: str = ""
+    generators: tuple[str, ...] = ()  # the rows, in the case's order; () = learn them from the plant's telemetry
+    reference: str | None = None  # the machine the plant drives (no agent); None = from the plant's telemetry
     phase: str = "starting"
     plant: dict = field(default_factory=dict)
     aggregator: dict = field(default_factory=dict)
     alive: set[str] = field(default_factory=set)
-    trend: dict[str, deque] = field(default_factory=lambda: {g: deque(maxlen=TREND) for g in GEN_NAMES})
+    trend: dict[str, deque] = field(default_factory=dict)
     events: deque = field(default_factory=lambda: deque(maxlen=8))
     ended_at: float | None = None  # wall s (monotonic) when the run's end was seen
     _speed_ref: tuple[float, float] | None = None  # (wall s, sim s) at the first stepping telemetry
+
+    def __post_init__(self):
+        self._learn = (not self.generators, self.reference is None)
+        self.generators = tuple(self.generators)
+        self.trend = {g: deque(maxlen=TREND) for g in self.generators}
+
+    def _learn_generators(self, stats: dict) -> None:
+        if self._learn[0]:
+            new = [k[2:] for k in stats if k.startswith("w:") and k[2:] not in self.trend and len(k) <= 22]
+            self.generators += tuple(new[:max(0, MAX_GENERATORS - len(self.generators))])
+            for g in self.generators:
+                self.trend.setdefault(g, deque(maxlen=TREND))
+        if self._learn[1] and "reference" in stats:
+            self.reference = stats["reference"]
 
     def on_telemetry(self, role: str, stats: dict) -> None:
         stats = readable(stats)
         if role == "plant":
             self.plant = stats
+            self._learn_generators(stats)
             if stats.get("state") == "stepping" and self._speed_ref is None:
                 self._speed_ref = (stats.get("wall_time", 0.0), stats.get("t", 0.0))
-            for g in GEN_NAMES:
+            for g in self.generators:
                 if f"w:{g}" in stats:
                     self.trend[g].append(stats[f"w:{g}"])
         elif role == "aggregator":
@@ -88,7 +107,7 @@ class MonitorState:
         if kind == "phase":
             self.phase = what
             self.plant, self._speed_ref = {}, None
-            for g in GEN_NAMES:
+            for g in self.generators:
                 self.trend[g].clear()
             return
         when = f"t = {t:7.2f} s" if t is not None else " " * 11
@@ -111,7 +130,7 @@ class MonitorState:
     def source(self, gen: str) -> str:
         """The generator's control source; ``offline`` while its agent is gone mid-run (at
         the end, when every agent has left, the last source stays shown)."""
-        if gen != "G1" and self.phase == "execute" and f"agent/{gen}" not in self.alive \
+        if gen != self.reference and self.phase == "execute" and f"agent/{gen}" not in self.alive \
                 and self.plant.get("state") != "done":
             return "offline"
         return SOURCE_LABEL.get(self.plant.get(f"src:{gen}"), "-")
@@ -144,8 +163,8 @@ def render(state: MonitorState, hint: str = "q or Ctrl-C: leave (the run goes on
     gens = Table(box=None, pad_edge=False, header_style="bold")
     for col in ("gen", "control", "omega rad/s", "delta-delta* rad", "P_u pu", "link", "alive", "omega trend"):
         gens.add_column(col, justify="right" if col not in ("gen", "control", "link", "alive", "omega trend") else "left")
-    for g in GEN_NAMES:
-        name = "plant" if g == "G1" else f"agent/{g}"
+    for g in state.generators:
+        name = "plant" if g == state.reference else f"agent/{g}"
         w, dev, pu = p.get(f"w:{g}"), p.get(f"dev:{g}"), p.get(f"pu:{g}")
         gens.add_row(g, state.source(g), "-" if w is None else f"{w:+.4f}", "-" if dev is None else f"{dev:+.3f}",
                      "-" if pu is None else f"{pu:+.3f}", p.get(f"wan:{g}", "-"),

@@ -39,7 +39,8 @@ class Progress(RunObserver):
             from rich.progress import BarColumn, TaskProgressColumn, TextColumn, TimeElapsedColumn
             from rich.progress import Progress as Bars
 
-            monitor = self.monitor = MonitorState()
+            monitor = self.monitor = MonitorState(generators=self.scenario.generators,
+                                                  reference=self.scenario.reference)
 
             class BarsAndMonitor(Bars):
                 def get_renderables(self):

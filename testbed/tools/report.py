@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fedgrid.plant.network import load_ieee39
-from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.contracts.rundir import RunDirError, read_run_dir
+from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario, span
 from fedgrid.testbed.runs.run_metrics import slip_text
 
 FIGURE_PX = (1200, 500)
@@ -133,11 +133,15 @@ def make_report(run_dir: Path) -> Path:
     run_dir = Path(run_dir)
     run = read_run_dir(run_dir)
     tr, m, sc = run.trajectory, run.metrics, run.scenario
+    try:  # the resolved scenario again: its case (the inertia constants), the agents and the reference
+        scenario = load_scenario(run_dir / "scenario.yaml")
+    except ScenarioError as exc:
+        raise RunDirError(f"{run_dir / 'scenario.yaml'}: unreadable ({exc.problems[0]})") from None
     gens = [str(g) for g in tr["gens"]]
     figs = run_dir / "figures"
     figs.mkdir(exist_ok=True)
     t = tr["t"]
-    inertia = np.asarray(load_ieee39().inertia_s, dtype=float)
+    inertia = np.asarray(grid_model(scenario).case.inertia_s, dtype=float)
     _trajectory_figure(figs / "omega.png", t, tr["omega"], gens, "omega (rad/s)", "speed deviation")
     _trajectory_figure(figs / "delta.png", t, coi_angles(tr["delta"], inertia), gens, "delta - delta_COI (rad)",
                        "rotor angle from the centre of inertia")
@@ -146,11 +150,12 @@ def make_report(run_dir: Path) -> Path:
     rounds_file = run_dir / "fl_rounds.jsonl"
     rows = [json.loads(line) for line in rounds_file.read_text().splitlines() if line.strip()] if rounds_file.exists() else []
     if rows:
-        clients = len((sc.get("federation") or {}).get("clients") or [1] * 9)
+        clients = len((sc.get("federation") or {}).get("clients") or scenario.agents)
         _fl_figure(figs / "fl_loss.png", rows, clients)
     lines = [f"# {sc['name']}", "", sc.get("description") or "", "",
-             f"Average stability time over G2..G10: **{_fmt(m['average_stability_time_s'])} s**; "
-             f"synchronous: **{'yes' if m['synchronous'] else 'no'}** (pole slips against G1: {slip_text(m)}; "
+             f"Average stability time over {span(scenario.agents)}: **{_fmt(m['average_stability_time_s'])} s**; "
+             f"synchronous: **{'yes' if m['synchronous'] else 'no'}** "
+             f"(pole slips against {scenario.reference}: {slip_text(m)}; "
              f"max angle spread from the centre of inertia {m['max_angle_spread_rad']:.2f} rad); "
              f"window {m['window_s']:g} s, control from {m['activation_time_s']:g} s.",
              "", "| generator | deployment | nadir (rad/s) | stability time (s) | DF (%) | hops | pole slips | steps by source |",

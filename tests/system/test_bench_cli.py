@@ -1,5 +1,4 @@
-"""The README's scenario reference names every key of the schema."""
-
+"""``testbed bench plant`` runs as the README says."""
 
 from tests.support import run_cli
 

@@ -1,5 +1,5 @@
-"""``testbed chaos``: the plan and the invariant checks on synthetic inputs, and one short
-real run under ``testbed up``."""
+"""``testbed chaos`` as a user runs it: bad arguments, a hung run stopped, and the CI sample
+of real trials under ``testbed up``."""
 
 import json
 import socket
@@ -9,16 +9,8 @@ import pytest
 
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.tools import chaos
-from fedgrid.testbed.tools.chaos import Shot, plan_trials, victims_by_phase
+from fedgrid.testbed.tools.chaos import Shot
 from tests.support import SCENARIOS, pid_alive, run_cli
-
-PHASES = ("collect", "train", "execute")
-DURATIONS = {"collect": 10.0, "train": 40.0, "execute": 50.0}
-
-
-@pytest.fixture(scope="module")
-def trained():
-    return load_scenario(SCENARIOS / "f2_full_decentral.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -39,11 +31,6 @@ os.replace(os.path.join(run_dir, "processes.json.tmp"), os.path.join(run_dir, "p
 print("up", flush=True)
 time.sleep(120)
 """
-
-
-def plan(trained, n=300, seed=7, roles=None, signals=("kill", "stop", "term"), per_trial=1):
-    return plan_trials(seed, n, PHASES, DURATIONS, victims_by_phase(trained, roles), signals, per_trial)
-
 
 # --- the plan ---------------------------------------------------------------------------------
 

@@ -87,7 +87,7 @@ def test_sigkill_of_an_agent_mid_run_is_carried_until_its_restart(tmp_path, mode
     run = read_run_dir(out)
     lost = [e for e in run.events if e["kind"] == "peer_lost" and e.get("peer") == "agent/G5"]
     back = [e for e in run.events if e["kind"] == "peer_back" and e.get("peer") == "agent/G5"]
-    assert len(lost) == 1 and len(back) == 1  # the orchestrator restarted it (testbed.supervision)
+    assert len(lost) == 1 and len(back) == 1  # the orchestrator restarted it (testbed.runs.supervision)
     assert any(e["kind"] == "process_exit" and e["process"] == "agent/G5" for e in run.events)
     assert any(e["kind"] == "process_restarted" and e["process"] == "agent/G5" for e in run.events)
     k_lost, k_back = lost[0]["step"], back[0]["step"]

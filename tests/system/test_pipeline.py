@@ -8,7 +8,7 @@ import pytest
 from fedgrid.agents.policy import load_model
 from fedgrid.plant import control
 from fedgrid.plant.reduction import Topology
-from fedgrid.plant.trajectory import GEN_INDEX, step_index
+from fedgrid.plant.trajectory import step_index
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.model_cache import model_key
@@ -64,7 +64,7 @@ def test_each_agent_recorded_exactly_its_own_measurements_and_labels(trained, mo
     post = model.coupling(Topology(frozenset({model.case.find_branch(a, b) for a, b in sc.fault.trip}), ()))
     p_a = np.array([control.accelerating_power(d, *post, model.machines.p_mech) for d in delta[k_act:]])
     for g in [f"G{i}" for i in range(2, 11)]:
-        i = GEN_INDEX[g]
+        i = sc.generators.index(g)
         with np.load(data_path(out, g)) as d:
             assert len(d["t"]) == len(delta) - k_act == 926
             assert np.array_equal(d["omega"], omega[k_act:, i])

@@ -8,7 +8,7 @@ from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import load_scenario, parse_scenario
 from fedgrid.testbed.shells.inprocess import InProcessShell, run_in_process
-from fedgrid.testbed.shells.phase_roles import ROLE_NAMES, build_role
+from fedgrid.testbed.shells.phase_roles import build_role, role_names
 from tests.support import SCENARIOS
 
 
@@ -45,7 +45,7 @@ class Silent(Role):
 def test_a_hung_agent_costs_one_deadline_then_zero_setpoint(model):
     sc = parse_scenario({"name": "hung", "plant": {"horizon": 2.0}, "grid": {"fault": "F2"},
                          "runtime": {"step_deadline_s": 1.5}})
-    roles = [build_role(n, sc, model) for n in ROLE_NAMES if n != "agent/G7"]
+    roles = [build_role(n, sc, model) for n in role_names(sc) if n != "agent/G7"]
     hung = Silent("agent/G7")
     roles.append(hung)
     shell = InProcessShell(roles)
@@ -78,7 +78,7 @@ class SlowStart(Role):
 def test_when_every_peer_hangs_at_once_the_plant_steps_on_and_takes_them_back(model):
     sc = parse_scenario({"name": "allhung", "plant": {"horizon": 2.0}, "grid": {"fault": "F2"},
                          "deployment": {"default": "dpfl"}, "runtime": {"step_deadline_s": 1.0}})
-    roles = [build_role(n, sc, model) for n in ROLE_NAMES]
+    roles = [build_role(n, sc, model) for n in role_names(sc)]
     roles = roles[:1] + [SlowStart(r, 3) if r.name.startswith("agent/") or r.name == "center" else r for r in roles[1:]]
     shell = InProcessShell(roles)
     shell.run(roles[0])
@@ -91,7 +91,7 @@ def test_when_every_peer_hangs_at_once_the_plant_steps_on_and_takes_them_back(mo
 
 def test_a_dead_center_makes_cpfl_agents_fall_back_to_dpfl(model):
     sc = parse_scenario({"name": "nocenter", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}})
-    roles = [build_role(n, sc, model) for n in ROLE_NAMES]
+    roles = [build_role(n, sc, model) for n in role_names(sc)]
     shell = InProcessShell(roles)
     center = roles[1]
     assert center.name == "center"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fedgrid.testbed.contracts.rundir import read_run_dir
-from fedgrid.testbed.contracts.scenario import GEN_NAMES, load_scenario, parse_scenario
+from fedgrid.testbed.contracts.scenario import load_scenario, parse_scenario
 from fedgrid.testbed.runs.run_metrics import run_metrics
 from tests.support import SCENARIOS, run_cli
 
@@ -37,9 +37,9 @@ def test_run_writes_a_readable_run_directory(name, tmp_path, model, capsys):
     assert tr["t"].shape == (n,)
     for key in ("delta", "omega", "p_u", "rocof"):
         assert tr[key].shape == (n, 10) and np.all(np.isfinite(tr[key]))
-    assert list(tr["gens"]) == list(GEN_NAMES)
-    assert set(run.metrics["generators"]) == set(GEN_NAMES)
-    for g in GEN_NAMES:
+    assert list(tr["gens"]) == list(sc.generators) == [f"G{i}" for i in range(1, 11)]
+    assert set(run.metrics["generators"]) == set(sc.generators)
+    for g in sc.generators:
         assert set(run.metrics["generators"][g]) == {"nadir", "stability_time_s", "df_percent", "hops", "pole_slips"}
     # the stored metrics are those of the stored trajectory
     again = run_metrics(tr["t"], tr["delta"], tr["omega"], tr["p_u"], sc, model.case)

@@ -1,5 +1,4 @@
-"""``testbed chaos``: the plan and the invariant checks on synthetic inputs, and one short
-real run under ``testbed up``."""
+"""``testbed chaos``: the plan and the invariant checks, on synthetic inputs (no processes)."""
 
 import json
 import socket
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 
 from fedgrid.testbed.contracts.scenario import load_scenario
-from fedgrid.testbed.shells.phase_roles import AGENT_ROLES
+from fedgrid.testbed.shells.phase_roles import agent_roles
 from fedgrid.testbed.tools import chaos
 from fedgrid.testbed.tools.chaos import (
     ChaosError,
@@ -55,9 +54,10 @@ def plan(trained, n=300, seed=7, roles=None, signals=("kill", "stop", "term"), p
 
 def test_victims_per_phase_are_the_router_and_the_phase_roles(trained, plain):
     v = victims_by_phase(trained)
-    assert v["collect"] == ("router", "plant", "center", *AGENT_ROLES)
-    assert v["train"] == ("router", "aggregator", *AGENT_ROLES)
-    assert set(v["execute"]) == {"router", "plant", "center", "aggregator", *AGENT_ROLES}
+    agents = agent_roles(trained)
+    assert v["collect"] == ("router", "plant", "center", *agents)
+    assert v["train"] == ("router", "aggregator", *agents)
+    assert set(v["execute"]) == {"router", "plant", "center", "aggregator", *agents}
     assert list(victims_by_phase(plain)) == ["execute"]
 
 

@@ -1,4 +1,5 @@
-"""``testbed validate``: every shipped scenario passes; wrong ones fail with the field path."""
+"""The scenario schema: wrong inputs fail with the field path; defaults; any input gives a
+scenario or a ScenarioError."""
 
 import copy
 

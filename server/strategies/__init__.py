@@ -1,0 +1,55 @@
+"""Federated aggregation strategies: one module each (shared maths in ``base``), and the
+registry that the scenario schema, its validation messages, the README table and the
+aggregator all read.
+
+Adding a strategy is one module with a ``Strategy`` subclass plus one entry in ``REGISTRY``.
+A scenario may also name its own class as ``federation.strategy: package.module:Class``
+(importable where the aggregator runs); its declared ``parameters`` are set with
+``federation.strategy_params``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from fedgrid.server.strategies.base import ClientUpdate, Context, Param, Strategy
+from fedgrid.server.strategies.fedavg import FedAvg
+from fedgrid.server.strategies.fedavg_samples import SampleWeightedFedAvg
+from fedgrid.server.strategies.iiwfedavg import IIWFedAvg
+
+REGISTRY: dict[str, type[Strategy]] = {cls.name: cls for cls in (IIWFedAvg, FedAvg, SampleWeightedFedAvg)}
+
+__all__ = ["REGISTRY", "ClientUpdate", "Context", "FedAvg", "IIWFedAvg", "Param", "SampleWeightedFedAvg", "Strategy",
+           "StrategyError", "make_strategy", "resolve"]
+
+
+class StrategyError(ValueError):
+    pass
+
+
+def resolve(name: str) -> type[Strategy]:
+    """The class a scenario names: a registry name, or ``module:Class`` (a Strategy subclass)."""
+    if name in REGISTRY:
+        return REGISTRY[name]
+    if ":" not in name:
+        raise StrategyError(f"one of {', '.join(REGISTRY)}, or module:Class")
+    module, _, attr = name.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise StrategyError(f"an importable module:Class ({type(exc).__name__}: {exc})") from None
+    if not (isinstance(cls, type) and issubclass(cls, Strategy)):
+        raise StrategyError(f"a subclass of fedgrid.server.strategies.Strategy ({name} is {cls!r})")
+    return cls
+
+
+def make_strategy(name: str, context: Context, params: dict[str, float] | None = None) -> Strategy:
+    """The strategy ``name`` for a federation, its declared parameters from ``params``
+    (defaults for those not given)."""
+    cls = resolve(name)
+    given = dict(params or {})
+    unknown = set(given) - set(cls.parameters)
+    if unknown:
+        raise StrategyError(f"{name} has no parameter {', '.join(sorted(unknown))} (known: {', '.join(cls.parameters) or 'none'})")
+    values = {k: float(given.get(k, p.default)) for k, p in cls.parameters.items()}
+    return cls.from_context(context, **values)
