@@ -8,6 +8,7 @@ as ``path: expected ..., found ...`` and never stops at the first one.
 from __future__ import annotations
 
 import fnmatch
+import functools
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -715,6 +716,12 @@ def _case_path(v: str, base: Path | None) -> str:
     return str((p if p.is_absolute() else Path(base if base is not None else Path.cwd()) / p).resolve())
 
 
+@functools.lru_cache(maxsize=None)
+def _shipped_case(name: str) -> Case:
+    """A shipped case, read once per process (validation only reads it)."""
+    return load_case(name)
+
+
 def _parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None, Case | None, str | None]:
     """``grid.case`` (loaded, and for a user's case its power flow and network reduction
     tried) and ``grid.reference`` (a generator of it): (case name or path, case, reference),
@@ -726,7 +733,7 @@ def _parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None
         return None, None, None
     try:
         name = _case_path(v, base)
-        case = load_case(name)
+        case = _shipped_case(name) if name in SHIPPED_CASES else load_case(name)
     except (CaseError, OSError, ValueError, RuntimeError) as exc:
         problems.append(Problem("grid.case", CASE_EXPECTED, f"{describe(v)}: " + " ".join(str(exc).split())))
         return None, None, None

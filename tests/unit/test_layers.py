@@ -3,6 +3,7 @@ imports, parsed with ``ast``, name only its own layer or lower ones; an import i
 function is only for a heavy optional module, never to hide a cycle."""
 
 import ast
+from functools import cache
 from pathlib import Path
 
 from tests.support import ROOT
@@ -32,7 +33,12 @@ def layer_of(module: str) -> int:
     return level
 
 
-def modules():
+@cache
+def modules() -> tuple[tuple[Path, str], ...]:
+    return tuple(_modules())
+
+
+def _modules():
     for folder, package in FOLDERS.items():
         for path in sorted((ROOT / folder).rglob("*.py")):
             rel = path.relative_to(ROOT / folder).with_suffix("")
@@ -40,8 +46,13 @@ def modules():
             yield path, ".".join([package, *parts])
 
 
-def imports(path: Path, module: str):
+@cache
+def imports(path: Path, module: str) -> tuple[tuple[str, int, bool], ...]:
     """(imported module, line, inside a function) for every import of ``path``."""
+    return tuple(_imports(path, module))
+
+
+def _imports(path: Path, module: str):
     tree = ast.parse(path.read_text())
     in_function = set()
     for node in ast.walk(tree):

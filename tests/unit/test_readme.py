@@ -1,4 +1,4 @@
-"""The README's scenario reference names every key of the schema."""
+"""The README: its scenario reference names every key of the schema with the schema's default and unit; its set-up commands name files that exist."""
 
 from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts.scenario import (
@@ -6,6 +6,7 @@ from fedgrid.testbed.contracts.scenario import (
     NETWORK_FIELDS,
     OUTAGE_FIELDS,
     PLANT_FIELDS,
+    REQUIRED,
     RUNTIME_FIELDS,
     TRAINING_FIELDS,
     fault_fields,
@@ -31,3 +32,44 @@ def test_readme_setup_commands_use_existing_files():
     assert (ROOT / "scenarios/f2_full_decentral.yaml").exists()
 
 
+
+
+def readme_rows() -> dict[str, tuple[str, str]]:
+    """``key -> (unit, default)`` from the README's scenario table."""
+    rows = {}
+    for line in (ROOT / "README.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 4 and cells[0].startswith("`") and cells[0].endswith("`") and cells[0].count("`") == 2:
+            rows[cells[0].strip("`")] = (cells[1], cells[2])
+    return rows
+
+
+def shown(value) -> str:
+    """A default as the README writes it: YAML, in backticks."""
+    if value is REQUIRED:
+        return "required"
+    if value == "plant":  # a fault's impedance: the plant's default
+        return "`plant.fault_impedance`"
+    if isinstance(value, bool):
+        return f"`{str(value).lower()}`"
+    if isinstance(value, tuple):
+        return f"`{list(value)}`"
+    return f"`{value}`"
+
+
+def test_the_readme_states_the_schema_defaults_and_units():
+    """The schema tables hold every default and unit once; the README's table must agree
+    (a key whose default depends on other keys says so in words)."""
+    rows = readme_rows()
+    tables = {"plant": PLANT_FIELDS, "runtime": RUNTIME_FIELDS, "training": TRAINING_FIELDS,
+              "federation": FEDERATION_FIELDS, "network[]": NETWORK_FIELDS, "outages[]": OUTAGE_FIELDS,
+              "grid.fault": fault_fields(load_ieee39())}
+    wrong = []
+    for prefix, fields in tables.items():
+        for name, f in fields.items():
+            unit, default = rows[f"{prefix}.{name}"]
+            if f.unit and unit != f.unit:
+                wrong.append(f"{prefix}.{name}: unit {unit!r} in the README, {f.unit!r} in the schema")
+            if f.default is not None and default != shown(f.default):
+                wrong.append(f"{prefix}.{name}: default {default} in the README, {shown(f.default)} in the schema")
+    assert not wrong, "\n".join(wrong)
