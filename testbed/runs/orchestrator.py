@@ -238,7 +238,6 @@ class Run:
             self.events.append(ev)
         self.progress.on_event(ev["kind"], ev["what"], ev.get("t"))
         if self.publisher is not None:
-
             try:
                 self.publisher.put(wire.encode("event", "orchestrator", len(self.events), ev.get("step"), ev.get("t"),
                                                {"kind": ev["kind"], "what": ev["what"][:400]}))
@@ -325,7 +324,6 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 session.close()
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
     if result.code == 0:
-
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
         result.metrics = finish_run_dir(out, scenario, grid_model(scenario).case, plant_events + run.events, telemetry)

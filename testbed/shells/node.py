@@ -90,7 +90,6 @@ class ZenohShell:
             self.role.notes.clear()
         events = getattr(self.role, "events", None)
         if events is not None and len(events) > self.events_sent:
-
             new, self.events_sent = events[self.events_sent:], len(events)
             for ev in new:
                 self._publisher("events").put(self._encode(Out("events", "event", {"kind": ev["kind"], "what": ev["what"][:400]},
@@ -272,7 +271,6 @@ def _run(args, log: logging.Logger) -> int:
             log.error("run failed: %s", role.failure)
             return 3
     if args.phase == "collect" and args.role.startswith("agent/") and out:
-
         data = role.dataset()
         data.save(data_path(out, role.gen))
         log.info("recorded %d samples", len(data))

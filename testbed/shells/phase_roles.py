@@ -62,14 +62,11 @@ def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | Non
     grid = scenario.training_scenario() if phase == "collect" else scenario
     if name == "plant":
         if phase == "collect" and scenario.training.collection == "block":
-
             return CollectPlantRole(grid, model, clock, set(names) - {"plant"})
         return PlantRole(grid, model, clock, set(names) - {"plant"})
     if name == "center":
-
         return CenterRole(grid, model)
     if name == "aggregator":
-
         return AggregatorRole(scenario, phase, workdir, resume)
     gen = name[len("agent/"):]
     if phase == "train":

@@ -208,7 +208,6 @@ def cmd_node(args) -> int:
 
 def cmd_bench(args) -> int:
     if args.what == "transport":
-
         r = bench_transport(steps=args.steps, repeats=args.repeats)
         print(f"transport, {r['steps']} lockstep steps, median of {r['repeats']} runs:")
         print(f"  floor (bare Zenoh, 1 publisher + 9 responders, 2 hops): {r['floor_steps_per_s']:.0f} steps/s")
@@ -217,7 +216,6 @@ def cmd_bench(args) -> int:
         print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
         print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
     if args.what == "fl":
-
         r = bench_fl(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO)
         print(f"fl, {r['scenario']} under testbed up ({r['rounds']} rounds):")
         print(f"  whole pipeline: cold {r['cold_s']:.1f} s (goal < 240), warm {r['warm_s']:.1f} s (goal < 60)")

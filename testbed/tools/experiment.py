@@ -358,7 +358,6 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
         rows.append(row_of(sc, metrics, engine, time.perf_counter() - t0))
         metrics_by_cell[sc.name] = metrics
         try:
-
             make_report(run_dir)
         except Exception as exc:  # the run stands without its figures
             say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")

@@ -269,7 +269,6 @@ class _Keys:
 
     def __enter__(self):
         try:
-
             fd = self.stream.fileno()
             if os.isatty(fd):
                 self.saved = termios.tcgetattr(fd)
@@ -280,7 +279,6 @@ class _Keys:
 
     def __exit__(self, *exc):
         if self.saved is not None:
-
             termios.tcsetattr(self.stream.fileno(), termios.TCSADRAIN, self.saved)
         return False
 
