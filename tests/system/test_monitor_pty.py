@@ -74,8 +74,11 @@ def all_generators_shown(text: str) -> bool:
 
 
 def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(tmp_path):
-    raw = {"name": "watched", "plant": {"horizon": 60.0}, "grid": {"fault": "F2"},
-           "network": [{"kind": "link_down", "link": "G6<->center", "window": [8.0, 40.0]}]}
+    # long enough that the run is still stepping, with G6's link down, when both observers
+    # are done on a fast idle machine (60 s simulated took under 50 s of wall time here); the
+    # test stops it at the end
+    raw = {"name": "watched", "plant": {"horizon": 300.0}, "grid": {"fault": "F2"},
+           "network": [{"kind": "link_down", "link": "G6<->center", "window": [8.0, 280.0]}]}
     f = write_scenario(tmp_path / "watched.yaml", raw)
     logs = tmp_path / "logs"
     up = start_up(f, logs / "watched")
@@ -90,7 +93,7 @@ def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(t
 
             text = term.read_until(g6_cut_off, 120)
             frame = text[text.rfind("fedgrid run"):]
-            assert "phase: execution" in frame and re.search(r"t = [\d.]+ / 60 s \(stepping\)", frame)
+            assert "phase: execution" in frame and re.search(r"t = [\d.]+ / 300 s \(stepping\)", frame)
             assert re.search(r"\nG5\s+CPFL\s.*\sok\s", frame)
             term.type(b"q")
             assert term.proc.wait(timeout=10) == 0
