@@ -41,6 +41,18 @@ class Terminal:
     def text(self) -> str:
         return ANSI.sub("", self.raw.decode(errors="replace"))
 
+    def wait(self, timeout: float) -> int:
+        """The process's exit code, reading what it draws meanwhile (a terminal that nobody
+        reads fills up and blocks the writer, as a real one never does)."""
+        end = time.monotonic() + timeout
+        while self.proc.poll() is None and time.monotonic() < end:
+            if select.select([self.master], [], [], 0.1)[0]:
+                try:
+                    self.raw += os.read(self.master, 65536)
+                except OSError:
+                    break
+        return self.proc.wait(timeout=max(0.0, end - time.monotonic()))
+
     def drain(self) -> None:
         """Read what is left after the process exited."""
         while select.select([self.master], [], [], 0.5)[0]:
@@ -96,7 +108,7 @@ def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(t
             assert "phase: execution" in frame and re.search(r"t = [\d.]+ / 300 s \(stepping\)", frame)
             assert re.search(r"\nG5\s+CPFL\s.*\sok\s", frame)
             term.type(b"q")
-            assert term.proc.wait(timeout=10) == 0
+            assert term.wait(10) == 0
             term.drain()
             assert term.raw.rstrip().endswith(b"\x1b[?25h")  # the cursor is shown again
             assert term.line_discipline_restored()  # and the terminal is usable
@@ -108,7 +120,7 @@ def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(t
         try:
             term.read_until(all_generators_shown, 60)
             term.proc.send_signal(signal.SIGINT)
-            assert term.proc.wait(timeout=10) == 0
+            assert term.wait(10) == 0
             term.drain()
             assert term.raw.rstrip().endswith(b"\x1b[?25h") and term.line_discipline_restored()
         finally:
