@@ -12,7 +12,7 @@ wall-clock accidents). Then ``execute``.
 A shell is any object with ``run_phase(phase)`` (run one phase to its end, writing its
 outputs into the run directory) and ``disturbed`` (what disturbed the training, empty if
 nothing did): ``testbed.runs.pipeline.InProcessPhases`` and
-``testbed.runs.orchestrator.ProcessPhases``.
+``testbed.runs.orchestrator.Run`` (one process group per phase).
 """
 
 from __future__ import annotations
