@@ -30,7 +30,7 @@ class CollectPlantRole(PlantRole):
     def __init__(self, scenario: Scenario, model: GridModel, clock: str | None = None,
                  peers: set[str] | None = None):
         super().__init__(scenario, model, "lockstep", peers)
-        self.subscriptions = ("ctl/ready", "act/*")
+        self.subscriptions = ("ctl/ready/**", "act/*")
         self.block = -1
         # simulated now, before the handshake: the first block's deadline must not include it
         self.blocks: list[tuple[int, int, int]] = []  # (first step, end step, topology version)

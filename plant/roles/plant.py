@@ -76,12 +76,13 @@ class PlantRole(Role):
         self.k_act = scenario.activation_step
         self.delta_star = model.machines.delta0.copy()
         self.ref_mode = scenario.deployment[self.ref]
-        self.subscriptions = ("ctl/ready", "act/*") + ((f"cmd/{self.ref}",) if self.ref_mode == "cpfl" else ())
+        self.subscriptions = ("ctl/ready/**", "act/*") + ((f"cmd/{self.ref}",) if self.ref_mode == "cpfl" else ())
         # the processes that must be ready before stepping starts
         self.expected = set(peers) if peers is not None else {"center", "aggregator", *self.agent_of.values()}
         self.ready: set[str] = set()
         self.alive: set[str] = set()
         self.lost: set[str] = set()  # peers seen gone (a restart comes back as peer_back)
+        self.returning: set[str] = set()  # lost peers whose token is back: alive once they speak themselves
         self.state = "syncing"
         self.failure: str | None = None
         self.trajectory = Trajectory.empty(self.n_steps, ps.dt, self.gens)
@@ -169,8 +170,14 @@ class PlantRole(Role):
     # --- messages -----------------------------------------------------------------------------
 
     def on_message(self, topic, msg, now):
+        if msg.src in self.returning:  # the shell checked that ``src`` owns the topic
+            self.returning.discard(msg.src)
+            self.lost.discard(msg.src)
+            self.alive.add(msg.src)
+            self.events.append(self._event("peer_back", f"{msg.src} is back (liveliness, then its own {msg.kind})",
+                                           peer=msg.src))
         if msg.kind == "ready":
-            return self._on_ready(msg.body["role"], now)
+            return self._on_ready(msg.src, now)
         return super().on_message(topic, msg, now)
 
     def _on_ready(self, role: str, now: float) -> list[Out]:
@@ -230,11 +237,12 @@ class PlantRole(Role):
         if peer not in self.expected:
             return []
         if alive:
+            # A token alone never makes a peer count (a forged one must not): before stepping it
+            # is its authenticated ready, after a loss its next message of its own (on_message).
             if peer in self.lost:
-                self.lost.discard(peer)
-                self.events.append(self._event("peer_back", f"{peer} is back (liveliness)", peer=peer))
-            self.alive.add(peer)
+                self.returning.add(peer)
             return []
+        self.returning.discard(peer)
         if peer not in self.alive:
             return []
         self.alive.discard(peer)

@@ -1,28 +1,20 @@
-"""What every role shares: topics, the outgoing-message type and the sans-IO role interface.
+"""What every role shares: the topic table, the outgoing-message type and the sans-IO role interface.
 
 A role is a state machine. Shells call ``start``, ``on_message``, ``on_peer`` and
 ``on_timer`` with the current wall time ``now`` (s, monotonic; the in-process shell uses a
 virtual clock) and publish what they return. A role never touches a socket or a session.
 
-Topics are relative to ``tb/<run_id>/``:
-
-| topic | kind | from -> to |
-| --- | --- | --- |
-| ``ctl/sync`` | sync | plant -> all, until every expected role is ready |
-| ``ctl/ready`` | ready | each role -> plant |
-| ``ctl/end`` | end | plant -> all, at the horizon |
-| ``pmu/<Gi>`` | pmu | plant -> agent Gi (local field wiring) |
-| ``pdc`` | pdc | plant -> center: all PMU frames of a step, aligned (a phasor data concentrator) |
-| ``grid`` | grid | plant -> center (breaker state, versioned) |
-| ``cmd/<Gi>`` | cmd | center -> agent Gi (``cmd/G1`` -> plant) |
-| ``act/<Gi>`` | act | agent Gi -> plant |
-| ``pmu/<Gi>``, ``pdc``, ``cmd/<Gi>``, ``act/<Gi>`` | pmu_block, pdc_block, cmd_block, ack | the same paths, block collection |
-| ``fl/global`` | fl_global | aggregator -> agents: the global model of a round |
-| ``fl/update/<Gi>`` | fl_update | agent Gi -> aggregator: its locally trained model |
-| ``fl/model`` | fl_global | queryable of the aggregator: the current global model, for (re)joining agents |
-| ``telemetry/<role>`` | telemetry | any -> observers |
-| ``events`` | event | plant, orchestrator -> observers: each event of the run as it happens |
-| ``alive/<role>`` | (liveliness token) | every process |
+``TOPICS`` is the protocol as data, one row per topic (relative to ``tb/<run_id>/``): the
+kinds it may carry, who sends it and who reads it. Everything else derives from it: the
+kinds a decoder accepts (``kinds_for_topic``), the sender a receiver believes
+(``sender_ok``: a message whose ``src`` does not own its topic is rejected as
+``wrong_src``), and the router's deny-by-default access control (``testbed.contracts.access``).
+In ``pattern``, ``{gen}`` is a generator with an agent, ``{ref}`` the reference machine and
+``{role}`` a process (``agent/G2`` spans two key segments). Senders and readers are process
+names, ``agent/{gen}`` (the agent of the row's generator), or a group: ``agents`` (every
+agent), ``roles`` (every role of the run), ``observers`` (the orchestrator and the monitor),
+``{role}`` (the row's process itself). ``how`` is ``put`` (publish / subscribe), ``query``
+(the sender serves a queryable, the readers ask it) or ``liveliness`` (a token).
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
 messages on that topic. A role that serves one names it in ``queryable`` and answers in
@@ -31,6 +23,8 @@ messages on that topic. A role that serves one names it in ``queryable`` and ans
 
 from __future__ import annotations
 
+import re
+from functools import lru_cache
 from typing import NamedTuple
 
 from fedgrid.testbed.contracts.wire import Message
@@ -46,8 +40,64 @@ class Out(NamedTuple):
     t: float | None = None
 
 
+class Topic(NamedTuple):
+    """One row of the protocol: a topic, what it carries, who sends it, who reads it."""
+
+    pattern: str
+    kinds: frozenset[str]
+    senders: tuple[str, ...]
+    readers: tuple[str, ...]
+    how: str = "put"
+    note: str = ""
+
+
+def _k(*kinds: str) -> frozenset[str]:
+    return frozenset(kinds)
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic("ctl/sync", _k("sync"), ("plant",), ("roles",), note="until every expected role is ready"),
+    Topic("ctl/ready/{role}", _k("ready"), ("{role}",), ("plant",), note="each role's answer to sync"),
+    Topic("ctl/end", _k("end"), ("plant",), ("roles",), note="at the horizon"),
+    Topic("pmu/{gen}", _k("pmu", "pmu_block"), ("plant",), ("agent/{gen}",), note="local field wiring"),
+    Topic("pdc", _k("pdc", "pdc_block"), ("plant",), ("center", "orchestrator"),
+          note="all PMU frames of a step, aligned (a phasor data concentrator); the orchestrator times outages by it"),
+    Topic("grid", _k("grid"), ("plant",), ("center",), note="breaker state, versioned"),
+    Topic("grid", _k("grid"), ("plant",), ("center", "agents"), how="query", note="the breaker state now"),
+    Topic("cmd/{gen}", _k("cmd", "cmd_block"), ("center",), ("agent/{gen}",), note="the centralized law's command"),
+    Topic("cmd/{ref}", _k("cmd", "cmd_block"), ("center",), ("plant",), note="the reference machine's command"),
+    Topic("act/{gen}", _k("act", "ack"), ("agent/{gen}",), ("plant",), note="the ESS set-point (ack: block collection)"),
+    Topic("fl/global", _k("fl_global"), ("aggregator",), ("agents",), note="the global model of a round"),
+    Topic("fl/update/{gen}", _k("fl_update"), ("agent/{gen}",), ("aggregator",), note="a locally trained model"),
+    Topic("fl/model", _k("fl_global"), ("aggregator",), ("agents",), how="query",
+          note="the current global model, for (re)joining agents"),
+    Topic("telemetry/{role}", _k("telemetry"), ("{role}",), ("observers",), note="twice a second"),
+    Topic("events", _k("event"), ("plant", "aggregator", "orchestrator"), ("observers",),
+          note="each event of the run as it happens"),
+    Topic("alive/{role}", _k(), ("{role}",), ("roles", "observers"), how="liveliness", note="every role process"),
+)
+
+OBSERVERS = ("orchestrator", "monitor")
+_SLOTS = {"{gen}": r"(?P<gen>[^/]+)", "{ref}": r"(?P<ref>[^/]+)", "{role}": r"(?P<role>.+)"}
+
+
+def _regex(pattern: str) -> re.Pattern:
+    parts = re.split(r"(\{gen\}|\{ref\}|\{role\})", pattern)
+    return re.compile("".join(_SLOTS.get(p, re.escape(p)) for p in parts) + "$")
+
+
+_COMPILED = tuple((_regex(t.pattern), t) for t in TOPICS)
+
+
+@lru_cache(maxsize=4096)
+def _rows(topic: str) -> tuple[tuple[Topic, dict], ...]:
+    return tuple((t, m.groupdict()) for rx, t in _COMPILED if (m := rx.match(topic)))
+
+
 def topic_matches(pattern: str, topic: str) -> bool:
-    """``pmu/*`` matches ``pmu/G3``; otherwise exact."""
+    """``pmu/*`` matches ``pmu/G3``, ``ctl/ready/**`` also ``ctl/ready/agent/G3``; otherwise exact."""
+    if pattern.endswith("/**"):
+        return topic.startswith(pattern[:-2]) and len(topic) > len(pattern) - 2
     if pattern.endswith("/*"):
         return topic.startswith(pattern[:-1]) and "/" not in topic[len(pattern) - 1:]
     return pattern == topic
@@ -55,23 +105,22 @@ def topic_matches(pattern: str, topic: str) -> bool:
 
 def kinds_for_topic(topic: str) -> frozenset[str]:
     """The message kinds a topic may carry (anything else is rejected as wrong_kind)."""
-    head = topic.split("/", 1)[0]
-    if topic == "ctl/sync":
-        return frozenset({"sync"})
-    if topic == "ctl/ready":
-        return frozenset({"ready"})
-    if topic == "ctl/end":
-        return frozenset({"end"})
-    if topic in ("fl/global", "fl/model"):
-        return frozenset({"fl_global"})
-    if topic.startswith("fl/update/"):
-        return frozenset({"fl_update"})
-    return _KINDS.get(head, frozenset())
+    return frozenset().union(*(t.kinds for t, _ in _rows(topic)))
 
 
-_KINDS = {"pmu": frozenset({"pmu", "pmu_block"}), "pdc": frozenset({"pdc", "pdc_block"}), "grid": frozenset({"grid"}),
-          "cmd": frozenset({"cmd", "cmd_block"}), "act": frozenset({"act", "ack"}),
-          "telemetry": frozenset({"telemetry"}), "events": frozenset({"event"})}
+def sender_ok(topic: str, src: str) -> bool:
+    """Whether process ``src`` owns ``topic`` (may send on it), by ``TOPICS``."""
+    for t, slots in _rows(topic):
+        for s in t.senders:
+            if s == "{role}":
+                if src == slots["role"]:
+                    return True
+            elif s == "agent/{gen}":
+                if src == f"agent/{slots['gen']}":
+                    return True
+            elif s == src:
+                return True
+    return False
 
 
 class Role:
@@ -95,7 +144,7 @@ class Role:
 
     def on_message(self, topic: str, msg: Message, now: float) -> list[Out]:
         if msg.kind == "sync":
-            return [Out("ctl/ready", "ready", {"role": self.name})]
+            return [Out(f"ctl/ready/{self.name}", "ready", {"role": self.name})]
         if msg.kind == "end":
             self.done = True
             return []

@@ -29,17 +29,18 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from secrets import token_hex
 
 import msgpack
 
 from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.contracts.access import SECRETS_FILE, Secrets, write_private
 from fedgrid.testbed.contracts.outages import OutagePlan
 from fedgrid.testbed.contracts.rundir import default_run_dir, read_events, write_events, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
@@ -57,7 +58,7 @@ from fedgrid.testbed.runs.supervision import (
     policy,
     proc_state,
 )
-from fedgrid.testbed.shells.bus import free_port, key, open_client, port_accepts
+from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 
 STOP_GRACE_S = 3.0
@@ -77,13 +78,25 @@ class Group:
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     exited: dict[str, int] = field(default_factory=dict)
 
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], secret: tuple[str, str] | None = None) -> subprocess.Popen:
+        """Start ``argv``; ``secret`` = (flag, text) hands ``text`` to the child through an
+        inherited pipe, as ``flag FD`` (never on its command line or in its environment)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log = open(self.log_dir / log_name(name), "ab")
         env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, env=env)
-        log.close()
+        pipe = None
+        if secret is not None:
+            pipe = os.pipe()
+            os.write(pipe[1], secret[1].encode())  # well under a pipe's buffer: never blocks
+            os.close(pipe[1])
+            argv = [*argv, secret[0], str(pipe[0])]
+        try:
+            proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True, env=env, pass_fds=(pipe[0],) if pipe else ())
+        finally:
+            log.close()
+            if pipe is not None:
+                os.close(pipe[0])
         self.procs[name] = proc
         return proc
 
@@ -181,6 +194,8 @@ class Run:
     remote: tuple[str, ...]
     progress: RunObserver
     router: Group
+    secrets: Secrets | None = None  # None: an insecure bus (--insecure)
+    tls: Tls | None = None
     events: list[dict] = field(default_factory=list)
     group: Group | None = None  # the running phase's processes
     plan: OutagePlan | None = None
@@ -254,19 +269,44 @@ class Run:
             tail += ["--clock", self.clock]
         if resume:
             tail.append("--resume")
+        if self.tls is not None:
+            tail += ["--tls-ca", self.tls.ca, "--tls-cert", self.tls.cert, "--tls-key", self.tls.key]
         return [sys.executable, "-m", "fedgrid.testbed.shells.node", name, *tail]
+
+    def start_role(self, group: Group, name: str, phase: str, resume: bool = False) -> None:
+        """Start role ``name`` of ``phase``, handing it its credential on a secure bus."""
+        secret = None if self.secrets is None else ("--credential-fd", self.secrets.credential(name).to_json())
+        group.start(name, self.argv(name, phase, resume), secret)
+        self.watchdog.started(name)
 
 
 def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
        remote: tuple[str, ...] = (), progress: RunObserver | None = None, retrain: bool = False,
-       cache: Path | None = None) -> UpResult:
+       cache: Path | None = None, insecure: bool = False, secrets: Secrets | None = None,
+       tls: Tls | None = None) -> UpResult:
     """Run ``scenario`` as separate processes over Zenoh. See the module docstring.
-    ``progress`` is told what happens (the CLI passes its progress bars and live view)."""
+    ``progress`` is told what happens (the CLI passes its progress bars and live view).
+    The bus is secure unless ``insecure``: fresh credentials for the embedded router, or
+    ``secrets`` (from ``testbed router-config``) for the external router at ``connect``."""
 
     t_command = time.time()
-    run_id = f"{time.strftime('%Y%m%d-%H%M%S')}_{scenario.name}_{secrets.token_hex(3)}"
+    run_id = f"{time.strftime('%Y%m%d-%H%M%S')}_{scenario.name}_{token_hex(3)}"
+    if insecure:
+        secrets = None
+    elif secrets is None:
+        if connect:
+            raise ValueError("a secure run on an external router needs that router's secrets "
+                             "(testbed router-config SCENARIO --out DIR, then --secrets DIR/secrets.json)")
+        secrets = Secrets.new(run_id, scenario.agents, scenario.reference)
+    elif (secrets.agents, secrets.reference) != (scenario.agents, scenario.reference):
+        raise ValueError(f"the secrets are for a run with agents {', '.join(secrets.agents)} and reference "
+                         f"{secrets.reference}, not this scenario's")
+    else:
+        run_id = secrets.run_id  # the key space the external router's access control names
     out = out or default_run_dir(scenario.name)
     write_scenario(out, scenario.to_dict())
+    if secrets is not None:  # for the monitor and `testbed router-config RUN_DIR`; removed when the run ends
+        write_private(out / SECRETS_FILE, secrets.to_json())
     router = Group(out / "logs")
     telemetry: dict[str, dict] = {}  # the last telemetry of every process
     progress = progress or RunObserver()
@@ -278,13 +318,14 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
     # from a script, which a later `kill -INT` should still stop)
     old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        endpoint = connect or _start_router(router)
+        endpoint = connect or _start_router(router, secrets)
         try:
-            session = open_client(endpoint)
+            session = open_client(endpoint, secrets.credential("orchestrator") if secrets else None, tls)
         except Exception as exc:  # zenoh raises its own ZError
-            raise RouterError(f"cannot connect to the Zenoh router at {endpoint}: {exc}") from None
-        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, plan=OutagePlan(list(scenario.outages)),
-                  session=session, labelled=len(phases(scenario)) > 1)
+            raise RouterError(f"cannot connect to the Zenoh router at {endpoint}"
+                              f"{' as orchestrator' if secrets else ''}: {str(exc).split(' at ')[0]}") from None
+        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, secrets, tls,
+                  plan=OutagePlan(list(scenario.outages)), session=session, labelled=len(phases(scenario)) > 1)
         session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, run, telemetry))
         session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
         if any(o.phase == "execute" for o in scenario.outages):
@@ -322,6 +363,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         finally:
             if session is not None:
                 session.close()
+            (out / SECRETS_FILE).unlink(missing_ok=True)
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
     if result.code == 0:
         plant_events = read_events(out / "plant_events.jsonl")
@@ -368,12 +410,14 @@ def _run_phase_once(run: Run, phase: str) -> None:
     remote = run.remote if phase == "execute" else ()
     for name in names:
         if name not in remote:
-            group.start(name, run.argv(name, phase))
-            run.watchdog.started(name)
+            run.start_role(group, name, phase)
     _write_processes(run, phase)
     if remote:
+        creds = (f" --credentials <ROLE's file from: testbed router-config {run.out} --out DIR>"
+                 if run.secrets is not None else "")
         run.progress.say(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
-                         + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>")
+                         + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / 'scenario.yaml'}>"
+                         + creds)
     _supervise(run, group, phase, main)
     group.wait_all(DRAIN_S)
     group.stop_all()
@@ -423,8 +467,7 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
         else:
             proc.wait()
             group.exited.pop(name, None)
-            group.start(name, run.argv(name, phase, resume=name == "aggregator" and phase == "train"))
-            run.watchdog.started(name)
+            run.start_role(group, name, phase, resume=name == "aggregator" and phase == "train")
             _write_processes(run, phase)
             kind, what = "process_restarted", f"{name} restarted"
             if phase == "train":  # the aggregator resumes from its checkpoint; a client rejoins the open round
@@ -508,8 +551,7 @@ def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: 
     run.event(ev)
     resume = name == "aggregator" and phase == "train"
     group.exited.pop(name, None)
-    group.start(name, run.argv(name, phase, resume=resume))
-    run.watchdog.started(name)
+    run.start_role(group, name, phase, resume=resume)
     _write_processes(run, phase)
     again = f"{name} restarted" + (" with --resume" if resume else "")
     if phase == "train":
@@ -531,11 +573,14 @@ class RouterError(RuntimeError):
     pass
 
 
-def _start_router(group: Group) -> str:
+def _start_router(group: Group, secrets: Secrets | None) -> str:
+    """The embedded router on a free loopback port; with ``secrets``, authenticated and
+    access-controlled (the secrets reach it through a pipe)."""
     for _ in range(3):
         port = free_port()
         endpoint = f"tcp/127.0.0.1:{port}"
-        proc = group.start("router", [sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint])
+        proc = group.start("router", [sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint],
+                           None if secrets is None else ("--secrets-fd", secrets.to_json()))
         end = time.monotonic() + ROUTER_START_S
         while time.monotonic() < end and proc.poll() is None:
             if port_accepts(port):
@@ -584,7 +629,8 @@ def _write_processes(run: Run, phase: str) -> None:
     pids = {name: p.pid for name, p in run.router.procs.items()}
     if run.group is not None:
         pids.update({name: p.pid for name, p in run.group.procs.items()})
-    info = {"run_id": run.run_id, "endpoint": run.endpoint, "orchestrator": os.getpid(), "phase": phase, "pids": pids}
+    info = {"run_id": run.run_id, "endpoint": run.endpoint, "secure": run.secrets is not None, "orchestrator": os.getpid(),
+            "phase": phase, "pids": pids}
     tmp = run.out / "processes.json.tmp"
     tmp.write_text(json.dumps(info, indent=1) + "\n")
     os.replace(tmp, run.out / "processes.json")

@@ -2,44 +2,92 @@
 
 Every process is a Zenoh client of one router on loopback (started by ``testbed up``, or an
 external ``zenohd`` given with ``--connect``). Multicast scouting is off; the transport lease
-is short so that a dead process is noticed within about a second.
+is short so that a dead process is noticed within about a second. A secure bus (the default)
+adds a user and password per process (``testbed.contracts.access``), checked by the router
+against its dictionary and access control; ``tls/HOST:PORT`` endpoints add mutual TLS with a
+user-given CA, certificate and key.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import socket
+from dataclasses import dataclass
+from pathlib import Path
+
+from fedgrid.testbed.contracts.access import Credential
 
 LEASE_MS = 1000  # a silent peer is dropped after this
 KEEP_ALIVE = 4  # keep-alive messages per lease
+CONNECT_TIMEOUT_MS = 10_000  # a client that cannot get in (no router, refused credential) fails after this
+
+
+@dataclass(frozen=True)
+class Tls:
+    """Mutual TLS: the CA that signs every certificate, and this process's certificate and key (PEM paths)."""
+
+    ca: str
+    cert: str
+    key: str
+
+
+def add_tls_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tls-ca", help="mutual TLS (tls/HOST:PORT endpoints): the CA certificate (PEM)")
+    p.add_argument("--tls-cert", help="mutual TLS: this process's certificate (PEM), signed by the CA")
+    p.add_argument("--tls-key", help="mutual TLS: this process's private key (PEM)")
+
+
+def tls_from(args) -> Tls | None:
+    given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if not any(given):
+        return None
+    if not all(given):
+        raise ValueError("mutual TLS needs all of --tls-ca, --tls-cert and --tls-key")
+    for path in given:
+        if not Path(path).is_file():
+            raise ValueError(f"TLS file {path} not found")
+    return Tls(*(str(Path(x).resolve()) for x in given))
 
 
 def key(run_id: str, topic: str) -> str:
     return f"tb/{run_id}/{topic}"
 
 
-def zenoh_config(mode: str, connect: str | None = None, listen: str | None = None):
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
-    conf.insert_json5("transport/link/tx/keep_alive", str(KEEP_ALIVE))
+def config_dict(mode: str, connect: str | None = None, listen: str | None = None, credential: Credential | None = None,
+                tls: Tls | None = None, users_file: str | None = None, acl: dict | None = None) -> dict:
+    """The Zenoh configuration (the ``zenohd`` JSON5 format) of a testbed client or router."""
+    conf: dict = {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                  "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}}}
     if connect:
-        conf.insert_json5("connect/endpoints", json.dumps([connect]))
+        conf["connect"] = {"endpoints": [connect], "timeout_ms": CONNECT_TIMEOUT_MS, "exit_on_failure": True}
     if listen:
-        conf.insert_json5("listen/endpoints", json.dumps([listen]))
+        conf["listen"] = {"endpoints": [listen]}
     if mode == "router":
-        conf.insert_json5("adminspace/enabled", "false")
+        conf["adminspace"] = {"enabled": False}
+    if credential is not None:
+        conf["transport"]["auth"] = {"usrpwd": {"user": credential.user, "password": credential.password}}
+    if users_file is not None:
+        conf["transport"]["auth"] = {"usrpwd": {"dictionary_file": users_file}}
+    if tls is not None:
+        side = "listen" if mode == "router" else "connect"
+        conf["transport"]["link"]["tls"] = {"root_ca_certificate": tls.ca, f"{side}_certificate": tls.cert,
+                                            f"{side}_private_key": tls.key, "enable_mtls": True}
+    if acl is not None:
+        conf["access_control"] = acl
     return conf
 
 
-def open_client(endpoint: str):
+def zenoh_config(mode: str, **kw):
     import zenoh
 
-    return zenoh.open(zenoh_config("client", connect=endpoint))
+    return zenoh.Config.from_json5(json.dumps(config_dict(mode, **kw)))
+
+
+def open_client(endpoint: str, credential: Credential | None = None, tls: Tls | None = None):
+    import zenoh
+
+    return zenoh.open(zenoh_config("client", connect=endpoint, credential=credential, tls=tls))
 
 
 def free_port() -> int:

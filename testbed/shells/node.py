@@ -1,9 +1,12 @@
 """The Zenoh shell: one OS process runs one role over a Zenoh session.
 
 ``python -m fedgrid.testbed.shells.node ROLE --run-id ID --connect ENDPOINT --scenario FILE --out DIR
-[--phase collect|train|execute] [--resume]`` (``testbed node`` is the same). Receive path:
-subscriber callbacks put raw samples on a queue; the main thread decodes and validates each
-one (a bad one is dropped, counted by reason, and logged), then hands it to the role; what
+[--phase collect|train|execute] [--resume] [--credential-fd N | --credentials FILE] [--tls-ca ...]``
+(``testbed node`` is the same). The process signs in as its role with the credential it was
+handed (an inherited pipe from ``testbed up``, or a 0600 file for a role on another host).
+Receive path: subscriber callbacks put raw samples on a queue; the main thread decodes and
+validates each one (a bad one, or one whose ``src`` does not own its topic: ``wrong_src``, is
+dropped, counted by reason, and logged), then hands it to the role; what
 the role returns is encoded and published. Queries (``get``) and their replies, and queries
 to a role's queryable, go through the same queue. Control-loop topics use congestion
 control BLOCK, telemetry DROP. Every wait has a deadline. At the end the plant writes
@@ -24,10 +27,11 @@ from collections import Counter
 from pathlib import Path
 
 from fedgrid.testbed.contracts import wire
-from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic
+from fedgrid.testbed.contracts.access import AccessError, Credential, load_credential, read_credential_fd
+from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, sender_ok
 from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
-from fedgrid.testbed.shells.bus import key, open_client
+from fedgrid.testbed.shells.bus import Tls, add_tls_arguments, key, open_client, tls_from
 from fedgrid.testbed.shells.phase_roles import build_role, data_path
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
 
@@ -39,8 +43,9 @@ LOG_FIRST_REJECTS = 20  # per reason; after that one line per 1000
 
 class ZenohShell:
     def __init__(self, role: Role, run_id: str, endpoint: str, log: logging.Logger,
-                 gens: tuple[str, ...] | None = None):
+                 gens: tuple[str, ...] | None = None, credential: Credential | None = None, tls: Tls | None = None):
         self.role = role
+        self.credential, self.tls = credential, tls
         self.gens = gens  # the run's generators: what the decoder checks arrays and names against
         self.run_id = run_id
         self.endpoint = endpoint
@@ -58,6 +63,7 @@ class ZenohShell:
         self.received_by_topic: Counter[str] = Counter()
         self.malformed_by_topic: Counter[str] = Counter()
         self.events_sent = 0  # the role's events published on ``events`` so far (the plant has them)
+        self.session = None
 
     # --- I/O ------------------------------------------------------------------------------------
 
@@ -127,7 +133,7 @@ class ZenohShell:
     # --- the loop ---------------------------------------------------------------------------------
 
     def run(self) -> None:
-        self.session = open_client(self.endpoint)
+        self.session = open_client(self.endpoint, self.credential, self.tls)
         try:
             # Plain callbacks (zenoh-python runs them on its own Python thread): measured faster
             # here than Callback(..., indirect=False) on the network thread (720 vs 590 steps/s).
@@ -199,6 +205,9 @@ class ZenohShell:
         except wire.DecodeError as exc:
             self.reject(topic, exc.reason, str(exc))
             return
+        if not sender_ok(topic, msg.src):  # e.g. G5's credential speaking for G6, were an ACL loosened
+            self.reject(topic, "wrong_src", f"{msg.src!r} does not send on {topic}")
+            return
         self.received += 1
         self.received_by_topic[topic] += 1
         self.send(self.role.on_message(topic, msg, now))
@@ -237,6 +246,10 @@ def main(argv=None) -> int:
     p.add_argument("--clock", choices=["lockstep", "realtime"])
     p.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
     p.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--credentials", help="this role's credential file (0600; from testbed router-config)")
+    who.add_argument("--credential-fd", type=int, help=argparse.SUPPRESS)  # an inherited pipe (testbed up)
+    add_tls_arguments(p)
     args = p.parse_args(argv)
     die_with_parent()
     raise_on_signals()
@@ -256,14 +269,34 @@ def _run(args, log: logging.Logger) -> int:
 
         torch.set_num_threads(1)  # nine trainers share the machine's cores
     try:
+        credential = (read_credential_fd(args.credential_fd) if args.credential_fd is not None else
+                      load_credential(Path(args.credentials)) if args.credentials else None)
+        tls = tls_from(args)
+    except (AccessError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    if credential is not None and (credential.user != args.role or credential.run_id != args.run_id):
+        log.error("the credential is %s's of run %s, not %s's of run %s", credential.user, credential.run_id,
+                  args.role, args.run_id)
+        return 2
+    try:
         scenario = load_scenario(args.scenario)
         role = build_role(args.role, scenario, grid_model(scenario), clock=args.clock, phase=args.phase,
                           workdir=out, resume=args.resume)
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    shell = ZenohShell(role, args.run_id, args.connect, log, scenario.generators)
-    shell.run()
+    shell = ZenohShell(role, args.run_id, args.connect, log, scenario.generators, credential, tls)
+    try:
+        shell.run()
+    except Stop:
+        raise
+    except Exception as exc:  # zenoh's own error: no router there, or the router refused this credential
+        if shell.session is not None:
+            raise
+        log.error("cannot connect to the router at %s as %s: %s", args.connect, credential.user if credential else
+                  "an anonymous client", str(exc).split(" at ")[0])
+        return 2
     if args.role == "plant":
         if out:
             write_plant_outputs(role, shell, out / "training" if args.phase == "collect" else out)

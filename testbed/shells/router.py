@@ -1,27 +1,73 @@
-"""The embedded Zenoh router: ``python -m fedgrid.testbed.shells.router --listen tcp/127.0.0.1:PORT``."""
+"""The embedded Zenoh router.
+
+``python -m fedgrid.testbed.shells.router --listen tcp/127.0.0.1:PORT [--secrets-fd N]``: with
+``--secrets-fd`` (what ``testbed up`` does) it reads the run's secrets from that inherited pipe,
+checks every client's user and password against them (the dictionary lives in an anonymous
+in-memory file, never on disk) and enforces the run's deny-by-default access control
+(``testbed.contracts.access``); without it the bus is open (``testbed up --insecure``).
+``--config FILE`` runs a router from a ``zenohd`` configuration instead (what ``testbed
+router-config`` writes), as a stand-in for an external ``zenohd``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 
+from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control
 from fedgrid.testbed.shells.bus import zenoh_config
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
 
 
+def _read_fd(fd: int) -> str:
+    chunks = []
+    while chunk := os.read(fd, 65536):
+        chunks.append(chunk)
+    os.close(fd)
+    return b"".join(chunks).decode()
+
+
+def _config(args):
+    import zenoh
+
+    if args.config:
+        return zenoh.Config.from_file(args.config), None
+    if args.secrets_fd is None:
+        return zenoh_config("router", listen=args.listen), None
+    secrets = Secrets.from_json(_read_fd(args.secrets_fd), f"file descriptor {args.secrets_fd}")
+    users = os.memfd_create("fedgrid-users", os.MFD_CLOEXEC)
+    os.write(users, secrets.users_dictionary().encode())
+    return zenoh_config("router", listen=args.listen, users_file=f"/proc/self/fd/{users}",
+                        acl=access_control(secrets)), users
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="testbed.router")
-    p.add_argument("--listen", required=True)
+    p.add_argument("--listen", help="the endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--secrets-fd", type=int, help="an inherited pipe with the run's secrets (testbed up)")
+    p.add_argument("--config", help="a zenohd configuration file (testbed router-config)")
     args = p.parse_args(argv)
+    if not (args.listen or args.config):
+        p.error("give --listen or --config")
     die_with_parent()
     raise_on_signals()
     session = None
     try:  # a signal may land anywhere, the start included: always the same clean exit
         import zenoh
 
-        session = zenoh.open(zenoh_config("router", listen=args.listen))
-        print(f"router listening on {args.listen}", flush=True)
+        try:
+            conf, users = _config(args)
+        except (AccessError, OSError, ValueError) as exc:
+            print(f"router: {exc}", file=sys.stderr, flush=True)
+            return 2
+        session = zenoh.open(conf)
+        if users is not None:
+            os.close(users)  # read when the session opened
+        print(f"router listening on {args.listen or args.config}"
+              + (" (authenticated users, deny-by-default access control)" if users is not None or args.config else
+                 " (insecure: no authentication, no access control)"), flush=True)
         threading.Event().wait()
     except Stop as stop:
         return stop.exit_code

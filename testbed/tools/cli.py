@@ -11,12 +11,14 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from fedgrid.testbed.contracts.access import AccessError, load_credential, load_secrets
 from fedgrid.testbed.contracts.rundir import RunDirError, default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, span
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.shells.bus import add_tls_arguments, tls_from
 from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
@@ -27,6 +29,7 @@ from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file
 from fedgrid.testbed.tools.monitor import find_run, run_monitor
 from fedgrid.testbed.tools.progress import Progress
 from fedgrid.testbed.tools.report import make_report
+from fedgrid.testbed.tools.router_config import DEFAULT_LISTEN, secrets_for, write_router_config
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
@@ -129,18 +132,23 @@ def cmd_report(args) -> int:
 
 
 def cmd_monitor(args) -> int:
-    endpoint, run_id = args.connect, args.run
-    if endpoint is None or run_id is None:
-        try:
-            found_endpoint, run_id = find_run(Path(args.logs), run_id)
-        except LookupError as exc:
-            print(str(exc), file=sys.stderr)
-            return EXIT_USAGE
-        endpoint = endpoint or found_endpoint
+    endpoint, run_id, credential = args.connect, args.run, None
     try:
-        return run_monitor(endpoint, run_id)
-    except Exception as exc:  # zenoh's own errors: a router that is not there
-        print(f"cannot monitor run {run_id} at {endpoint}: {exc}", file=sys.stderr)
+        if args.credentials:
+            credential = load_credential(Path(args.credentials))
+            run_id = run_id or credential.run_id
+        if endpoint is None or run_id is None or credential is None:
+            found = find_run(Path(args.logs), run_id)
+            endpoint, run_id = endpoint or found.endpoint, found.run_id
+            credential = credential or found.credential
+        tls = tls_from(args)
+    except (LookupError, AccessError, ValueError) as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        return run_monitor(endpoint, run_id, credential=credential, tls=tls)
+    except Exception as exc:  # zenoh's own errors: a router that is not there, a refused credential
+        print(f"cannot monitor run {run_id} at {endpoint}: {str(exc).split(' at ')[0]}", file=sys.stderr)
         return EXIT_FAIL
 
 
@@ -171,8 +179,22 @@ def cmd_up(args) -> int:
         cache = model_cache.cache_root(args.out) if args.out else model_cache.cache_in(Path("logs"))
         if model_cache.lookup(cache, scenario) is None:
             return EXIT_USAGE
-    result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote,
-                progress=Progress(scenario, sys.stdout), retrain=args.retrain)
+    try:
+        tls = tls_from(args)
+        secrets = load_secrets(Path(args.secrets)) if args.secrets else None
+    except (AccessError, ValueError) as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    if args.insecure:
+        print("warning: --insecure: the bus has no authentication and no access control; any process that reaches "
+              "the router can act as any role", file=sys.stderr)
+    try:
+        result = up(scenario, Path(args.out) if args.out else None, args.connect, args.clock, remote,
+                    progress=Progress(scenario, sys.stdout), retrain=args.retrain, insecure=args.insecure,
+                    secrets=secrets, tls=tls)
+    except ValueError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
     if result.code != 0:
         print(f"testbed up failed: {result.reason}", file=sys.stderr)
         return result.code
@@ -198,12 +220,24 @@ def cmd_chaos(args) -> int:
 
 def cmd_node(args) -> int:
     argv = [args.role, "--run-id", args.run_id, "--connect", args.connect, "--scenario", args.scenario]
-    if args.out:
-        argv += ["--out", args.out]
-    if args.clock:
-        argv += ["--clock", args.clock]
+    for flag in ("out", "clock", "credentials", "tls_ca", "tls_cert", "tls_key"):
+        if getattr(args, flag):
+            argv += [f"--{flag.replace('_', '-')}", getattr(args, flag)]
     argv += ["--phase", args.phase] + (["--resume"] if args.resume else [])
     return node_main(argv)
+
+
+def cmd_router_config(args) -> int:
+    try:
+        secrets = secrets_for(Path(args.target))
+        path = write_router_config(secrets, Path(args.out), args.listen, tls_from(args))
+    except (AccessError, ScenarioError, ValueError, OSError) as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    print(f"run {secrets.run_id}: {path} (start the router with it: zenohd -c {path}),\n"
+          f"  {path.parent / 'secrets.json'} for testbed up --connect {args.listen} --secrets ...,\n"
+          f"  {path.parent / 'credentials'}/<role>.json for testbed node ROLE --credentials ... on other hosts")
+    return EXIT_OK
 
 
 def cmd_bench(args) -> int:
@@ -250,6 +284,10 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--clock", choices=["lockstep", "realtime"], help="overrides the scenario's runtime.clock")
     u.add_argument("--remote", help="comma-separated roles started elsewhere with `testbed node` (needs --connect)")
     u.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
+    u.add_argument("--secrets", help="with --connect: the external router's secrets.json (testbed router-config)")
+    u.add_argument("--insecure", action="store_true", help="no authentication or access control on the bus "
+                                                             "(debugging only; prints a warning)")
+    add_tls_arguments(u)
     u.set_defaults(func=cmd_up)
     n = sub.add_parser("node", help="run one role (e.g. an agent on another host) against a router")
     n.add_argument("role", help="center | aggregator | agent/<Gi> (a generator with an agent: agent/G2 ... agent/G10 "
@@ -261,11 +299,23 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--clock", choices=["lockstep", "realtime"])
     n.add_argument("--phase", choices=["collect", "train", "execute"], default="execute")
     n.add_argument("--resume", action="store_true", help="aggregator: continue from the checkpoint in --out")
+    n.add_argument("--credentials", help="this role's credential file (0600), from testbed router-config")
+    add_tls_arguments(n)
     n.set_defaults(func=cmd_node)
+    rc = sub.add_parser("router-config", help="write a zenohd configuration (users, access control, TLS) and the "
+                                              "credential files of a run, for an external router and other hosts")
+    rc.add_argument("target", help="a scenario file (a new run id and credentials) or a running run's directory")
+    rc.add_argument("--out", required=True, help="directory for zenohd.json5, users.txt, secrets.json, credentials/")
+    rc.add_argument("--listen", default=DEFAULT_LISTEN, help=f"the router's endpoint (default {DEFAULT_LISTEN}; "
+                                                             "tls/HOST:PORT with --tls-*)")
+    add_tls_arguments(rc)
+    rc.set_defaults(func=cmd_router_config)
     mo = sub.add_parser("monitor", help="a live read-only view of a running testbed (q or Ctrl-C to leave)")
     mo.add_argument("--connect", help="the run's Zenoh router (default: from the run's processes.json)")
     mo.add_argument("--run", help="the run id (default: the newest running testbed under --logs)")
     mo.add_argument("--logs", default="logs", help="where run directories are (default logs/)")
+    mo.add_argument("--credentials", help="a monitor credential file (default: the run's, from its directory)")
+    add_tls_arguments(mo)
     mo.set_defaults(func=cmd_monitor)
     rp = sub.add_parser("report", help="write report.md and figures/*.png for a finished run directory")
     rp.add_argument("run_dir")

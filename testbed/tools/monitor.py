@@ -32,9 +32,11 @@ import tty
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 from fedgrid.testbed.contracts import wire
-from fedgrid.testbed.shells.bus import key, open_client
+from fedgrid.testbed.contracts.access import READ_ONLY, SECRETS_FILE, Credential, load_secrets
+from fedgrid.testbed.shells.bus import Tls, key, open_client
 
 TREND = 40  # omega samples per generator in the trend (telemetry at 2 Hz)
 SPARK = "▁▂▃▄▅▆▇█"
@@ -182,8 +184,16 @@ def render(state: MonitorState, hint: str = "q or Ctrl-C: leave (the run goes on
     return Group(*parts)
 
 
-def find_run(logs: Path, run_id: str | None) -> tuple[str, str]:
-    """(endpoint, run id) from the ``processes.json`` of the run (newest live one without an id)."""
+class FoundRun(NamedTuple):
+    endpoint: str
+    run_id: str
+    credential: Credential | None  # the run's read-only monitor credential; None on an insecure bus
+
+
+def find_run(logs: Path, run_id: str | None) -> FoundRun:
+    """The run's endpoint, id and monitor credential, from the ``processes.json`` and
+    ``secrets.json`` of its directory (the newest live run without an id). A secure run's
+    secrets file is readable by its owner only: whoever may read it may watch the run."""
     candidates = sorted(list(logs.glob("*/processes.json")) + list(logs.glob("experiments/*/*/processes.json")),
                         key=lambda p: p.stat().st_mtime, reverse=True)
     for path in candidates:
@@ -191,10 +201,11 @@ def find_run(logs: Path, run_id: str | None) -> tuple[str, str]:
             info = json.loads(path.read_text())
         except (OSError, ValueError):
             continue
-        if run_id is not None and info.get("run_id") == run_id:
-            return info["endpoint"], run_id
-        if run_id is None and _alive(info.get("orchestrator")):
-            return info["endpoint"], info["run_id"]
+        if (run_id is not None and info.get("run_id") == run_id) or (run_id is None and _alive(info.get("orchestrator"))):
+            credential = None
+            if info.get("secure", False):
+                credential = load_secrets(path.parent / SECRETS_FILE).credential(READ_ONLY)
+            return FoundRun(info["endpoint"], info["run_id"], credential)
     raise LookupError(f"no {'run ' + run_id if run_id else 'running testbed'} under {logs} (give --run and --connect)")
 
 
@@ -206,14 +217,16 @@ def _alive(pid) -> bool:
         return False
 
 
-def run_monitor(endpoint: str, run_id: str, stream=sys.stdout) -> int:
-    """Attach, draw until q / Ctrl-C / the end of the run; returns the exit code (0)."""
+def run_monitor(endpoint: str, run_id: str, stream=sys.stdout, credential: Credential | None = None,
+                tls: Tls | None = None) -> int:
+    """Attach (as the read-only ``monitor`` user on a secure bus), draw until q / Ctrl-C / the
+    end of the run; returns the exit code (0)."""
     from rich.console import Console
     from rich.live import Live
 
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     state = MonitorState(run_id)
-    session = open_client(endpoint)
+    session = open_client(endpoint, credential, tls)
     prefix = key(run_id, "")
 
     def on_sample(sample):

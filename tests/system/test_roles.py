@@ -128,6 +128,6 @@ def test_the_plant_runs_on_alone_when_every_agent_is_gone(model):
     sc = parse_scenario({"name": "alone", "grid": {"fault": "F2"}, "deployment": {"default": "dpfl", "G1": "dpfl"}})
     plant = PlantRole(sc, model, peers={"agent/G2"})
     plant.start(0.0)
-    plant.on_message("ctl/ready", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
+    plant.on_message("ctl/ready/agent/G2", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
     out = plant.on_peer("agent/G2", False, 0.1)
     assert plant.done and plant.plant.k == sc.plant.n_steps and out[-1].kind == "end"

@@ -35,8 +35,8 @@ def ready_plant(model):
     sc = parse_scenario(RAW).training_scenario()
     plant = CollectPlantRole(sc, model, peers={"center", "agent/G2"})
     plant.start(0.0)
-    plant.on_message("ctl/ready", Message("ready", "center", 1, None, None, {"role": "center"}), 0.0)
-    first = plant.on_message("ctl/ready", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
+    plant.on_message("ctl/ready/center", Message("ready", "center", 1, None, None, {"role": "center"}), 0.0)
+    first = plant.on_message("ctl/ready/agent/G2", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
     return plant, first
 
 

@@ -185,13 +185,13 @@ def primed(tmp_path_factory):
     plant = build_role("plant", sc, model)
     plant.start(0.0)
     for name in sorted(plant.expected):
-        plant.on_message("ctl/ready", Message("ready", name, 1, None, None, {"role": name}), 0.0)
+        plant.on_message(f"ctl/ready/{name}", Message("ready", name, 1, None, None, {"role": name}), 0.0)
     assert plant.state == "stepping"
     roles["plant"] = plant
     collect = build_role("plant", sc, model, phase="collect")
     collect.start(0.0)
     for name in sorted(collect.expected):
-        collect.on_message("ctl/ready", Message("ready", name, 1, None, None, {"role": name}), 0.0)
+        collect.on_message(f"ctl/ready/{name}", Message("ready", name, 1, None, None, {"role": name}), 0.0)
     roles["collect plant"] = collect
     center = build_role("center", sc, model)
     pdc = VALID[1][2]

@@ -1,0 +1,253 @@
+"""Who may do what on a run's bus: per-run credentials and the router's access control.
+
+Every process of a run is a Zenoh user named after it (``plant``, ``center``, ``aggregator``,
+``agent/G2`` ..., ``orchestrator``, and ``monitor``, which may only read) with a fresh random
+password per run (``Secrets.new``). The router checks the passwords (Zenoh's ``usrpwd``) and
+enforces ``access_control``: deny by default, and one allow rule per user and message kind,
+**generated from the protocol's topic table** (``protocol.TOPICS``): a user may put only what
+it sends, subscribe to or query only what it reads, serve only its queryable and declare only
+its own liveliness token, all under the run's key prefix ``tb/<run_id>/``.
+
+The secrets file (``secrets.json``, mode 0600) holds every password of a run; nothing else in
+a run directory, its logs or its events ever does. A process gets its own ``Credential``
+through an inherited pipe (``testbed up``) or a 0600 file (``testbed router-config`` writes
+one per role for other hosts), never on its command line or in its environment.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets as token_source
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+from fedgrid.testbed.contracts.protocol import OBSERVERS, TOPICS, Topic
+
+SECRETS_FILE = "secrets.json"
+READ_ONLY = "monitor"  # the observer's user: reads telemetry, events and liveliness, publishes nothing
+PASSWORD_BYTES = 24  # of randomness per password (32 url-safe characters)
+
+
+class AccessError(ValueError):
+    """A credential or secrets file that cannot be used (missing, malformed, readable by others)."""
+
+
+def _key(run_id: str, topic: str) -> str:
+    return f"tb/{run_id}/{topic}"
+
+
+@dataclass(frozen=True)
+class Credential:
+    """What one process holds: its user name (= its process name), password and run."""
+
+    user: str
+    password: str
+    run_id: str
+
+    def to_json(self) -> str:
+        return json.dumps({"user": self.user, "password": self.password, "run_id": self.run_id})
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "credential") -> "Credential":
+        try:
+            raw = json.loads(text)
+            return cls(str(raw["user"]), str(raw["password"]), str(raw["run_id"]))
+        except (ValueError, KeyError, TypeError):
+            raise AccessError(f"{where}: not a credential (a JSON object with user, password and run_id)") from None
+
+    def __repr__(self) -> str:  # never print a password
+        return f"Credential(user={self.user!r}, run_id={self.run_id!r})"
+
+
+@dataclass(frozen=True)
+class Secrets:
+    """Every credential of one run, and what the access control is generated from."""
+
+    run_id: str
+    agents: tuple[str, ...]  # the generators with an agent
+    reference: str  # the reference machine
+    passwords: dict  # user -> password
+
+    @classmethod
+    def new(cls, run_id: str, agents: tuple[str, ...], reference: str) -> "Secrets":
+        users = (*run_roles(agents), "orchestrator", READ_ONLY)
+        return cls(run_id, tuple(agents), reference, {u: token_source.token_urlsafe(PASSWORD_BYTES) for u in users})
+
+    def credential(self, user: str) -> Credential:
+        if user not in self.passwords:
+            raise AccessError(f"no credential for {user!r} in run {self.run_id}")
+        return Credential(user, self.passwords[user], self.run_id)
+
+    def users_dictionary(self) -> str:
+        """The router's ``usrpwd`` dictionary: ``user:password`` lines."""
+        return "".join(f"{u}:{p}\n" for u, p in self.passwords.items())
+
+    def to_json(self) -> str:
+        return json.dumps({"run_id": self.run_id, "agents": list(self.agents), "reference": self.reference,
+                           "passwords": self.passwords}, indent=1)
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "secrets") -> "Secrets":
+        try:
+            raw = json.loads(text)
+            return cls(str(raw["run_id"]), tuple(raw["agents"]), str(raw["reference"]),
+                       {str(u): str(p) for u, p in raw["passwords"].items()})
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise AccessError(f"{where}: not a secrets file (run_id, agents, reference, passwords)") from None
+
+    def __repr__(self) -> str:
+        return f"Secrets(run_id={self.run_id!r}, users={sorted(self.passwords)})"
+
+
+def run_roles(agents: tuple[str, ...]) -> tuple[str, ...]:
+    """The role processes of a run: plant, center, aggregator and every agent."""
+    return ("plant", "center", "aggregator", *(f"agent/{g}" for g in agents))
+
+
+# --- files -------------------------------------------------------------------------------------
+
+
+def write_private(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` readable by its owner only (0600), atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.fchmod(fd, 0o600)  # O_CREAT's mode is only used for a new file
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    return path
+
+
+def read_private(path: Path) -> str:
+    """The text of a secret file; refuses one that others may read."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise AccessError(f"{path} is readable by others (mode {stat.S_IMODE(mode):04o}): chmod 600 it")
+        return path.read_text()
+    except OSError as exc:
+        raise AccessError(f"cannot read {path}: {exc.strerror}") from None
+
+
+def load_secrets(path: Path) -> Secrets:
+    return Secrets.from_json(read_private(path), str(path))
+
+
+def load_credential(path: Path) -> Credential:
+    return Credential.from_json(read_private(path), str(path))
+
+
+def read_credential_fd(fd: int) -> Credential:
+    """A credential handed through an inherited pipe (read to its end, then closed)."""
+    chunks = []
+    try:
+        while chunk := os.read(fd, 4096):
+            chunks.append(chunk)
+    except OSError as exc:
+        raise AccessError(f"cannot read the credential from file descriptor {fd}: {exc.strerror}") from None
+    finally:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    return Credential.from_json(b"".join(chunks).decode(errors="replace"), f"file descriptor {fd}")
+
+
+# --- the access control, from the topic table ---------------------------------------------------
+
+# (Zenoh message, flow) pairs at the router. A sender also hears of the subscribers and
+# queryables of its keys (declare_* egress): a Zenoh client publishes only where one matches,
+# and a reader of every instance subscribes with a wildcard (``act/*``), hence HEAR below.
+PUT = {"send": (("put", "ingress"), ("declare_subscriber", "egress")),
+       "read": (("declare_subscriber", "ingress"), ("put", "egress"))}
+HEAR = (("declare_subscriber", "egress"),)
+QUERY = {"send": (("declare_queryable", "ingress"), ("query", "egress"), ("reply", "ingress")),
+         "read": (("query", "ingress"), ("reply", "egress"), ("declare_queryable", "egress"))}
+LIVELINESS = {"send": (("liveliness_token", "ingress"),),
+              "read": (("declare_liveliness_subscriber", "ingress"), ("liveliness_token", "egress"),
+                       ("liveliness_query", "ingress"), ("reply", "egress"))}
+_HOW = {"put": PUT, "query": QUERY, "liveliness": LIVELINESS}
+
+
+def _instances(row: Topic, agents: tuple[str, ...], reference: str, speakers: tuple[str, ...]):
+    """(concrete topic, slot bindings) for every instance of a row in this run."""
+    if "{gen}" in row.pattern:
+        return [(row.pattern.replace("{gen}", g), {"gen": g}) for g in agents]
+    if "{ref}" in row.pattern:
+        return [(row.pattern.replace("{ref}", reference), {"ref": reference})]
+    if "{role}" in row.pattern:
+        return [(row.pattern.replace("{role}", r), {"role": r}) for r in speakers]
+    return [(row.pattern, {})]
+
+
+def _who(token: str, slots: dict, agents: tuple[str, ...]) -> tuple[str, ...]:
+    if token == "agent/{gen}":
+        return (f"agent/{slots['gen']}",)
+    if token == "{role}":
+        return (slots["role"],)
+    if token == "agents":
+        return tuple(f"agent/{g}" for g in agents)
+    if token == "roles":
+        return run_roles(agents)
+    if token == "observers":
+        return OBSERVERS
+    return (token,)
+
+
+def _wildcard(pattern: str, reference: str) -> str:
+    """The key a reader of every instance of a row subscribes with (``act/*``, ``telemetry/**``)."""
+    return pattern.replace("{gen}", "*").replace("{ref}", reference).replace("{role}", "**")
+
+
+def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
+    """user -> (Zenoh message, flow) -> the keys it is allowed on, from ``TOPICS``."""
+    agents, ref = secrets.agents, secrets.reference
+    speakers = (*run_roles(agents), "orchestrator")  # who may hold a ``{role}`` topic (the monitor never does)
+    out: dict[str, dict[tuple[str, str], set[str]]] = {u: {} for u in secrets.passwords}
+
+    def allow(user: str, what: tuple, key: str) -> None:
+        if user in out:
+            for pair in what:
+                out[user].setdefault(pair, set()).add(_key(secrets.run_id, key))
+
+    for row in TOPICS:
+        how = _HOW[row.how]
+        for topic, slots in _instances(row, agents, ref, speakers):
+            for token in row.senders:
+                for user in _who(token, slots, agents):
+                    allow(user, how["send"], topic)
+                    if row.how == "put":
+                        allow(user, HEAR, _wildcard(row.pattern, ref))
+            for token in row.readers:
+                binds = token in ("agent/{gen}", "{role}")
+                for user in _who(token, slots, agents):
+                    allow(user, how["read"], topic if binds else _wildcard(row.pattern, ref))
+    return out
+
+
+def _rule_id(user: str, message: str, flow: str) -> str:
+    return f"{user.replace('/', '_')}:{message}:{flow}"
+
+
+def access_control(secrets: Secrets) -> dict:
+    """The router's ``access_control`` section: deny by default, ``grants`` allowed."""
+    rules, subjects, policies = [], [], []
+    for user, by_pair in grants(secrets).items():
+        ids = []
+        for (message, flow), keys in sorted(by_pair.items()):
+            rid = _rule_id(user, message, flow)
+            rules.append({"id": rid, "messages": [message], "flows": [flow], "permission": "allow",
+                          "key_exprs": sorted(keys)})
+            ids.append(rid)
+        sid = user.replace("/", "_")
+        subjects.append({"id": sid, "usernames": [user]})
+        if ids:
+            policies.append({"id": sid, "rules": ids, "subjects": [sid]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
