@@ -123,3 +123,12 @@ def png_size(path):
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     return struct.unpack(">II", data[16:24])
+
+
+def session_as(out, user: str, endpoint: str | None = None):
+    """A Zenoh session signed in as ``user`` of the running run in ``out`` (its secrets.json)."""
+    from fedgrid.testbed.contracts.access import SECRETS_FILE, load_secrets
+    from fedgrid.testbed.shells.bus import open_client
+
+    info = processes(out)
+    return open_client(endpoint or info["endpoint"], load_secrets(Path(out) / SECRETS_FILE).credential(user))

@@ -20,7 +20,7 @@ from fedgrid.testbed.contracts.access import Credential
 
 LEASE_MS = 1000  # a silent peer is dropped after this
 KEEP_ALIVE = 4  # keep-alive messages per lease
-CONNECT_TIMEOUT_MS = 10_000  # a client that cannot get in (no router, refused credential) fails after this
+CONNECT_TIMEOUT_MS = 5_000  # a client that cannot get in (no router, refused credential) fails after this
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,13 @@ from fedgrid.testbed.shells.bus import zenoh_config
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
 
 
+# What the router's log (logs/router.log) records: warnings, every refused sign-in (a wrong or
+# missing password), and every message the access control refuses (``... Username(agent/G5)
+# ... is unauthorized to Put (ingress) on tb/<run>/act/G6``). RUST_LOG overrides it.
+LOG = ("warn,zenoh_transport::unicast::establishment::accept=debug,"
+       "zenoh::net::routing::interceptor::access_control=trace")
+
+
 def _read_fd(fd: int) -> str:
     chunks = []
     while chunk := os.read(fd, 65536):
@@ -57,6 +64,7 @@ def main(argv=None) -> int:
     try:  # a signal may land anywhere, the start included: always the same clean exit
         import zenoh
 
+        zenoh.init_log_from_env_or(LOG)
         try:
             conf, users = _config(args)
         except (AccessError, OSError, ValueError) as exc:

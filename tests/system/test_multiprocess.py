@@ -21,6 +21,7 @@ from tests.support import (
     port_of,
     processes,
     run_cli,
+    session_as,
     start_up,
     stopped_at_exit,
     wait_for,
@@ -104,7 +105,7 @@ def test_sigkill_of_an_agent_mid_run_is_carried_until_its_restart(tmp_path, mode
     assert_group_gone(processes(out))
 
 
-MALFORMED_TOPICS = ["pmu/G3", "pdc", "grid", "cmd/G4", "act/G6", "cmd/G1", "ctl/sync", "ctl/ready", "ctl/end",
+MALFORMED_TOPICS = ["pmu/G3", "pdc", "grid", "cmd/G4", "act/G6", "cmd/G1", "ctl/sync", "ctl/ready/agent/G2", "ctl/end",
                     "fl/update/G3"]
 
 
@@ -132,7 +133,10 @@ def malformed_payloads():
 
 
 def test_malformed_payloads_are_rejected_and_change_nothing(tmp_path, model):
-    from fedgrid.testbed.shells.bus import key, open_client
+    """A buggy (or compromised) process sends garbage on the topics it owns: each receiver
+    drops and counts it, and the run is the clean one."""
+    from fedgrid.testbed.contracts.protocol import sender_ok
+    from fedgrid.testbed.shells.bus import key
 
     raw = {"name": "fuzz", "plant": {"horizon": 20.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "fuzz.yaml", raw)
@@ -141,17 +145,20 @@ def test_malformed_payloads_are_rejected_and_change_nothing(tmp_path, model):
     sent = 0
     with stopped_at_exit(proc):
         info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
-        session = open_client(info["endpoint"])
+        owners = {t: next(u for u in ("plant", "center", "agent/G2", "agent/G3", "agent/G6") if sender_ok(t, u))
+                  for t in MALFORMED_TOPICS}
+        sessions = {u: session_as(out, u) for u in set(owners.values())}
         try:
             wait_for(lambda: stepping(out), 60, "the plant to start stepping")
             for _ in range(3):
                 for topic in MALFORMED_TOPICS:
                     for _what, payload in malformed_payloads():
-                        session.put(key(info["run_id"], topic), payload)
+                        sessions[owners[topic]].put(key(info["run_id"], topic), payload)
                         sent += 1
                 time.sleep(0.5)
         finally:
-            session.close()
+            for session in sessions.values():
+                session.close()
         _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     assert sent == 3 * len(MALFORMED_TOPICS) * len(list(malformed_payloads()))
