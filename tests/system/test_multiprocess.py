@@ -215,7 +215,9 @@ def test_a_failed_start_stops_everything_with_a_reason(tmp_path):
         s.bind(("127.0.0.1", 0))
         closed_port = s.getsockname()[1]
     out = tmp_path / "run"
-    r = run_cli("up", str(SCENARIOS / "f1_open_loop.yaml"), "--out", str(out),
+    policy = tmp_path / "policy"
+    assert run_cli("router-config", str(SCENARIOS / "f1_open_loop.yaml"), "--out", str(policy)).returncode == 0
+    r = run_cli("up", str(SCENARIOS / "f1_open_loop.yaml"), "--out", str(out), "--secrets", str(policy / "secrets.json"),
                 "--connect", f"tcp/127.0.0.1:{closed_port}", timeout=120)
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
@@ -236,27 +238,60 @@ def test_realtime_clock_paces_the_plant(tmp_path):
     assert 1.3 <= wall <= 3.0, wall  # 3 s of simulated time at 2x: 1.5 s of wall time
 
 
-def test_a_remote_agent_joins_through_an_external_router(tmp_path, model):
-    """`up --connect --remote agent/G3` plus `testbed node agent/G3` started on its own."""
+def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
+    """An external router from `testbed router-config` (users, access control, mutual TLS on
+    loopback, certificates made here), `up --connect tls/... --secrets --remote agent/G3`, and
+    `testbed node agent/G3 --credentials` started on its own: the run is the in-process run."""
     import sys
 
-    from fedgrid.testbed.shells.bus import free_port, port_accepts
+    import trustme
 
+    from fedgrid.testbed.contracts.access import Credential, load_credential
+    from fedgrid.testbed.shells.bus import Tls, free_port, open_client, port_accepts
+
+    ca = trustme.CA()
+    pem = {}
+    for name, cert in (("router", ca.issue_cert("127.0.0.1")), ("client", ca.issue_cert("fedgrid-client"))):
+        pem[name] = (tmp_path / f"{name}.pem", tmp_path / f"{name}.key")
+        cert.cert_chain_pems[0].write_to_path(str(pem[name][0]))
+        cert.private_key_pem.write_to_path(str(pem[name][1]))
+    ca.cert_pem.write_to_path(str(tmp_path / "ca.pem"))
+    tls = {name: ["--tls-ca", str(tmp_path / "ca.pem"), "--tls-cert", str(c), "--tls-key", str(k)]
+           for name, (c, k) in pem.items()}
     port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    router = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    endpoint = f"tls/127.0.0.1:{port}"
     raw = {"name": "remote", "plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "remote.yaml", raw)
+    policy = tmp_path / "policy"
+    r = run_cli("router-config", str(f), "--out", str(policy), "--listen", endpoint, *tls["router"])
+    assert r.returncode == 0, r.stderr
+    conf = (policy / "zenohd.json5").read_text()
+    assert '"default_permission": "deny"' in conf and "enable_mtls" in conf
+    for secret in ("users.txt", "secrets.json", "credentials/agent_G3.json"):
+        assert (policy / secret).stat().st_mode & 0o777 == 0o600, secret
+    router = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--config", str(policy / "zenohd.json5")],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out = tmp_path / "run"
     with stopped_at_exit(router):
         wait_for(lambda: port_accepts(port), 10, "the router")
-        up = start_up(f, out, "--connect", endpoint, "--remote", "agent/G3")
+        g3 = load_credential(policy / "credentials" / "agent_G3.json")
+        stranger = trustme.CA().issue_cert("fedgrid-client")  # signed by another CA
+        stranger.cert_chain_pems[0].write_to_path(str(tmp_path / "stranger.pem"))
+        stranger.private_key_pem.write_to_path(str(tmp_path / "stranger.key"))
+        with pytest.raises(Exception):  # the right password, a certificate the router's CA did not sign
+            open_client(endpoint, g3, Tls(str(tmp_path / "ca.pem"), str(tmp_path / "stranger.pem"),
+                                          str(tmp_path / "stranger.key"))).close()
+        up = start_up(f, out, "--connect", endpoint, "--secrets", str(policy / "secrets.json"), "--remote", "agent/G3",
+                      *tls["client"])
         with stopped_at_exit(up):
             info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
-            assert "agent/G3" not in info["pids"]
+            assert "agent/G3" not in info["pids"] and info["run_id"] == g3.run_id
+            with pytest.raises(Exception):  # a certificate, but a wrong password
+                open_client(endpoint, Credential("agent/G3", "wrong", g3.run_id), Tls(str(tmp_path / "ca.pem"),
+                            str(pem["client"][0]), str(pem["client"][1]))).close()
             node = subprocess.Popen([cli_exe(), "node", "agent/G3", "--run-id", info["run_id"], "--connect", endpoint,
-                                     "--scenario", str(f)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                     "--scenario", str(f), "--credentials", str(policy / "credentials" / "agent_G3.json"),
+                                     *tls["client"]], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             with stopped_at_exit(node):
                 _, stderr = up.communicate(timeout=120)
                 assert up.returncode == 0, stderr
