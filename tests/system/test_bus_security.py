@@ -84,6 +84,15 @@ def attacked(tmp_path_factory):
             del subs, token, pubs
         finally:
             g5.close()
+        monitor = session_as(out, "monitor")  # the read-only credential: it may watch, never speak
+        try:
+            for step in range(50):
+                monitor.put(key(run_id, "ctl/end"), _forgeries(run_id, step)[3][1])
+                monitor.put(key(run_id, "telemetry/plant"), wire.encode("telemetry", "plant", step, None, None,
+                                                                        {"role": "plant", "stats": {"forged": 1}}))
+                time.sleep(0.01)
+        finally:
+            monitor.close()
         _, stderr = proc.communicate(timeout=300)
     assert proc.returncode == 0, stderr
     return out, report, run_id
@@ -100,7 +109,7 @@ def test_rogues_without_a_valid_password_get_no_session(attacked):
     assert "Invalid password" in log
 
 
-def test_g5s_credential_speaks_for_no_one_else_and_reads_nothing_of_others(attacked):
+def test_g5s_credential_speaks_for_no_one_else_and_the_monitors_for_no_one(attacked):
     out, report, run_id = attacked
     assert report["received"] == {}  # pmu/G6 and fl/update/G3 never reached G5's subscribers
     log = re.sub(r"\x1b\[[0-9;]*m", "", (out / "logs" / "router.log").read_text())
@@ -111,6 +120,11 @@ def test_g5s_credential_speaks_for_no_one_else_and_reads_nothing_of_others(attac
                  "Declare/Undeclare Subscriber \\(ingress\\) on tb/{}/fl/update/G3",
                  "Declare/Undeclare Liveliness Token \\(ingress\\) on tb/{}/alive/agent/G7"):
         assert re.search(g5 + what.format(re.escape(run_id)), log), what
+    for what in ("ctl/end", "telemetry/plant"):
+        assert re.search(r"Username\(monitor\).*is unauthorized to Put \(ingress\) on tb/" + re.escape(f"{run_id}/{what}"),
+                         log), what
+    telemetry = json.loads((out / "telemetry.json").read_text())
+    assert "forged" not in telemetry["plant"]
 
 
 def test_the_attacked_run_is_the_clean_run_bit_for_bit(attacked):

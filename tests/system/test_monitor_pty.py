@@ -116,7 +116,7 @@ def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(t
             term.close()
         # a second observer, left with Ctrl-C
         info = processes(logs / "watched")
-        term = Terminal([cli_exe(), "monitor", "--run", info["run_id"], "--connect", info["endpoint"]])
+        term = Terminal([cli_exe(), "monitor", "--run", info["run_id"], "--connect", info["endpoint"], "--logs", str(logs)])
         try:
             term.read_until(all_generators_shown, 60)
             term.proc.send_signal(signal.SIGINT)
