@@ -9,6 +9,9 @@
     (BLOCK), same receive path (callback, queue, main thread).
 (b) The testbed: ``testbed up`` of F2 with the given deployment, steps per second measured by
     the plant from its first step to its last.
+(c) The price of the secure bus: ``testbed up`` of F2 under CPFL with security (the default:
+    authenticated users, the router's access control) and with ``--insecure``, run after run
+    in the same sitting; the ratio is the median of the paired ratios (goal >= 0.95).
 """
 
 from __future__ import annotations
@@ -117,27 +120,31 @@ def floor_steps_per_s(steps: int) -> float:
         procs[0].wait()
 
 
-def testbed_run(steps: int, deployment: str) -> tuple[float, float]:
+def testbed_run(steps: int, deployment: str, insecure: bool = False) -> tuple[float, float]:
     """(steps per second, start-up seconds) of ``testbed up`` on F2 under ``deployment``."""
 
     sc = bench_scenario(deployment, steps)
     with tempfile.TemporaryDirectory() as tmp:
-        r = up(sc, Path(tmp) / "run").checked()
+        r = up(sc, Path(tmp) / "run", insecure=insecure).checked()
     return r.steps_per_s, r.startup_s
 
 
 def bench_transport(steps: int = 3000, repeats: int = 3) -> dict:
-    floor, cpfl, dpfl, startup = [], [], [], []
+    floor, cpfl, dpfl, startup, insecure = [], [], [], [], []
     for _ in range(repeats):
         floor.append(floor_steps_per_s(steps))
         rate, start = testbed_run(steps, "cpfl")
         cpfl.append(rate)
         startup.append(start)
+        insecure.append(testbed_run(steps, "cpfl", insecure=True)[0])
         dpfl.append(testbed_run(steps, "dpfl")[0])
     med = statistics.median
     return {"steps": steps, "repeats": repeats, "floor_steps_per_s": med(floor), "cpfl_steps_per_s": med(cpfl),
             "dpfl_steps_per_s": med(dpfl), "cpfl_ratio": med(cpfl) / med(floor), "dpfl_ratio": med(dpfl) / med(floor),
-            "startup_s": med(startup), "all": {"floor": floor, "cpfl": cpfl, "dpfl": dpfl, "startup": startup}}
+            "cpfl_insecure_steps_per_s": med(insecure),
+            "security_ratio": med(a / b for a, b in zip(cpfl, insecure)),
+            "startup_s": med(startup),
+            "all": {"floor": floor, "cpfl": cpfl, "dpfl": dpfl, "cpfl_insecure": insecure, "startup": startup}}
 
 
 if __name__ == "__main__":

@@ -248,6 +248,8 @@ def cmd_bench(args) -> int:
         print(f"  testbed up, F2 CPFL (plant -> center -> agent -> plant, 3 hops): {r['cpfl_steps_per_s']:.0f} steps/s"
               f" = {r['cpfl_ratio']:.2f} of the floor")
         print(f"  testbed up, F2 DPFL (2 hops): {r['dpfl_steps_per_s']:.0f} steps/s = {r['dpfl_ratio']:.2f} of the floor")
+        print(f"  secure bus (users, access control) vs --insecure, F2 CPFL: {r['cpfl_steps_per_s']:.0f} vs "
+              f"{r['cpfl_insecure_steps_per_s']:.0f} steps/s, paired ratio {r['security_ratio']:.2f} (goal >= 0.95)")
         print(f"  start-up (command to first plant step): {r['startup_s']:.1f} s")
     if args.what == "fl":
         r = bench_fl(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO)
