@@ -62,6 +62,7 @@ def attacked(tmp_path_factory):
     with stopped_at_exit(proc):
         info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "the run's secrets")
         run_id, endpoint = info["run_id"], info["endpoint"]
+        report["passwords"] = list(load_secrets(out / SECRETS_FILE).passwords.values())
         wait_for(lambda: _stepping(out), 60, "the plant to start stepping")
         for name, credential in (("anonymous", None), ("wrong password", Credential("agent/G5", "not-the-password", run_id))):
             t0 = time.monotonic()
@@ -141,6 +142,16 @@ def test_the_attacked_run_is_the_clean_run_bit_for_bit(attacked):
     assert events[-1]["what"] == "horizon reached"
     plant_log = (out / "logs" / "plant.log").read_text()
     assert plant_log.count("peer agent/G7 alive") == 1  # its own token only: the forged one never arrived
+
+
+def test_no_password_in_any_file_of_the_attacked_run(attacked):
+    """With the router's audit log on (RUST_LOG in every process's environment)."""
+    out, report, _ = attacked
+    assert not (out / SECRETS_FILE).exists()  # removed when the run ended
+    for path in out.rglob("*"):
+        if path.is_file():
+            blob = path.read_bytes().decode(errors="replace")
+            assert not any(p in blob for p in report["passwords"]), path
 
 
 def test_a_running_runs_secrets_stay_in_one_private_file(tmp_path):
