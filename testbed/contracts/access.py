@@ -23,7 +23,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-from fedgrid.testbed.contracts.protocol import OBSERVERS, TOPICS, Topic
+from fedgrid.testbed.contracts.protocol import OBSERVERS, TOPICS, Topic, key
 
 SECRETS_FILE = "secrets.json"
 READ_ONLY = "monitor"  # the observer's user: reads telemetry, events and liveliness, publishes nothing
@@ -32,10 +32,6 @@ PASSWORD_BYTES = 24  # of randomness per password (32 url-safe characters)
 
 class AccessError(ValueError):
     """A credential or secrets file that cannot be used (missing, malformed, readable by others)."""
-
-
-def _key(run_id: str, topic: str) -> str:
-    return f"tb/{run_id}/{topic}"
 
 
 @dataclass(frozen=True)
@@ -212,10 +208,10 @@ def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
     speakers = (*run_roles(agents), "orchestrator")  # who may hold a ``{role}`` topic (the monitor never does)
     out: dict[str, dict[tuple[str, str], set[str]]] = {u: {} for u in secrets.passwords}
 
-    def allow(user: str, what: tuple, key: str) -> None:
+    def allow(user: str, what: tuple, topic_key: str) -> None:
         if user in out:
             for pair in what:
-                out[user].setdefault(pair, set()).add(_key(secrets.run_id, key))
+                out[user].setdefault(pair, set()).add(key(secrets.run_id, topic_key))
 
     for row in TOPICS:
         how = _HOW[row.how]

@@ -78,6 +78,12 @@ TOPICS: tuple[Topic, ...] = (
 )
 
 OBSERVERS = ("orchestrator", "monitor")
+
+
+def key(run_id: str, topic: str) -> str:
+    """The Zenoh key of ``topic`` in run ``run_id``."""
+    return f"tb/{run_id}/{topic}"
+
 _SLOTS = {"{gen}": r"(?P<gen>[^/]+)", "{ref}": r"(?P<ref>[^/]+)", "{role}": r"(?P<role>.+)"}
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fedgrid.testbed.contracts.access import Credential
+from fedgrid.testbed.contracts.protocol import key  # noqa: F401 (the shells' import of it)
 
 LEASE_MS = 1000  # a silent peer is dropped after this
 KEEP_ALIVE = 4  # keep-alive messages per lease
@@ -48,10 +49,6 @@ def tls_from(args) -> Tls | None:
         if not Path(path).is_file():
             raise ValueError(f"TLS file {path} not found")
     return Tls(*(str(Path(x).resolve()) for x in given))
-
-
-def key(run_id: str, topic: str) -> str:
-    return f"tb/{run_id}/{topic}"
 
 
 def config_dict(mode: str, connect: str | None = None, listen: str | None = None, credential: Credential | None = None,

@@ -20,7 +20,6 @@ from fedgrid.testbed.contracts.access import AccessError, Secrets, access_contro
 from fedgrid.testbed.shells.bus import zenoh_config
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
 
-
 # What the router's log (logs/router.log) records: warnings, every refused sign-in (a wrong or
 # missing password), and every message the access control refuses (``... Username(agent/G5)
 # ... is unauthorized to Put (ingress) on tb/<run>/act/G6``). RUST_LOG overrides it.
