@@ -34,7 +34,3 @@ class RunObserver:
 
     def close(self) -> None:
         """The run is over."""
-
-    def steps_per_s(self) -> float | None:
-        """The plant's mean stepping rate in the execute phase, if known."""
-        return None

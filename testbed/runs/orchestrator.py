@@ -343,7 +343,6 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         result.wall_s = run.wall_s
         result.code = 0
         result.startup_s = _startup_s(out, run.execute_started if scenario.training is not None else t_command)
-        result.steps_per_s = progress.steps_per_s()
     except PhaseFailed as exc:
         result.code, result.reason = exc.code, exc.reason
     except _Interrupted as exc:
@@ -365,11 +364,21 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 session.close()
             (out / SECRETS_FILE).unlink(missing_ok=True)
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
+    result.steps_per_s = _steps_per_s(telemetry.get("plant", {}))
     if result.code == 0:
         plant_events = read_events(out / "plant_events.jsonl")
         (out / "plant_events.jsonl").unlink()
         result.metrics = finish_run_dir(out, scenario, grid_model(scenario).case, plant_events + run.events, telemetry)
     return result
+
+
+def _steps_per_s(plant: dict) -> float | None:
+    """The plant's mean stepping rate of the execute phase, from its last telemetry (sent as
+    it leaves): steps over the wall time since it began stepping."""
+    start, end, steps = plant.get("started_wall"), plant.get("wall_time"), plant.get("step")
+    if isinstance(start, (int, float)) and isinstance(end, (int, float)) and isinstance(steps, int) and end > start:
+        return steps / (end - start)
+    return None
 
 
 def _finish_collect(out: Path, scenario: Scenario) -> None:

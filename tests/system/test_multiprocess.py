@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -61,6 +62,7 @@ def test_up_and_run_give_the_same_trajectory_and_metrics(name, tmp_path, model):
     r = run_cli("up", str(f), "--out", str(up_dir), timeout=600)
     assert r.returncode == 0, r.stderr
     assert "t = " in r.stdout and "steps/s" in r.stdout  # progress lines
+    assert re.search(r"^\d+ steps/s; start-up [\d.]+ s$", r.stdout, re.M)  # the summary's rate (benchmarks use it)
     assert run_cli("run", str(f), "--out", str(run_dir)).returncode == 0
     up_run, local = read_run_dir(up_dir), read_run_dir(run_dir)
     for key in ("t", "delta", "omega", "p_u", "rocof"):
