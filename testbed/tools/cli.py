@@ -137,10 +137,15 @@ def cmd_monitor(args) -> int:
         if args.credentials:
             credential = load_credential(Path(args.credentials))
             run_id = run_id or credential.run_id
-        if endpoint is None or run_id is None or credential is None:
-            found = find_run(Path(args.logs), run_id)
-            endpoint, run_id = endpoint or found.endpoint, found.run_id
-            credential = credential or found.credential
+        if credential is None or endpoint is None:
+            try:
+                found = find_run(Path(args.logs), run_id)
+                endpoint, run_id = endpoint or found.endpoint, found.run_id
+                credential = credential or found.credential
+            except LookupError:
+                if endpoint is None or run_id is None:
+                    raise
+                # no run directory here: sign in anonymously (an --insecure run; a secure router refuses it)
         tls = tls_from(args)
     except (LookupError, AccessError, ValueError) as exc:
         print(str(exc), file=sys.stderr)
