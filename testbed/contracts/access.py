@@ -140,20 +140,25 @@ def load_credential(path: Path) -> Credential:
     return Credential.from_json(read_private(path), str(path))
 
 
-def read_credential_fd(fd: int) -> Credential:
-    """A credential handed through an inherited pipe (read to its end, then closed)."""
+def read_fd(fd: int) -> str:
+    """What an inherited pipe holds (read to its end, then closed)."""
     chunks = []
     try:
-        while chunk := os.read(fd, 4096):
+        while chunk := os.read(fd, 65536):
             chunks.append(chunk)
     except OSError as exc:
-        raise AccessError(f"cannot read the credential from file descriptor {fd}: {exc.strerror}") from None
+        raise AccessError(f"cannot read file descriptor {fd}: {exc.strerror}") from None
     finally:
         try:
             os.close(fd)
         except OSError:
             pass
-    return Credential.from_json(b"".join(chunks).decode(errors="replace"), f"file descriptor {fd}")
+    return b"".join(chunks).decode(errors="replace")
+
+
+def read_credential_fd(fd: int) -> Credential:
+    """A credential handed through an inherited pipe."""
+    return Credential.from_json(read_fd(fd), f"file descriptor {fd}")
 
 
 # --- the access control, from the topic table ---------------------------------------------------

@@ -16,23 +16,16 @@ import os
 import sys
 import threading
 
-from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control
+from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control, read_fd
 from fedgrid.testbed.shells.bus import zenoh_config
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
 
-# What the router's log (logs/router.log) records: warnings, every refused sign-in (a wrong or
-# missing password), and every message the access control refuses (``... Username(agent/G5)
-# ... is unauthorized to Put (ingress) on tb/<run>/act/G6``). RUST_LOG overrides it.
-LOG = ("warn,zenoh_transport::unicast::establishment::accept=debug,"
-       "zenoh::net::routing::interceptor::access_control=trace")
-
-
-def _read_fd(fd: int) -> str:
-    chunks = []
-    while chunk := os.read(fd, 65536):
-        chunks.append(chunk)
-    os.close(fd)
-    return b"".join(chunks).decode()
+# What the router's log (logs/router.log) records: warnings and every refused sign-in (a wrong
+# or missing password). RUST_LOG overrides it; adding
+# ``zenoh::net::routing::interceptor::access_control=trace`` records every message the access
+# control refuses (``... Username(agent/G5) ... is unauthorized to Put (ingress) on
+# tb/<run>/act/G6``), but also every one it allows (~6,000 lines per simulated second of F2).
+LOG = "warn,zenoh_transport::unicast::establishment::accept=debug"
 
 
 def _config(args):
@@ -42,7 +35,7 @@ def _config(args):
         return zenoh.Config.from_file(args.config), None
     if args.secrets_fd is None:
         return zenoh_config("router", listen=args.listen), None
-    secrets = Secrets.from_json(_read_fd(args.secrets_fd), f"file descriptor {args.secrets_fd}")
+    secrets = Secrets.from_json(read_fd(args.secrets_fd), f"file descriptor {args.secrets_fd}")
     users = os.memfd_create("fedgrid-users", os.MFD_CLOEXEC)
     os.write(users, secrets.users_dictionary().encode())
     return zenoh_config("router", listen=args.listen, users_file=f"/proc/self/fd/{users}",
