@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from itertools import groupby
 from pathlib import Path
@@ -14,6 +15,7 @@ from fedgrid.plant.trajectory import step_index
 from fedgrid.testbed.contracts.rundir import write_events, write_metrics
 from fedgrid.testbed.contracts.scenario import Scenario, span
 from fedgrid.testbed.runs.accounting import communication, control_steps
+from fedgrid.testbed.runs.provenance import provenance
 
 
 def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.ndarray,
@@ -86,4 +88,5 @@ def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[s
                                              metrics["control_steps"], scenario.deployment)
     write_metrics(path, metrics)
     write_events(path / "events.jsonl", sorted(events, key=lambda e: e.get("t") or 0.0))
+    (path / "provenance.json").write_text(json.dumps(provenance(), indent=1) + "\n")
     return metrics

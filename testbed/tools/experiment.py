@@ -53,6 +53,7 @@ from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_mod
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
+from fedgrid.testbed.runs.provenance import provenance
 from fedgrid.testbed.runs.run_metrics import slip_text
 from fedgrid.testbed.tools.progress import Progress
 from fedgrid.testbed.tools.report import make_report
@@ -367,8 +368,8 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     text = head + "".join(table_markdown(t) + "\n" for t in tables)
     text += f"## Runs\n\nOne row per scenario; run directories under `{out}`.\n\n{table}\n"
     (out / "summary.md").write_text(text)
-    (out / "summary.json").write_text(json.dumps(_json_safe({"target": str(target), "rows": rows, "tables": tables}),
-                                                 indent=1) + "\n")
+    (out / "summary.json").write_text(json.dumps(_json_safe({"target": str(target), "provenance": provenance(),
+                                                             "rows": rows, "tables": tables}), indent=1) + "\n")
     if interrupted:  # what finished is summarized; the scenarios after it never started
         say(f"interrupted: {len(rows) - 1} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
         raise KeyboardInterrupt

@@ -1,0 +1,87 @@
+"""What produced a run: ``provenance.json`` in every run directory.
+
+The fedgrid version and git commit (with ``dirty`` when the working tree differs from it),
+the versions of the packages that shape the numbers, Python, the OS, the CPU (model, the
+flags that decide float rounding and vector widths: a hash of the whole flag list and the
+SIMD flags spelled out), the logical CPU count and torch's intra-op threads. Two runs with
+the same provenance (and scenario) give the same model and trajectory, bit for bit; see the
+README's "Reproducibility".
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import subprocess
+import sys
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+
+PACKAGES = ("fedgrid", "numpy", "scipy", "torch", "eclipse-zenoh", "msgpack", "networkx", "numba", "PyYAML")
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile", "neon", "asimd")
+SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the checkout an editable install runs from
+
+
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _git(*args: str) -> str | None:
+    """Git in the checkout this module runs from (an editable install); None for an installed copy."""
+    try:
+        if 'name = "fedgrid"' not in (SOURCE_ROOT / "pyproject.toml").read_text():
+            return None
+    except OSError:
+        return None
+    try:
+        r = subprocess.run(["git", "-C", str(SOURCE_ROOT), *args], capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return r.stdout.strip() if r.returncode == 0 else None
+
+
+def _cpu() -> dict:
+    model, flags = platform.processor() or None, ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            name, _, value = line.partition(":")
+            name = name.strip()
+            if name in ("model name", "Model") and model in (None, ""):
+                model = value.strip()
+            elif name in ("flags", "Features") and not flags:
+                flags = value.strip()
+    except OSError:
+        pass
+    flag_set = set(flags.split())
+    return {"model": model, "machine": platform.machine(), "logical_cpus": os.cpu_count(),
+            "simd": [f for f in SIMD_FLAGS if f in flag_set],
+            "flags_sha256": hashlib.sha256(" ".join(sorted(flag_set)).encode()).hexdigest()[:16] if flag_set else None}
+
+
+@lru_cache(maxsize=1)
+def _static() -> dict:
+    commit = _git("rev-parse", "HEAD")
+    return {
+        "fedgrid": {"version": _version("fedgrid"), "commit": commit,
+                    "dirty": None if commit is None else bool(_git("status", "--porcelain", "--untracked-files=no"))},
+        "packages": {p: _version(p) for p in PACKAGES if p != "fedgrid"},
+        "python": {"version": platform.python_version(), "implementation": platform.python_implementation(),
+                   "executable": sys.executable},
+        "os": {"system": platform.system(), "release": platform.release(), "libc": " ".join(platform.libc_ver()).strip()},
+        "cpu": _cpu(),
+    }
+
+
+def provenance() -> dict:
+    """This process's provenance. ``torch_threads``: torch's intra-op threads in this process
+    now (None if it never loaded torch); training always runs on one
+    (``pipeline._train_single_threaded``, the train phase's nodes)."""
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None else None
+    return {**_static(), "torch_threads": threads, "training_torch_threads": 1,
+            "env": {k: os.environ[k] for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "PYTHONHASHSEED") if k in os.environ}}

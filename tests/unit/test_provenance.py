@@ -1,0 +1,25 @@
+"""Every run directory records what produced it."""
+
+import json
+import subprocess
+
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.pipeline import run_to_dir
+from fedgrid.testbed.runs.provenance import provenance
+from tests.support import ROOT
+
+
+def test_provenance_names_the_code_the_packages_and_the_machine():
+    p = provenance()
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert p["fedgrid"]["commit"] == head and isinstance(p["fedgrid"]["dirty"], bool)
+    assert p["fedgrid"]["version"] and p["packages"]["numpy"] and p["packages"]["torch"].startswith("2.13")
+    assert p["python"]["version"].count(".") == 2 and p["os"]["system"]
+    assert p["cpu"]["logical_cpus"] >= 1 and p["cpu"]["model"] and p["training_torch_threads"] == 1
+
+
+def test_a_run_directory_has_its_provenance(tmp_path, model):
+    sc = parse_scenario({"name": "prov", "plant": {"horizon": 1.0}, "grid": {"fault": "F2"}})
+    run_to_dir(sc, tmp_path / "run", model)
+    recorded = json.loads((tmp_path / "run" / "provenance.json").read_text())
+    assert recorded["fedgrid"] == provenance()["fedgrid"] and recorded["cpu"] == provenance()["cpu"]
