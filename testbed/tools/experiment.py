@@ -33,6 +33,25 @@ An experiment file defines a grid of scenario variants and the tables to make of
 
 Each variant is the base deep-merged with its labels' overrides (``null`` removes a key).
 Each table is printed with every cell as ``here / paper`` where the paper has a number.
+
+Seeds: ``seeds: 5`` (seeds 0..4) or ``seeds: [3, 7, 11]`` runs every cell once per seed (the
+scenario's top-level ``seed``, from which the training and the link-fault draws derive),
+named ``<cell>_s<seed>``. A table cell is then the mean with its Student t 95 % interval over
+the seeds with a finite value, and how many seeds gave one (settled, for a stability time)
+and how many stayed synchronous (``testbed.tools.seed_stats``); the per-seed values are in
+``summary.json``. Paired comparisons need seeds::
+
+    comparisons:
+      - title: RoCoF (with - without), average stability time (s)
+        axis: controller              # the axis whose two labels are compared, seed by seed
+        a: IIW_RoCoF
+        b: IIW_noRoCoF
+        value: average_stability_time_s
+        digits: 1
+
+give, for every combination of the other axes' labels, the mean difference a - b over the
+seeds where both are finite, its 95 % interval, and ``finding: yes`` only when the interval
+excludes zero.
 """
 
 from __future__ import annotations
@@ -57,6 +76,7 @@ from fedgrid.testbed.runs.provenance import provenance
 from fedgrid.testbed.runs.run_metrics import slip_text
 from fedgrid.testbed.tools.progress import Progress
 from fedgrid.testbed.tools.report import make_report
+from fedgrid.testbed.tools.seed_stats import estimate, paired
 
 COLUMNS = (
     ("scenario", "scenario"),
@@ -86,6 +106,7 @@ class Summary:
     rows: list[dict]
     markdown: str
     tables: list[dict] = field(default_factory=list)  # an experiment file's tables, cell by cell
+    comparisons: list[dict] = field(default_factory=list)  # its paired comparisons over seeds
 
     @property
     def ok(self) -> bool:
@@ -150,8 +171,9 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-EXPERIMENT_KEYS = ("experiment", "description", "base", "variants", "tables")
+EXPERIMENT_KEYS = ("experiment", "description", "base", "variants", "tables", "seeds", "comparisons")
 TABLE_KEYS = ("title", "rows", "columns", "value", "paper", "digits")
+COMPARISON_KEYS = ("title", "axis", "a", "b", "value", "digits")
 
 
 @dataclass
@@ -159,8 +181,28 @@ class Experiment:
     name: str
     description: str
     axes: dict[str, list[str]]  # axis -> labels, in order
-    cells: list[tuple[dict[str, str], Scenario]]  # (label per axis, scenario)
+    cells: list[tuple[dict[str, str], Scenario]]  # (label per axis, scenario), every seed of a cell in a row
     tables: list[dict]
+    seeds: tuple[int, ...] | None = None  # None: one run per cell with the base's seed
+    comparisons: list[dict] = field(default_factory=list)
+
+    def run_name(self, labels: dict[str, str], seed: int | None = None) -> str:
+        """The run of a cell (and seed): ``<experiment>_<label>_<label>[_s<seed>]``."""
+        return "_".join([self.name, *(labels[a] for a in self.axes)]) + ("" if seed is None else f"_s{seed}")
+
+    def seed_runs(self, labels: dict[str, str]) -> list[str]:
+        """The runs of a cell, one per seed (one without seeds)."""
+        return [self.run_name(labels, s) for s in self.seeds] if self.seeds else [self.run_name(labels)]
+
+
+def parse_seeds(raw, where: str) -> tuple[int, ...]:
+    """``seeds: N`` (0..N-1) or a list of distinct integers."""
+    if isinstance(raw, int) and not isinstance(raw, bool) and raw >= 1:
+        return tuple(range(raw))
+    if isinstance(raw, list) and raw and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in raw) \
+            and len(set(raw)) == len(raw):
+        return tuple(raw)
+    raise ExperimentError(f"{where}: seeds: expected a count >= 1 or a list of distinct integers >= 0, found {raw!r}")
 
 
 def deep_merge(base: dict, over: dict) -> dict:
@@ -207,17 +249,20 @@ def load_experiment(path: Path) -> Experiment:
     if problems:
         raise ExperimentError("\n".join(problems))
     axes = {axis: [str(label) for label in labels] for axis, labels in variants.items()}
-    cells = []
+    seeds = parse_seeds(raw["seeds"], str(path)) if "seeds" in raw else None
+    exp = Experiment(name, raw.get("description", ""), axes, [], raw.get("tables") or [], seeds,
+                     raw.get("comparisons") or [])
     for combo in itertools.product(*(list(labels.items()) for labels in variants.values())):
         labels = {axis: str(label) for axis, (label, _) in zip(variants, combo)}
         merged = base
         for _, over in combo:
             merged = deep_merge(merged, over)
-        merged = {**merged, "name": "_".join([name, *labels.values()])}
-        try:
-            cells.append((labels, parse_scenario(merged, source=f"{path} {labels}", base=folder)))
-        except ScenarioError as exc:
-            problems.append(str(exc))
+        for seed in seeds or (None,):
+            one = {**merged, "name": exp.run_name(labels, seed), **({} if seed is None else {"seed": seed})}
+            try:
+                exp.cells.append((labels, parse_scenario(one, source=f"{path} {labels}", base=folder)))
+            except ScenarioError as exc:
+                problems.append(str(exc))
     tables = raw.get("tables") or []
     for i, t in enumerate(tables):
         where = f"{path}: tables[{i}]"
@@ -227,9 +272,17 @@ def load_experiment(path: Path) -> Experiment:
         used = [t[k] for k in ("rows", "columns") if isinstance(t[k], str)]
         if any(a not in axes for a in used) or set(used) != set(axes):
             problems.append(f"{where}: rows and columns must name every axis ({', '.join(axes)}) or list labels")
+    for i, c in enumerate(exp.comparisons):
+        where = f"{path}: comparisons[{i}]"
+        if not isinstance(c, dict) or any(k not in COMPARISON_KEYS for k in c) or not {"axis", "a", "b", "value"} <= c.keys():
+            problems.append(f"{where}: expected a mapping with axis, a, b, value (and title, digits)")
+        elif c["axis"] not in axes or str(c["a"]) not in axes[c["axis"]] or str(c["b"]) not in axes[c["axis"]]:
+            problems.append(f"{where}: axis must be one of {', '.join(axes)} and a, b two of its labels")
+        elif seeds is None or len(seeds) < 2:
+            problems.append(f"{where}: a paired comparison needs seeds (at least 2)")
     if problems:
         raise ExperimentError("\n".join(problems))
-    return Experiment(name, raw.get("description", ""), axes, cells, tables)
+    return exp
 
 
 def metric_value(metrics: dict, path: str, reference: str):
@@ -261,8 +314,45 @@ def _value_text(v, digits: int) -> str:
     return "-" if v is None else str(v)
 
 
+def _cell_values(exp: Experiment, labels: dict, path: str, metrics_by_cell: dict, reference: dict) -> list:
+    """The value at ``path`` of every seed's run of a cell (None: failed or not there)."""
+    out = []
+    for name in exp.seed_runs(labels):
+        m = metrics_by_cell.get(name)
+        try:
+            out.append(None if m is None else metric_value(m, path, reference[name]))
+        except (KeyError, IndexError, TypeError, ValueError):
+            out.append(None)
+    return out
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _seed_cell(exp: Experiment, labels: dict, path: str, values: list, metrics_by_cell: dict, digits: int) -> dict:
+    """A table cell over seeds: mean and interval of the numbers, counts, per-seed values."""
+    runs = exp.seed_runs(labels)
+    ran = [metrics_by_cell.get(n) for n in runs]
+    sync = sum(1 for m in ran if m is not None and m.get("synchronous"))
+    n = len(runs)
+    cell = {"per_seed": dict(zip((str(s) for s in exp.seeds), values)), "synchronous": sync, "seeds": n,
+            "failed": sum(1 for m in ran if m is None)}
+    if all(_is_number(v) for v in values if v is not None) and any(v is not None for v in values):
+        est = estimate(v for v in values if v is not None)
+        word = "settled" if "stability_time" in path else "finite"
+        cell.update(here=est.mean, ci95=est.half, finite=est.n)
+        text = est.text(digits).split(" (")[0] + f" · {est.n}/{n} {word} · {sync}/{n} sync"
+    else:
+        text = "; ".join(_value_text(v, digits) for v in values)
+        cell["here"] = None
+    cell["here_text"] = text + (f" · {cell['failed']} failed" if cell["failed"] else "")
+    return cell
+
+
 def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) -> list[dict]:
-    """Each table of ``exp`` as {title, rows, columns, cells: [[{here, paper}]]}."""
+    """Each table of ``exp`` as {title, rows, columns, cells: [[{here, paper, ...}]]}; with
+    seeds each cell also has ``ci95``, ``finite``, ``synchronous``, ``seeds``, ``per_seed``."""
     out = []
     reference = {sc.name: sc.reference for _, sc in exp.cells}
     for t in exp.tables:
@@ -278,19 +368,52 @@ def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) 
                     labels[t["rows"]] = r
                 if isinstance(t["columns"], str):
                     labels[t["columns"]] = c
-                name = "_".join([exp.name, *(labels[a] for a in exp.axes)])
-                m = metrics_by_cell.get(name)
-                try:
-                    here = None if m is None else metric_value(m, t["value"].format(row=r, col=c), reference[name])
-                except (KeyError, IndexError, TypeError, ValueError):
-                    here = None
+                path = t["value"].format(row=r, col=c)
+                values = _cell_values(exp, labels, path, metrics_by_cell, reference)
                 paper = (t.get("paper") or {}).get(r)
                 paper = paper[j] if isinstance(paper, list) and j < len(paper) else None
-                line.append({"here": here, "here_text": "failed" if m is None else _value_text(here, digits),
-                             "paper": paper})
+                if exp.seeds:
+                    cell = _seed_cell(exp, labels, path, values, metrics_by_cell, digits)
+                else:
+                    failed = metrics_by_cell.get(exp.run_name(labels)) is None
+                    cell = {"here": values[0], "here_text": "failed" if failed else _value_text(values[0], digits)}
+                line.append({**cell, "paper": paper})
             grid.append(line)
         out.append({"title": t.get("title", t["value"]), "rows": rows, "columns": cols, "cells": grid})
     return out
+
+
+def experiment_comparisons(exp: Experiment, metrics_by_cell: dict[str, dict | None]) -> list[dict]:
+    """Each paired comparison: per combination of the other axes' labels, the mean
+    difference a - b over the seeds, its 95 % interval, and whether it is a finding."""
+    reference = {sc.name: sc.reference for _, sc in exp.cells}
+    out = []
+    for c in exp.comparisons:
+        axis, a, b, digits = c["axis"], str(c["a"]), str(c["b"]), int(c.get("digits", 1))
+        others = [x for x in exp.axes if x != axis]
+        rows = []
+        for combo in itertools.product(*(exp.axes[x] for x in others)):
+            base = dict(zip(others, combo))
+            va = _cell_values(exp, {**base, axis: a}, c["value"], metrics_by_cell, reference)
+            vb = _cell_values(exp, {**base, axis: b}, c["value"], metrics_by_cell, reference)
+            numbers = lambda vs: [v if _is_number(v) else None for v in vs]  # noqa: E731
+            est = paired([v if v is not None else math.inf for v in numbers(va)],
+                         [v if v is not None else math.inf for v in numbers(vb)])
+            rows.append({"row": " ".join(combo) or "all", "mean": est.mean, "ci95": est.half, "pairs": est.n,
+                         "seeds": len(va), "finding": est.excludes_zero, "a": va, "b": vb,
+                         "text": "-" if est.mean is None else est.text(digits).split(" (")[0]})
+        out.append({"title": c.get("title", f"{a} - {b}: {c['value']}"), "axis": axis, "a": a, "b": b,
+                    "value": c["value"], "rows": rows})
+    return out
+
+
+def comparison_markdown(comp: dict) -> str:
+    lines = [f"### {comp['title']}", "", f"| | {comp['a']} - {comp['b']} (mean ± 95 % CI) | pairs | finding |",
+             "|---|---|---|---|"]
+    for r in comp["rows"]:
+        lines.append(f"| {r['row']} | {r['text']} | {r['pairs']}/{r['seeds']} | {'yes' if r['finding'] else 'no'} |")
+    return "\n".join(lines) + ("\n\nPaired over the same seeds (both finite); a finding only where the 95 % "
+                               "interval (Student t) excludes zero.\n")
 
 
 def table_markdown(table: dict) -> str:
@@ -300,7 +423,11 @@ def table_markdown(table: dict) -> str:
         cells = [c["here_text"] + ("" if c["paper"] is None else f" / {c['paper']}") for c in line]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     has_paper = any(c["paper"] is not None for line in table["cells"] for c in line)
-    return "\n".join(lines) + ("\n\nEach cell: here / paper.\n" if has_paper else "\n")
+    seeded = any("seeds" in c for line in table["cells"] for c in line)
+    note = ("Each cell: mean ± 95 % CI (Student t) over the seeds with a finite value · how many · how many "
+            "stayed synchronous" + (", / the paper's value" if has_paper else "") + ".\n") if seeded else \
+        ("Each cell: here / paper.\n" if has_paper else "")
+    return "\n".join(lines) + "\n\n" + note if note else "\n".join(lines) + "\n"
 
 
 def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
@@ -364,13 +491,18 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
             say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")
     table = markdown_table(rows)
     tables = experiment_tables(exp, metrics_by_cell) if exp is not None else []
+    comparisons = experiment_comparisons(exp, metrics_by_cell) if exp is not None else []
     head = f"# Experiment {exp.name if exp else target}\n\n" + (f"{exp.description}\n\n" if exp and exp.description else "")
-    text = head + "".join(table_markdown(t) + "\n" for t in tables)
+    if exp is not None and exp.seeds:
+        head += f"Seeds: {', '.join(map(str, exp.seeds))} ({len(exp.seeds)} per cell).\n\n"
+    text = head + "".join(table_markdown(t) + "\n" for t in tables) + "".join(comparison_markdown(c) + "\n" for c in comparisons)
     text += f"## Runs\n\nOne row per scenario; run directories under `{out}`.\n\n{table}\n"
     (out / "summary.md").write_text(text)
-    (out / "summary.json").write_text(json.dumps(_json_safe({"target": str(target), "provenance": provenance(),
-                                                             "rows": rows, "tables": tables}), indent=1) + "\n")
+    (out / "summary.json").write_text(json.dumps(_json_safe({
+        "target": str(target), "provenance": provenance(), "seeds": list(exp.seeds) if exp and exp.seeds else None,
+        "rows": rows, "tables": tables, "comparisons": comparisons}), indent=1) + "\n")
     if interrupted:  # what finished is summarized; the scenarios after it never started
         say(f"interrupted: {len(rows) - 1} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
         raise KeyboardInterrupt
-    return Summary(out, rows, "".join(table_markdown(t) + "\n" for t in tables) + table, tables)
+    return Summary(out, rows, "".join(table_markdown(t) + "\n" for t in tables)
+                   + "".join(comparison_markdown(c) + "\n" for c in comparisons) + table, tables, comparisons)

@@ -122,3 +122,29 @@ def test_without_out_an_experiment_shares_the_model_cache_of_testbed_run(tmp_pat
     assert again.returncode == 0, again.stdout[-2000:] + again.stderr
     assert "global model from the cache" in again.stdout and "train:" not in again.stdout
     assert len(list((tmp_path / "logs" / "cache" / "models").iterdir())) == 1  # one model, trained once
+
+
+def test_an_experiment_with_seeds_reports_intervals_and_paired_differences(tmp_path):
+    import yaml
+
+    raw = {"experiment": "seeded", "base": small("b", network=[{"kind": "loss", "link": "G6<->center",
+                                                               "p": 0.3, "window": [1.0, 5.0]}]),
+           "seeds": 2,
+           "variants": {"controller": {"CPFL": {}, "DPFL": {"deployment": {"default": "dpfl"}}}},
+           "tables": [{"title": "worst nadir", "rows": ["nadir"], "columns": "controller", "value": "generators.G6.nadir",
+                       "digits": 3}],
+           "comparisons": [{"axis": "controller", "a": "CPFL", "b": "DPFL", "value": "generators.G6.nadir", "digits": 3}]}
+    f = tmp_path / "seeded.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"), timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["provenance"]["fedgrid"]["commit"]
+    assert [row["scenario"] for row in summary["rows"]] == ["seeded_CPFL_s0", "seeded_CPFL_s1", "seeded_DPFL_s0",
+                                                            "seeded_DPFL_s1"]
+    cell = summary["tables"][0]["cells"][0][0]
+    assert set(cell["per_seed"]) == {"0", "1"} and cell["seeds"] == 2 and cell["ci95"] is not None
+    [comp] = summary["comparisons"]
+    assert comp["rows"][0]["pairs"] == 2
+    md = (tmp_path / "out" / "summary.md").read_text()
+    assert "Seeds: 0, 1 (2 per cell)." in md and "CPFL - DPFL (mean ± 95 % CI)" in md
