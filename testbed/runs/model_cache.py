@@ -10,16 +10,20 @@ module. A second run with the same settings finds the model and skips collection
 experiment`` gives its own root) and holds
 ``model.npz``, ``fl_rounds.jsonl`` and ``key.json`` (what was hashed). A scenario with
 process outages in training is never looked up: those runs exist to watch the training.
+Concurrent runs that need one model (``testbed experiment --jobs N``) take ``locked``: the
+first trains and stores it while the others wait, then find it.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import inspect
 import json
 import os
 import shutil
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from fedgrid.plant.network import case_files
@@ -49,6 +53,20 @@ def key_material(scenario: Scenario) -> dict:
 def model_key(scenario: Scenario) -> str:
     text = json.dumps(key_material(scenario), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@contextmanager
+def locked(root: Path, scenario: Scenario):
+    """Hold the cache's lock for ``scenario``'s model (``<root>/<key>.lock``, an advisory
+    ``flock``: released by the kernel if the holder dies)."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / f"{model_key(scenario)}.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def cache_in(directory: Path) -> Path:

@@ -44,22 +44,26 @@ def drive(scenario: Scenario, out: Path, shell: PhaseShell, retrain: bool = Fals
     source = None
     if scenario.training is not None:
         cache = cache or model_cache.cache_root(out)
-        cached = None if retrain else model_cache.lookup(cache, scenario)
-        if cached is not None:
-            model_cache.restore(cached, out)
-            source = "cache"
-            event(model_event(f"global model from the cache ({cached.name})"))
-            say(f"global model from the cache ({cached.name}): collection and training skipped")
-        else:
-            for stale in TRAINING_OUTPUTS:
-                (out / stale).unlink(missing_ok=True)
-            shell.run_phase("collect")
-            shell.run_phase("train")
-            if shell.disturbed:
-                say("the trained model is not cached: its training was disturbed (" + "; ".join(shell.disturbed[:3]) + ")")
-            else:
-                model_cache.store(cache, out, scenario)
-            source = "trained"
-            event(model_event("global model trained in this run"))
+        with model_cache.locked(cache, scenario):  # a concurrent run training this model: wait for it
+            source = _model(scenario, out, shell, retrain, cache, say, event)
     shell.run_phase("execute")
     return source
+
+
+def _model(scenario, out, shell, retrain, cache, say, event) -> str:
+    cached = None if retrain else model_cache.lookup(cache, scenario)
+    if cached is not None:
+        model_cache.restore(cached, out)
+        event(model_event(f"global model from the cache ({cached.name})"))
+        say(f"global model from the cache ({cached.name}): collection and training skipped")
+        return "cache"
+    for stale in TRAINING_OUTPUTS:
+        (out / stale).unlink(missing_ok=True)
+    shell.run_phase("collect")
+    shell.run_phase("train")
+    if shell.disturbed:
+        say("the trained model is not cached: its training was disturbed (" + "; ".join(shell.disturbed[:3]) + ")")
+    else:
+        model_cache.store(cache, out, scenario)
+    event(model_event("global model trained in this run"))
+    return "trained"

@@ -158,8 +158,11 @@ def cmd_monitor(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    if args.jobs < 1:
+        print(f"--jobs: expected a count >= 1, found {args.jobs}", file=sys.stderr)
+        return EXIT_USAGE
     try:
-        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print)
+        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print, jobs=args.jobs)
     except ExperimentError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
@@ -330,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("experiment", help="run an experiment file, a scenario, or a directory of scenarios, and tabulate")
     e.add_argument("target", help="an experiment file (grid of variants and tables), a scenario file, or a directory of them")
     e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
+    e.add_argument("--jobs", type=int, default=1, help="runs at once on this machine (default 1)")
     e.set_defaults(func=cmd_experiment)
     c = sub.add_parser("chaos", help="run a scenario N times under testbed up, signal a random process in each, "
                                      "check invariants")

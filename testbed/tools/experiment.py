@@ -60,6 +60,9 @@ import copy
 import itertools
 import json
 import math
+import os
+import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -67,7 +70,7 @@ from pathlib import Path
 
 import yaml
 
-from fedgrid.testbed.contracts.rundir import _json_safe, default_run_dir
+from fedgrid.testbed.contracts.rundir import _json_restore, _json_safe, default_run_dir, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, parse_scenario
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
@@ -430,7 +433,128 @@ def table_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n\n" + note if note else "\n".join(lines) + "\n"
 
 
-def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
+def run_cell(sc: Scenario, run_dir: Path, cache: Path, models: dict, say=print,
+             progress: bool = True) -> tuple[dict, dict | None]:
+    """One scenario of an experiment into ``run_dir``: (its summary row, its metrics or None).
+    With ``testbed up`` when it scripts process outages, otherwise in one process. A failure
+    is the row's status; Ctrl-C raises KeyboardInterrupt (after up stopped its processes)."""
+    engine = "up" if sc.outages else "run"
+    t0 = time.perf_counter()
+    try:
+        if engine == "up":
+            result = up(sc, run_dir, progress=Progress(sc, sys.stdout) if progress else None, cache=cache)
+            if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
+                raise KeyboardInterrupt
+            if result.code != 0:
+                return {"scenario": sc.name, "engine": engine, "status": result.reason or f"exit {result.code}"}, None
+            metrics = result.metrics
+        else:
+            if sc.case not in models:
+                models[sc.case] = grid_model(sc)
+            metrics = run_to_dir(sc, run_dir, models[sc.case], say=say, cache=cache)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # one failed scenario must not lose the others' results
+        return {"scenario": sc.name, "engine": engine, "status": f"{type(exc).__name__}: {exc}"}, None
+    row = row_of(sc, metrics, engine, time.perf_counter() - t0)
+    try:
+        make_report(run_dir)
+    except Exception as exc:  # the run stands without its figures
+        say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")
+    return row, metrics
+
+
+def _run_serial(pairs, out: Path, cache: Path, say, rows: list, metrics_by_cell: dict) -> bool:
+    """One scenario after another; True if interrupted."""
+    models: dict[str, object] = {}  # by case: every scenario of one case shares its grid model
+    for f, sc in pairs:
+        say(f"== {sc.name} ({f}, testbed {'up' if sc.outages else 'run'})")
+        try:
+            row, metrics = run_cell(sc, out / sc.name, cache, models, say)
+        except KeyboardInterrupt:
+            rows.append({"scenario": sc.name, "engine": "up" if sc.outages else "run", "status": "interrupted"})
+            return True
+        rows.append(row)
+        metrics_by_cell[sc.name] = metrics
+    return False
+
+
+JOB_STOP_GRACE_S = 30.0  # after SIGTERM, how long a job gets to stop its processes
+
+
+def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, say, rows: list,
+                  metrics_by_cell: dict) -> bool:
+    """Up to ``jobs`` scenarios at once, each a job process (``testbed.tools.experiment_job``,
+    in its own session, stopped by its PID); each ``up`` has its own router port and run id.
+    Rows come back in the experiment's order. Ctrl-C (or SIGTERM) stops every job (SIGTERM,
+    then SIGKILL after a grace period) and returns True with what finished."""
+    queue = list(scenarios)
+    running: dict[str, subprocess.Popen] = {}
+    by_name: dict[str, dict] = {}
+    interrupted = False
+    old_term = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        while queue or running:
+            while queue and len(running) < jobs:
+                sc = queue.pop(0)
+                running[sc.name] = _start_job(sc, out / sc.name, cache)
+                say(f"== {sc.name} started (testbed {'up' if sc.outages else 'run'}; {len(running)} running)")
+            for name, proc in list(running.items()):
+                if proc.poll() is not None:
+                    del running[name]
+                    by_name[name], metrics_by_cell[name] = _job_result(out / name, name, proc.returncode)
+                    say(f"== {name}: {by_name[name]['status']}")
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        interrupted = True
+        for proc in running.values():
+            _signal_job(proc, signal.SIGTERM)
+        end = time.monotonic() + JOB_STOP_GRACE_S
+        for name, proc in running.items():
+            try:
+                proc.wait(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_job(proc, signal.SIGKILL)
+                proc.wait()
+            by_name[name] = {"scenario": name, "engine": "up" if any(s.name == name and s.outages for s in scenarios)
+                             else "run", "status": "interrupted"}
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    rows += [by_name[sc.name] for sc in scenarios if sc.name in by_name]
+    return interrupted
+
+
+def _start_job(sc: Scenario, run_dir: Path, cache: Path) -> subprocess.Popen:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_scenario(run_dir, sc.to_dict())
+    env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+    with open(run_dir / "job.log", "ab") as log:
+        return subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.experiment_job", str(run_dir), str(cache)],
+                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                                env=env)
+
+
+def _signal_job(proc: subprocess.Popen, sig: int) -> None:
+    if proc.poll() is None:
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+
+def _job_result(run_dir: Path, name: str, code: int) -> tuple[dict, dict | None]:
+    """A finished job's row (``job.json``) and metrics (``metrics.json``)."""
+    try:
+        row = json.loads((run_dir / "job.json").read_text())
+    except (OSError, ValueError):
+        return {"scenario": name, "engine": "-", "status": f"the job exited with code {code} (see {run_dir / 'job.log'})"}, None
+    if row.get("status") != "ok":
+        return row, None
+    return _json_restore(row), _json_restore(json.loads((run_dir / "metrics.json").read_text()))
+
+
+def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int = 1) -> Summary:
+    """Run and tabulate ``target`` (see the module docstring); ``jobs`` > 1: that many runs at once."""
     exp = load_experiment(target) if target.is_file() and is_experiment_file(target) else None
     if exp is not None:
         files = [target] * len(exp.cells)
@@ -452,43 +576,12 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     cache = model_cache.cache_in(Path("logs") if out is None else out)
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
-    models: dict[str, object] = {}  # by case: every scenario of one case shares its grid model
-    rows = []
-    metrics_by_cell: dict[str, dict | None] = {}
-    interrupted = False
-    for f, sc in zip(files, scenarios):
-        metrics_by_cell[sc.name] = None
-        engine = "up" if sc.outages else "run"
-        say(f"== {sc.name} ({f}, testbed {engine})")
-        t0 = time.perf_counter()
-        run_dir = out / sc.name
-        try:
-            if engine == "up":
-                result = up(sc, run_dir, progress=Progress(sc, sys.stdout), cache=cache)
-                if result.code == 130:  # Ctrl-C: up has stopped its processes; so does the experiment
-                    raise KeyboardInterrupt
-                if result.code != 0:
-                    rows.append({"scenario": sc.name, "engine": engine, "status": result.reason or f"exit {result.code}"})
-                    continue
-                metrics = result.metrics
-            else:
-                if sc.case not in models:
-                    models[sc.case] = grid_model(sc)
-                model = models[sc.case]
-                metrics = run_to_dir(sc, run_dir, model, say=say, cache=cache)
-        except KeyboardInterrupt:
-            rows.append({"scenario": sc.name, "engine": engine, "status": "interrupted"})
-            interrupted = True
-            break
-        except Exception as exc:  # one failed scenario must not lose the others' results
-            rows.append({"scenario": sc.name, "engine": engine, "status": f"{type(exc).__name__}: {exc}"})
-            continue
-        rows.append(row_of(sc, metrics, engine, time.perf_counter() - t0))
-        metrics_by_cell[sc.name] = metrics
-        try:
-            make_report(run_dir)
-        except Exception as exc:  # the run stands without its figures
-            say(f"no report for {run_dir}: {type(exc).__name__}: {exc}")
+    rows: list[dict] = []
+    metrics_by_cell: dict[str, dict | None] = {sc.name: None for sc in scenarios}
+    if jobs > 1:
+        interrupted = _run_parallel(scenarios, out, cache, jobs, say, rows, metrics_by_cell)
+    else:
+        interrupted = _run_serial(list(zip(files, scenarios)), out, cache, say, rows, metrics_by_cell)
     table = markdown_table(rows)
     tables = experiment_tables(exp, metrics_by_cell) if exp is not None else []
     comparisons = experiment_comparisons(exp, metrics_by_cell) if exp is not None else []
@@ -501,8 +594,9 @@ def run_experiment(target: Path, out: Path | None = None, say=print) -> Summary:
     (out / "summary.json").write_text(json.dumps(_json_safe({
         "target": str(target), "provenance": provenance(), "seeds": list(exp.seeds) if exp and exp.seeds else None,
         "rows": rows, "tables": tables, "comparisons": comparisons}), indent=1) + "\n")
-    if interrupted:  # what finished is summarized; the scenarios after it never started
-        say(f"interrupted: {len(rows) - 1} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
+    if interrupted:  # what finished is summarized; the scenarios not started never ran
+        done = sum(1 for r in rows if r.get("status") != "interrupted")
+        say(f"interrupted: {done} of {len(scenarios)} scenarios finished; summary: {out / 'summary.md'}")
         raise KeyboardInterrupt
     return Summary(out, rows, "".join(table_markdown(t) + "\n" for t in tables)
                    + "".join(comparison_markdown(c) + "\n" for c in comparisons) + table, tables, comparisons)

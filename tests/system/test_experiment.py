@@ -148,3 +148,55 @@ def test_an_experiment_with_seeds_reports_intervals_and_paired_differences(tmp_p
     assert comp["rows"][0]["pairs"] == 2
     md = (tmp_path / "out" / "summary.md").read_text()
     assert "Seeds: 0, 1 (2 per cell)." in md and "CPFL - DPFL (mean ± 95 % CI)" in md
+
+
+def test_jobs_2_runs_two_at_once_and_gives_the_serial_results(tmp_path):
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "a.yaml", small("a", network=[{"kind": "link_down", "link": "G6<->center", "window": [1.0, 3.0]}]))
+    write_scenario(d / "b.yaml", small("b", deployment={"default": "dpfl"}))
+    write_scenario(d / "c.yaml", small("c", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    serial = run_cli("experiment", str(d), "--out", str(tmp_path / "serial"), timeout=600)
+    parallel = run_cli("experiment", str(d), "--out", str(tmp_path / "parallel"), "--jobs", "2", timeout=600)
+    assert serial.returncode == 0 and parallel.returncode == 0, parallel.stdout[-3000:] + parallel.stderr
+    assert "2 running" in parallel.stdout
+    rows = {name: json.loads((tmp_path / name / "summary.json").read_text())["rows"] for name in ("serial", "parallel")}
+    assert [r["scenario"] for r in rows["parallel"]] == ["a", "b", "c"]
+    for s_row, p_row in zip(rows["serial"], rows["parallel"]):
+        for key in ("status", "engine", "average_stability_time_s", "messages_dropped", "fell_back"):
+            assert s_row[key] == p_row[key], (s_row["scenario"], key)
+    for name in ("a", "b"):  # in-process runs: the same trajectory bit for bit
+        import numpy as np
+
+        with np.load(tmp_path / "serial" / name / "trajectory.npz") as x, \
+                np.load(tmp_path / "parallel" / name / "trajectory.npz") as y:
+            assert np.array_equal(x["delta"], y["delta"])
+
+
+def test_ctrl_c_stops_every_job_of_a_parallel_sweep_and_keeps_the_summary(tmp_path):
+    import signal
+    import subprocess
+
+    from tests.support import assert_group_gone, cli_exe, pid_alive, processes, stopped_at_exit, wait_for
+
+    d = tmp_path / "set"
+    d.mkdir()
+    for name in ("long1", "long2", "long3"):
+        write_scenario(d / f"{name}.yaml", {**small(name, outages=[{"process": "center", "action": "kill", "at": 200.0}]),
+                                           "plant": {"horizon": 300.0}})
+    out = tmp_path / "out"
+    proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out), "--jobs", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with stopped_at_exit(proc):
+        wait_for(lambda: all((out / n / "processes.json").exists() for n in ("long1", "long2")), 90, "two runs")
+        infos = [wait_for(lambda n=n: processes(out / n)["pids"].get("plant") and processes(out / n), 60, n)
+                 for n in ("long1", "long2")]
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    for info in infos:
+        assert_group_gone(info)
+        assert not pid_alive(info["orchestrator"])  # the job process itself
+    assert not (out / "long3").exists()  # never started
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert [(r["scenario"], r["status"]) for r in rows] == [("long1", "interrupted"), ("long2", "interrupted")]

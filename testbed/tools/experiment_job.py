@@ -1,0 +1,37 @@
+"""One run of ``testbed experiment --jobs N``, as its own process.
+
+``python -m fedgrid.testbed.tools.experiment_job RUN_DIR CACHE``: runs the resolved scenario
+in ``RUN_DIR/scenario.yaml`` exactly as a serial experiment would (``experiment.run_cell``,
+the model cache at ``CACHE``, shared with the other jobs under its lock) and writes its
+summary row to ``RUN_DIR/job.json``. It dies with the experiment (``FEDGRID_PARENT_PID``)
+and stops on SIGTERM or SIGINT, its own processes first (exit 130).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+from fedgrid.testbed.contracts.rundir import _json_safe
+from fedgrid.testbed.contracts.scenario import load_scenario
+from fedgrid.testbed.shells.procutil import die_with_parent
+from fedgrid.testbed.tools.experiment import run_cell
+
+
+def main(argv=None) -> int:
+    run_dir, cache = (Path(a) for a in (argv or sys.argv[1:]))
+    die_with_parent()
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        scenario = load_scenario(run_dir / "scenario.yaml")
+        row, _ = run_cell(scenario, run_dir, cache, {}, say=print, progress=False)
+    except KeyboardInterrupt:
+        return 130
+    (run_dir / "job.json").write_text(json.dumps(_json_safe(row)) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
