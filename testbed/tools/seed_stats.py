@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from scipy.stats import t as student_t
+
 LEVEL = 0.95
 
 
@@ -37,9 +39,7 @@ class Estimate:
 
 
 def t_quantile(df: int, level: float = LEVEL) -> float:
-    from scipy.stats import t
-
-    return float(t.ppf(0.5 + level / 2, df))
+    return float(student_t.ppf(0.5 + level / 2, df))
 
 
 def estimate(values, level: float = LEVEL) -> Estimate:

@@ -200,3 +200,21 @@ def test_ctrl_c_stops_every_job_of_a_parallel_sweep_and_keeps_the_summary(tmp_pa
     assert not (out / "long3").exists()  # never started
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert [(r["scenario"], r["status"]) for r in rows] == [("long1", "interrupted"), ("long2", "interrupted")]
+
+
+def test_two_parallel_runs_that_need_one_model_train_it_once(tmp_path):
+    """The model cache's lock: the second job waits for the first's training, then finds it."""
+    fl = {"plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "seed": 1,
+          "training": {"horizon": 10.0, "hidden": [8], "epochs": 2, "batch_size": 64}, "federation": {"rounds": 2}}
+    d = tmp_path / "set"
+    d.mkdir()
+    write_scenario(d / "nn_all.yaml", {**fl, "name": "nn_all", "deployment": {"default": "nn"}})
+    write_scenario(d / "nn_half.yaml", {**fl, "name": "nn_half", "deployment": {"default": "nn", "G2": "dpfl"}})
+    r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"), "--jobs", "2", timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    sources = []
+    for name in ("nn_all", "nn_half"):
+        events = [json.loads(line) for line in (tmp_path / "out" / name / "events.jsonl").read_text().splitlines()]
+        sources += [e["what"] for e in events if e["kind"] == "model"]
+    assert sorted(s.split(" (")[0] for s in sources) == ["global model from the cache", "global model trained in this run"]
+    assert len(list((tmp_path / "out" / "cache" / "models").glob("*/model.npz"))) == 1
