@@ -4,6 +4,7 @@
 experiment: strategies
 description: FedAvg vs sample-weighted FedAvg vs IIWFedAvg, average stability time (s) on F2..F5
 base: ../f2_full_decentral.yaml
+seeds: 3
 variants:
   fault:
     F2: {grid: {fault: F2}}
@@ -28,3 +29,14 @@ tables:
     rows: fault
     columns: strategy
     value: pole_slips
+comparisons:
+  - title: "IIWFedAvg - FedAvg, average stability time (s)"
+    axis: strategy
+    a: IIWFedAvg
+    b: FedAvg
+    value: average_stability_time_s
+  - title: "IIWFedAvg - sample-weighted FedAvg, average stability time (s)"
+    axis: strategy
+    a: IIWFedAvg
+    b: FedAvg_samples
+    value: average_stability_time_s

@@ -1,10 +1,12 @@
 # The paper's Table III: average stability time (s) over G2..G10 under the unseen faults
 # F2..F5 for CPFL, DPFL (G1 keeps CPFL, the testbed convention) and IIWFedAvg trained on F1
 # without and with RoCoF, at 100 % decentralized deployment. The two IIWFedAvg models are
-# trained once each (the model cache) and used for all four faults.
+# trained once per seed (the model cache) and used for all four faults. Three seeds (the
+# training's initialization and batches): each cell is a mean with its 95 % interval.
 experiment: table3
 description: Average stability times (s) under unseen faults, CPFL / DPFL / IIWFedAvg w/o and w/ RoCoF (paper Table III)
 base: ../f2_full_decentral.yaml
+seeds: 3
 variants:
   fault:
     F2: {grid: {fault: F2}}
@@ -30,3 +32,9 @@ tables:
     rows: fault
     columns: controller
     value: pole_slips
+comparisons:
+  - title: "RoCoF in the features: IIWFedAvg with - without, average stability time (s)"
+    axis: controller
+    a: IIW_RoCoF
+    b: IIW_noRoCoF
+    value: average_stability_time_s

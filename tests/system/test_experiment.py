@@ -58,7 +58,7 @@ def test_every_shipped_experiment_expands_to_valid_scenarios():
     from tests.support import SCENARIOS
 
     sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}
-    assert sizes == {"strategies": 12, "table3": 16, "table4": 5, "table5": 5, "table5_activation0": 5}
+    assert sizes == {"strategies": 36, "table3": 48, "table4": 5, "table5": 5, "table5_activation0": 5}
 
 
 def test_a_bad_experiment_file_names_its_problem(tmp_path):
