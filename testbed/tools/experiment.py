@@ -1,8 +1,9 @@
-"""``testbed experiment FILE_OR_DIR [--out DIR]``: run a set of scenarios and tabulate them.
+"""``testbed experiment FILE_OR_DIR [--out DIR] [--jobs N]``: run a set of scenarios and tabulate them.
 
 The target is an experiment file (a mapping with ``experiment:``, see below), one scenario
 file, or a directory of scenario files (``*.yaml``, in name order). Every
-file is validated before anything runs. Each scenario runs one after another into
+file is validated before anything runs. Each scenario runs, one after another (or ``--jobs
+N`` at once, each a job process: ``testbed.tools.experiment_job``), into
 ``DIR/<scenario name>/`` (a complete run directory): with ``testbed up`` when it scripts
 process outages (they need real processes), otherwise in one process (``testbed run``; the
 two give the same trajectories). Trained models come from and go to the model cache: with
