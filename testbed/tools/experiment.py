@@ -428,9 +428,14 @@ def table_markdown(table: dict) -> str:
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     has_paper = any(c["paper"] is not None for line in table["cells"] for c in line)
     seeded = any("seeds" in c for line in table["cells"] for c in line)
-    note = ("Each cell: mean ± 95 % CI (Student t) over the seeds with a finite value · how many · how many "
-            "stayed synchronous" + (", / the paper's value" if has_paper else "") + ".\n") if seeded else \
-        ("Each cell: here / paper.\n" if has_paper else "")
+    numeric = any("ci95" in c for line in table["cells"] for c in line)
+    if seeded and numeric:
+        note = ("Each cell: mean ± 95 % CI (Student t) over the seeds with a finite value · how many · how many "
+                "stayed synchronous" + (", / the paper's value" if has_paper else "") + ".\n")
+    elif seeded:
+        note = "Each cell: the value of each seed, in seed order.\n"
+    else:
+        note = "Each cell: here / paper.\n" if has_paper else ""
     return "\n".join(lines) + "\n\n" + note if note else "\n".join(lines) + "\n"
 
 
