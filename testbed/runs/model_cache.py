@@ -57,11 +57,11 @@ def model_key(scenario: Scenario) -> str:
 
 @contextmanager
 def locked(root: Path, scenario: Scenario):
-    """Hold the cache's lock for ``scenario``'s model (``<root>/<key>.lock``, an advisory
-    ``flock``: released by the kernel if the holder dies)."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    with open(root / f"{model_key(scenario)}.lock", "a") as handle:
+    """Hold the cache's lock for ``scenario``'s model (``<root>/../locks/<key>.lock``, beside
+    the models; an advisory ``flock``, released by the kernel if the holder dies)."""
+    locks = Path(root).parent / "locks"
+    locks.mkdir(parents=True, exist_ok=True)
+    with open(locks / f"{model_key(scenario)}.lock", "a") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)
         try:
             yield
