@@ -60,6 +60,7 @@ from fedgrid.testbed.runs.supervision import (
 )
 from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
+from fedgrid.testbed.shells.procutil import signal_process
 
 STOP_GRACE_S = 3.0
 ROUTER_START_S = 10.0
@@ -122,10 +123,10 @@ class Group:
         paused child (SIGSTOP) is continued first, so that it can leave."""
         roles = [n for n in self.procs if n != "router"]
         for name in self.procs:
-            _signal(self.procs[name], signal.SIGCONT)
+            signal_process(self.procs[name], signal.SIGCONT)
         for batch in (roles, [n for n in self.procs if n == "router"]):
             for name in batch:
-                _signal(self.procs[name], signal.SIGTERM)
+                signal_process(self.procs[name], signal.SIGTERM)
             self._reap(batch, grace)
 
     def _reap(self, names: list[str], grace: float) -> None:
@@ -135,16 +136,8 @@ class Group:
             try:
                 proc.wait(timeout=max(0.0, end - time.monotonic()))
             except subprocess.TimeoutExpired:
-                _signal(proc, signal.SIGKILL)
+                signal_process(proc, signal.SIGKILL)
                 proc.wait()
-
-
-def _signal(proc: subprocess.Popen, sig: int) -> None:
-    if proc.poll() is None:
-        try:
-            proc.send_signal(sig)
-        except ProcessLookupError:
-            pass
 
 
 class _Interrupted(Exception):
@@ -464,13 +457,13 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
         if proc is None:
             continue  # a remote role: not ours to signal
         if action.do == "kill":
-            _signal(proc, signal.SIGKILL)
+            signal_process(proc, signal.SIGKILL)
             kind, what = "process_killed", f"{name} killed (SIGKILL): {action.outage.describe()}"
         elif action.do == "stop":
-            _signal(proc, signal.SIGSTOP)
+            signal_process(proc, signal.SIGSTOP)
             kind, what = "process_paused", f"{name} paused (SIGSTOP): {action.outage.describe()}"
         elif action.do == "cont":
-            _signal(proc, signal.SIGCONT)
+            signal_process(proc, signal.SIGCONT)
             run.watchdog.started(name)  # its token comes back now: not silent since the pause
             kind, what = "process_resumed", f"{name} resumed (SIGCONT)"
         else:
@@ -527,7 +520,7 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
             proc = group.procs.get(name)
             if proc is None or proc.poll() is not None:
                 continue
-            _signal(proc, signal.SIGKILL)
+            signal_process(proc, signal.SIGKILL)
             proc.wait()
             group.exited[name] = proc.returncode
             _after_death(run, group, phase, main, name, f"is {why}; killed (SIGKILL)", restarts, kind="process_hung")

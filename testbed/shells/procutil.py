@@ -42,3 +42,12 @@ def raise_on_signals() -> None:
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+
+
+def signal_process(proc, sig: int) -> None:
+    """Send ``sig`` to a child (a ``subprocess.Popen``) by its own PID, unless it has exited."""
+    if proc.poll() is None:
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            pass

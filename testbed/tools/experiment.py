@@ -78,6 +78,7 @@ from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.provenance import provenance
 from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.shells.procutil import signal_process
 from fedgrid.testbed.tools.progress import Progress
 from fedgrid.testbed.tools.report import make_report
 from fedgrid.testbed.tools.seed_stats import estimate, paired
@@ -514,13 +515,13 @@ def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, 
     except KeyboardInterrupt:
         interrupted = True
         for proc in running.values():
-            _signal_job(proc, signal.SIGTERM)
+            signal_process(proc, signal.SIGTERM)
         end = time.monotonic() + JOB_STOP_GRACE_S
         for name, proc in running.items():
             try:
                 proc.wait(timeout=max(0.1, end - time.monotonic()))
             except subprocess.TimeoutExpired:
-                _signal_job(proc, signal.SIGKILL)
+                signal_process(proc, signal.SIGKILL)
                 proc.wait()
             by_name[name] = {"scenario": name, "engine": "up" if any(s.name == name and s.outages for s in scenarios)
                              else "run", "status": "interrupted"}
@@ -538,14 +539,6 @@ def _start_job(sc: Scenario, run_dir: Path, cache: Path) -> subprocess.Popen:
         return subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.experiment_job", str(run_dir), str(cache)],
                                 stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
                                 env=env)
-
-
-def _signal_job(proc: subprocess.Popen, sig: int) -> None:
-    if proc.poll() is None:
-        try:
-            proc.send_signal(sig)
-        except ProcessLookupError:
-            pass
 
 
 def _job_result(run_dir: Path, name: str, code: int) -> tuple[dict, dict | None]:
