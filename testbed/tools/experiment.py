@@ -347,7 +347,7 @@ def _seed_cell(exp: Experiment, labels: dict, path: str, values: list, metrics_b
         est = estimate(v for v in values if v is not None)
         word = "settled" if "stability_time" in path else "finite"
         cell.update(here=est.mean, ci95=est.half, finite=est.n)
-        text = est.text(digits).split(" (")[0] + f" · {est.n}/{n} {word} · {sync}/{n} sync"
+        text = est.value_text(digits) + f" · {est.n}/{n} {word} · {sync}/{n} sync"
     else:
         text = "; ".join(_value_text(v, digits) for v in values)
         cell["here"] = None
@@ -401,12 +401,10 @@ def experiment_comparisons(exp: Experiment, metrics_by_cell: dict[str, dict | No
             base = dict(zip(others, combo))
             va = _cell_values(exp, {**base, axis: a}, c["value"], metrics_by_cell, reference)
             vb = _cell_values(exp, {**base, axis: b}, c["value"], metrics_by_cell, reference)
-            numbers = lambda vs: [v if _is_number(v) else None for v in vs]  # noqa: E731
-            est = paired([v if v is not None else math.inf for v in numbers(va)],
-                         [v if v is not None else math.inf for v in numbers(vb)])
+            est = paired(va, vb)  # failed runs (None) and texts are not finite numbers: left out
             rows.append({"row": " ".join(combo) or "all", "mean": est.mean, "ci95": est.half, "pairs": est.n,
                          "seeds": len(va), "finding": est.excludes_zero, "a": va, "b": vb,
-                         "text": "-" if est.mean is None else est.text(digits).split(" (")[0]})
+                         "text": "-" if est.mean is None else est.value_text(digits)})
         out.append({"title": c.get("title", f"{a} - {b}: {c['value']}"), "axis": axis, "a": a, "b": b,
                     "value": c["value"], "rows": rows})
     return out

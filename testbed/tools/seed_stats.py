@@ -31,11 +31,16 @@ class Estimate:
     def excludes_zero(self) -> bool:
         return self.mean is not None and self.half is not None and abs(self.mean) > self.half
 
-    def text(self, digits: int = 1) -> str:
+    def value_text(self, digits: int = 1) -> str:
+        """``mean ± half`` (``inf`` when no value was finite, ``-`` when there was none)."""
         if self.mean is None:
             return "inf" if self.n_all else "-"
-        body = f"{self.mean:.{digits}f}" + ("" if self.half is None else f" ± {self.half:.{digits}f}")
-        return body if self.n == self.n_all else f"{body} ({self.n}/{self.n_all} finite)"
+        return f"{self.mean:.{digits}f}" + ("" if self.half is None else f" ± {self.half:.{digits}f}")
+
+    def text(self, digits: int = 1) -> str:
+        """``value_text``, and how many values were finite when not all were."""
+        body = self.value_text(digits)
+        return body if self.mean is None or self.n == self.n_all else f"{body} ({self.n}/{self.n_all} finite)"
 
 
 def t_quantile(df: int, level: float = LEVEL) -> float:
