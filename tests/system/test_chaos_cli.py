@@ -81,8 +81,11 @@ def test_the_ci_chaos_sample_holds_every_invariant(tmp_path):
     for t in doc["trials"]:
         assert t["phase"] == "execute" and t["invariant_failures"] == [], t
         assert "--trial" in t["replay"]
+    # a pause of the router or the plant ends the run with exit 1, unless it landed after the
+    # plant had written its result (then 0 is right too: check_outcome; seen on a loaded CI)
     fatal = [t for t in doc["trials"] if t["shots"][0]["victim"] in ("plant", "router") and t["shots"][0]["sent"]]
-    assert all(t["exit_code"] == 1 for t in fatal)
+    assert all(t["exit_code"] == 1 for t in fatal if not t["shots"][0].get("after_end")), fatal
+    assert all(t["exit_code"] in (0, 1) for t in fatal)
     assert "| 0 (baseline) |" in (out / "chaos.md").read_text()
     # passing trials' run directories are gone; the baseline's and the shared cache stay
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["trial-000"]
