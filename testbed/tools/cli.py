@@ -161,8 +161,13 @@ def cmd_experiment(args) -> int:
     if args.jobs < 1:
         print(f"--jobs: expected a count >= 1, found {args.jobs}", file=sys.stderr)
         return EXIT_USAGE
+    if args.ray is not None and args.jobs > 1:
+        print("--jobs with --ray: the Ray cluster decides how many run at once (one CPU per run); give one of them",
+              file=sys.stderr)
+        return EXIT_USAGE
     try:
-        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print, jobs=args.jobs)
+        summary = run_experiment(Path(args.target), Path(args.out) if args.out else None, say=print, jobs=args.jobs,
+                                 ray=args.ray)
     except ExperimentError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
@@ -334,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("target", help="an experiment file (grid of variants and tables), a scenario file, or a directory of them")
     e.add_argument("--out", help="directory for the runs and the summary (default logs/experiments/<timestamp>_<name>/)")
     e.add_argument("--jobs", type=int, default=1, help="runs at once on this machine (default 1)")
+    e.add_argument("--ray", metavar="ADDRESS", help="run every run as a task on the Ray cluster at ADDRESS (host:port, "
+                   "or auto); --out must be shared storage, or the runs are shipped back (pip install -e \".[ray]\")")
     e.set_defaults(func=cmd_experiment)
     c = sub.add_parser("chaos", help="run a scenario N times under testbed up, signal a random process in each, "
                                      "check invariants")

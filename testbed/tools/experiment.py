@@ -1,9 +1,10 @@
-"""``testbed experiment FILE_OR_DIR [--out DIR] [--jobs N]``: run a set of scenarios and tabulate them.
+"""``testbed experiment FILE_OR_DIR [--out DIR] [--jobs N | --ray ADDRESS]``: run a set of scenarios and tabulate them.
 
 The target is an experiment file (a mapping with ``experiment:``, see below), one scenario
 file, or a directory of scenario files (``*.yaml``, in name order). Every
 file is validated before anything runs. Each scenario runs, one after another (or ``--jobs
-N`` at once, each a job process: ``testbed.tools.experiment_job``), into
+N`` at once, each a job process: ``testbed.tools.jobs``; or ``--ray ADDRESS``, each a task on a
+Ray cluster: ``testbed.tools.ray_sweep``), into
 ``DIR/<scenario name>/`` (a complete run directory): with ``testbed up`` when it scripts
 process outages (they need real processes), otherwise in one process (``testbed run``; the
 two give the same trajectories). Trained models come from and go to the model cache: with
@@ -61,7 +62,6 @@ import copy
 import itertools
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -71,14 +71,15 @@ from pathlib import Path
 
 import yaml
 
-from fedgrid.testbed.contracts.rundir import _json_restore, _json_safe, default_run_dir, write_scenario
+from fedgrid.testbed.contracts.rundir import _json_safe, default_run_dir, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, parse_scenario
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.provenance import provenance
 from fedgrid.testbed.runs.run_metrics import slip_text
-from fedgrid.testbed.shells.procutil import signal_process
+from fedgrid.testbed.tools import ray_sweep
+from fedgrid.testbed.tools.jobs import job_result, start_job, stop_jobs
 from fedgrid.testbed.tools.progress import Progress
 from fedgrid.testbed.tools.report import make_report
 from fedgrid.testbed.tools.seed_stats import estimate, paired
@@ -484,13 +485,14 @@ def _run_serial(pairs, out: Path, cache: Path, say, rows: list, metrics_by_cell:
     return False
 
 
-JOB_STOP_GRACE_S = 30.0  # after SIGTERM, how long a job gets to stop its processes
+def _engine(sc: Scenario) -> str:
+    return "up" if sc.outages else "run"
 
 
 def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, say, rows: list,
                   metrics_by_cell: dict) -> bool:
-    """Up to ``jobs`` scenarios at once, each a job process (``testbed.tools.experiment_job``,
-    in its own session, stopped by its PID); each ``up`` has its own router port and run id.
+    """Up to ``jobs`` scenarios at once, each a job process (``testbed.tools.jobs``, in its
+    own session, stopped by its PID); each ``up`` has its own router port and run id.
     Rows come back in the experiment's order. Ctrl-C (or SIGTERM) stops every job (SIGTERM,
     then SIGKILL after a grace period) and returns True with what finished."""
     queue = list(scenarios)
@@ -502,56 +504,49 @@ def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, 
         while queue or running:
             while queue and len(running) < jobs:
                 sc = queue.pop(0)
-                running[sc.name] = _start_job(sc, out / sc.name, cache)
-                say(f"== {sc.name} started (testbed {'up' if sc.outages else 'run'}; {len(running)} running)")
+                (out / sc.name).mkdir(parents=True, exist_ok=True)
+                write_scenario(out / sc.name, sc.to_dict())
+                running[sc.name] = start_job(out / sc.name, cache)
+                say(f"== {sc.name} started (testbed {_engine(sc)}; {len(running)} running)")
             for name, proc in list(running.items()):
                 if proc.poll() is not None:
                     del running[name]
-                    by_name[name], metrics_by_cell[name] = _job_result(out / name, name, proc.returncode)
+                    by_name[name], metrics_by_cell[name] = job_result(out / name, name, proc.returncode)
                     say(f"== {name}: {by_name[name]['status']}")
             time.sleep(0.2)
     except KeyboardInterrupt:
         interrupted = True
-        for proc in running.values():
-            signal_process(proc, signal.SIGTERM)
-        end = time.monotonic() + JOB_STOP_GRACE_S
-        for name, proc in running.items():
-            try:
-                proc.wait(timeout=max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                signal_process(proc, signal.SIGKILL)
-                proc.wait()
-            by_name[name] = {"scenario": name, "engine": "up" if any(s.name == name and s.outages for s in scenarios)
-                             else "run", "status": "interrupted"}
+        stop_jobs(list(running.values()))
+        engines = {sc.name: _engine(sc) for sc in scenarios}
+        by_name.update({name: {"scenario": name, "engine": engines[name], "status": "interrupted"} for name in running})
     finally:
         signal.signal(signal.SIGTERM, old_term)
     rows += [by_name[sc.name] for sc in scenarios if sc.name in by_name]
     return interrupted
 
 
-def _start_job(sc: Scenario, run_dir: Path, cache: Path) -> subprocess.Popen:
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_scenario(run_dir, sc.to_dict())
-    env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
-    with open(run_dir / "job.log", "ab") as log:
-        return subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.experiment_job", str(run_dir), str(cache)],
-                                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                                env=env)
+def _run_on_ray(ray, scenarios: list[Scenario], out: Path, cache: Path, say, rows: list,
+                metrics_by_cell: dict) -> bool:
+    """Every scenario as a task on the connected Ray cluster (``testbed.tools.ray_sweep``);
+    rows in the experiment's order; True if interrupted."""
+    by_name: dict[str, dict] = {}
+    engines = {sc.name: _engine(sc) for sc in scenarios}
+
+    def finished(name: str, code: int | None) -> None:
+        if code is None:
+            by_name[name] = {"scenario": name, "engine": engines[name], "status": "interrupted"}
+            return
+        by_name[name], metrics_by_cell[name] = job_result(out / name, name, code)
+        say(f"== {name}: {by_name[name]['status']}")
+
+    interrupted = ray_sweep.run_sweep(ray, scenarios, out, cache, say, finished)
+    rows += [by_name[sc.name] for sc in scenarios if sc.name in by_name]
+    return interrupted
 
 
-def _job_result(run_dir: Path, name: str, code: int) -> tuple[dict, dict | None]:
-    """A finished job's row (``job.json``) and metrics (``metrics.json``)."""
-    try:
-        row = json.loads((run_dir / "job.json").read_text())
-    except (OSError, ValueError):
-        return {"scenario": name, "engine": "-", "status": f"the job exited with code {code} (see {run_dir / 'job.log'})"}, None
-    if row.get("status") != "ok":
-        return row, None
-    return _json_restore(row), _json_restore(json.loads((run_dir / "metrics.json").read_text()))
-
-
-def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int = 1) -> Summary:
-    """Run and tabulate ``target`` (see the module docstring); ``jobs`` > 1: that many runs at once."""
+def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int = 1, ray: str | None = None) -> Summary:
+    """Run and tabulate ``target`` (see the module docstring); ``jobs`` > 1: that many runs at
+    once on this machine; ``ray``: every run a task on the Ray cluster at that address."""
     exp = load_experiment(target) if target.is_file() and is_experiment_file(target) else None
     if exp is not None:
         files = [target] * len(exp.cells)
@@ -569,13 +564,27 @@ def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int =
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise ExperimentError(f"{target}: scenario names must differ (they name the run directories): {names}")
+    try:
+        cluster = ray_sweep.connect(ray) if ray is not None else None
+    except ray_sweep.RayUnavailable as exc:
+        raise ExperimentError(str(exc)) from exc
+    try:
+        return _run_and_summarize(target, exp, files, scenarios, out, say, jobs, cluster, ray)
+    finally:
+        if cluster is not None:
+            cluster.shutdown()  # the driver's connection; the cluster stays
+
+
+def _run_and_summarize(target: Path, exp, files, scenarios, out, say, jobs, cluster, address) -> Summary:
     # the model cache: the one of testbed run / up (logs/cache) by default, or DIR/cache with --out DIR
     cache = model_cache.cache_in(Path("logs") if out is None else out)
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     metrics_by_cell: dict[str, dict | None] = {sc.name: None for sc in scenarios}
-    if jobs > 1:
+    if cluster is not None:
+        interrupted = _run_on_ray(cluster, scenarios, out, cache, say, rows, metrics_by_cell)
+    elif jobs > 1:
         interrupted = _run_parallel(scenarios, out, cache, jobs, say, rows, metrics_by_cell)
     else:
         interrupted = _run_serial(list(zip(files, scenarios)), out, cache, say, rows, metrics_by_cell)
@@ -589,7 +598,8 @@ def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int =
     text += f"## Runs\n\nOne row per scenario; run directories under `{out}`.\n\n{table}\n"
     (out / "summary.md").write_text(text)
     (out / "summary.json").write_text(json.dumps(_json_safe({
-        "target": str(target), "provenance": provenance(), "seeds": list(exp.seeds) if exp and exp.seeds else None,
+        "target": str(target), "provenance": provenance(),
+        "runner": {"ray": address} if cluster is not None else {"jobs": jobs}, "seeds": list(exp.seeds) if exp and exp.seeds else None,
         "rows": rows, "tables": tables, "comparisons": comparisons}), indent=1) + "\n")
     if interrupted:  # what finished is summarized; the scenarios not started never ran
         done = sum(1 for r in rows if r.get("status") != "interrupted")

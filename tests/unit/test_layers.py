@@ -20,7 +20,7 @@ LAYERS = [
     ("runs", ["fedgrid.testbed.runs"]),
     ("tools", ["fedgrid.testbed.tools", "fedgrid.testbed"]),
 ]
-HEAVY = {"torch", "zenoh", "matplotlib", "rich"}  # heavy or optional: imported where they are used
+HEAVY = {"torch", "zenoh", "matplotlib", "rich", "ray"}  # heavy or optional: imported where they are used
 
 
 def layer_of(module: str) -> int:
