@@ -278,6 +278,10 @@ def cmd_bench(args) -> int:
         r = bench_plant(repeats=args.repeats)
         print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
               f"{r['wall_s_median']:.3f} s wall = {r['realtime_factor']:.0f}x real time ({r['us_per_step']:.1f} us/step)")
+        print(f"  the same run through the roles in one process: {r['roles_s_median']:.3f} s = "
+              f"{r['roles_ratio']:.1f}x the plant loop (goal <= 5)")
+        print(f"  the whole testbed run command (start-up, run directory, report): {r['run_command_s_median']:.2f} s = "
+              f"{r['run_command_ratio']:.1f}x the plant loop")
     return EXIT_OK
 
 

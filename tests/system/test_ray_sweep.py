@@ -16,7 +16,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.support import assert_group_gone, cli_exe, pid_alive, processes, run_cli, stopped_at_exit, wait_for, write_scenario
+from tests.support import (
+    assert_group_gone,
+    cli_exe,
+    pid_alive,
+    processes,
+    run_cli,
+    stopped_at_exit,
+    wait_for,
+    write_scenario,
+)
 
 pytest.importorskip("ray")
 
