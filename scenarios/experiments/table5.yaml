@@ -5,6 +5,7 @@
 experiment: table5
 description: F3 diagnostic, top-2 generators by nadir and by DF for each training fault (paper Table V)
 base: ../f3_full_decentral.yaml
+seeds: 3
 variants:
   train:
     F1: {training: {fault: F1}}

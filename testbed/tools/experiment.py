@@ -33,7 +33,12 @@ An experiment file defines a grid of scenario variants and the tables to make of
                                           # top.<field>.<n>: the n-th generator by that field
         paper: {F2: [11.5, 87.9, ...]}    # optional: the paper's numbers, per row in column order
 
-Each variant is the base deep-merged with its labels' overrides (``null`` removes a key).
+Each variant is the base deep-merged with its labels' overrides (``null`` removes a key); an
+override may be the path of a scenario file (relative to the experiment file), whose mapping
+is the override, so that ``variants: {scenario: {a: ../resilience/a.yaml, ...}}`` without a
+base runs a set of whole scenarios. A table's value may also name a summary figure that is
+not a path of ``metrics.json``: ``worst_nadir``, ``fallback_steps``, ``partial_rounds``,
+``messages_dropped`` (``DERIVED``).
 Each table is printed with every cell as ``here / paper`` where the paper has a number.
 
 Seeds: ``seeds: 5`` (seeds 0..4) or ``seeds: [3, 7, 11]`` runs every cell once per seed (the
@@ -136,8 +141,6 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
     fallbacks = comm.get("fallbacks", {})
     training = comm.get("training")
     configured = scenario.federation.rounds if scenario.federation is not None else None
-    dropped = sum(row.get("dropped", 0) for kinds in comm.get("links", {}).values() for row in kinds.values())
-    gens = metrics["generators"]
     return {
         "scenario": scenario.name,
         "status": "ok",
@@ -145,15 +148,31 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
         "average_stability_time_s": metrics["average_stability_time_s"],
         "synchronous": metrics["synchronous"],
         "pole_slips": slip_text(metrics),
-        "worst_nadir": max(gens[g]["nadir"] for g in gens if g != scenario.reference),
-        "fallback_steps": sum(fallbacks.values()),
+        **derived_metrics(metrics, scenario.reference),
         "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",
         "rounds": None if training is None else training["rounds"],
-        "partial_rounds": None if training is None else len(training["partial_rounds"]),
         "rounds_lost": None if training is None else configured - training["rounds"] + (0 if training["contiguous"] else 1),
-        "messages_dropped": dropped,
         "outages": sum(1 for e in comm.get("outages", []) if e["kind"] in ("process_killed", "process_paused")),
         "wall_s": wall_s,
+    }
+
+
+DERIVED = ("worst_nadir", "fallback_steps", "partial_rounds", "messages_dropped")
+
+
+def derived_metrics(metrics: dict, reference: str) -> dict:
+    """The summary figures that are not a path of ``metrics.json`` (``DERIVED``): the worst
+    nadir over the generators with an agent (rad/s), the steps under a fallback (all
+    generators), the training rounds that closed without every client (None without
+    training), the messages dropped on emulated links."""
+    comm = metrics.get("communication", {})
+    training = comm.get("training")
+    gens = metrics["generators"]
+    return {
+        "worst_nadir": max(gens[g]["nadir"] for g in gens if g != reference),
+        "fallback_steps": sum(comm.get("fallbacks", {}).values()),
+        "partial_rounds": None if training is None else len(training["partial_rounds"]),
+        "messages_dropped": sum(row.get("dropped", 0) for kinds in comm.get("links", {}).values() for row in kinds.values()),
     }
 
 
@@ -249,24 +268,37 @@ def load_experiment(path: Path) -> Experiment:
             raise ExperimentError(f"{path}: base: cannot read the scenario {base!r} ({type(exc).__name__}: {exc})") from None
     variants = raw.get("variants") or {}
     if not isinstance(base, dict) or not isinstance(variants, dict) or not all(
-            isinstance(labels, dict) and labels and all(isinstance(o, dict) for o in labels.values())
+            isinstance(labels, dict) and labels and all(isinstance(o, (dict, str)) for o in labels.values())
             for labels in variants.values()):
-        problems.append(f"{path}: base must be a scenario mapping (or file) and variants a mapping of axes to labels to overrides")
+        problems.append(f"{path}: base must be a scenario mapping (or file) and variants a mapping of axes to labels to "
+                        "overrides (each a mapping, or the path of a scenario file)")
     if problems:
         raise ExperimentError("\n".join(problems))
+    folders = {}  # a variant given as a scenario file: its folder resolves the file's relative paths
+    for labels in variants.values():
+        for label, over in labels.items():
+            if isinstance(over, str):
+                try:
+                    labels[label] = yaml.safe_load((path.parent / over).read_text())
+                except (OSError, yaml.YAMLError) as exc:
+                    raise ExperimentError(f"{path}: variant {label}: cannot read the scenario {over!r} "
+                                          f"({type(exc).__name__}: {exc})") from None
+                if not isinstance(labels[label], dict):
+                    raise ExperimentError(f"{path}: variant {label}: {over} is not a scenario mapping")
+                folders[id(labels[label])] = (path.parent / over).parent
     axes = {axis: [str(label) for label in labels] for axis, labels in variants.items()}
     seeds = parse_seeds(raw["seeds"], str(path)) if "seeds" in raw else None
     exp = Experiment(name, raw.get("description", ""), axes, [], raw.get("tables") or [], seeds,
                      raw.get("comparisons") or [])
     for combo in itertools.product(*(list(labels.items()) for labels in variants.values())):
         labels = {axis: str(label) for axis, (label, _) in zip(variants, combo)}
-        merged = base
+        merged, where = base, folder
         for _, over in combo:
-            merged = deep_merge(merged, over)
+            merged, where = deep_merge(merged, over), folders.get(id(over), where)
         for seed in seeds or (None,):
             one = {**merged, "name": exp.run_name(labels, seed), **({} if seed is None else {"seed": seed})}
             try:
-                exp.cells.append((labels, parse_scenario(one, source=f"{path} {labels}", base=folder)))
+                exp.cells.append((labels, parse_scenario(one, source=f"{path} {labels}", base=where)))
             except ScenarioError as exc:
                 problems.append(str(exc))
     tables = raw.get("tables") or []
@@ -295,9 +327,11 @@ def metric_value(metrics: dict, path: str, reference: str):
     """A value of ``metrics.json`` by dotted path; ``top.<field>.<n>``: the n-th generator with
     an agent (all but ``reference``: G2..G10 on IEEE 39) by that per-generator field (largest
     first) as (generator, value, hops to the fault); ``pole_slips``: who slipped poles, and how
-    many (``none`` when synchronous)."""
+    many (``none`` when synchronous); a name of ``DERIVED``: that summary figure."""
     if path == "pole_slips":
         return slip_text(metrics)
+    if path in DERIVED:
+        return derived_metrics(metrics, reference)[path]
     parts = path.split(".")
     if parts[0] == "top" and len(parts) == 3:
         gens = {g: v for g, v in metrics["generators"].items() if g != reference}

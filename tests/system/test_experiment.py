@@ -58,7 +58,11 @@ def test_every_shipped_experiment_expands_to_valid_scenarios():
     from tests.support import SCENARIOS
 
     sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}
-    assert sizes == {"strategies": 36, "table3": 48, "table4": 5, "table5": 5, "table5_activation0": 5}
+    assert sizes == {"resilience": 15, "strategies": 36, "table3": 48, "table4": 5, "table5": 15, "table5_activation0": 5}
+    resilience = load_experiment(SCENARIOS / "experiments" / "resilience.yaml")
+    engines = {labels["scenario"]: "up" if sc.outages else "run" for labels, sc in resilience.cells}
+    assert engines == {"a": "run", "b": "up", "c": "run", "d": "up", "e": "up"}
+    assert [sc.seed for labels, sc in resilience.cells if labels["scenario"] == "c"] == [0, 1, 2]
 
 
 def test_a_bad_experiment_file_names_its_problem(tmp_path):

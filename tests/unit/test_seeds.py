@@ -88,3 +88,27 @@ def test_a_seeded_table_cell_and_a_paired_comparison(tmp_path):
     assert f2["row"] == "F2" and f2["mean"] == pytest.approx(-10.1667, abs=1e-3) and f2["finding"] and f2["pairs"] == 3
     assert f3["pairs"] == 2 and not f3["finding"]
     assert "| F2 | -10.2 ± " in comparison_markdown(comp) and "| yes |" in comparison_markdown(comp)
+
+
+def test_a_variant_may_be_a_whole_scenario_file_and_a_table_a_summary_figure(tmp_path):
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "one.yaml").write_text(yaml.safe_dump({"name": "x", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}}))
+    (tmp_path / "s" / "two.yaml").write_text(yaml.safe_dump({"name": "y", "plant": {"horizon": 4.0}, "grid": {"fault": "F3"}}))
+    f = tmp_path / "e" / "set.yaml"
+    f.parent.mkdir()
+    f.write_text(yaml.safe_dump({"experiment": "set", "seeds": 2,
+                                 "variants": {"scenario": {"one": "../s/one.yaml", "two": "../s/two.yaml"}},
+                                 "tables": [{"rows": "scenario", "columns": ["worst_nadir", "fallback_steps"],
+                                             "value": "{col}"}]}))
+    exp = load_experiment(f)
+    assert [(sc.name, sc.plant.horizon, sc.seed) for _, sc in exp.cells] == [
+        ("set_one_s0", 3.0, 0), ("set_one_s1", 3.0, 1), ("set_two_s0", 4.0, 0), ("set_two_s1", 4.0, 1)]
+    gens = {g: {"nadir": 1.0 + i} for i, g in enumerate(["G1", "G2", "G3"])}
+    metrics = {sc.name: {"generators": gens, "synchronous": True, "communication": {"fallbacks": {"G2": 3, "G3": 1}}}
+               for _, sc in exp.cells}
+    cells = experiment_tables(exp, metrics)[0]["cells"]
+    assert cells[0][0]["here"] == 3.0 and cells[0][1]["here"] == 4.0  # worst nadir without the reference; 3 + 1 steps
+    bad = tmp_path / "e" / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"experiment": "bad", "variants": {"scenario": {"gone": "../s/missing.yaml"}}}))
+    with pytest.raises(ExperimentError, match="variant gone: cannot read the scenario '../s/missing.yaml'"):
+        load_experiment(bad)
