@@ -20,7 +20,8 @@ from pathlib import Path
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.runs.orchestrator import up
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "f2_full_decentral.yaml"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"  # the checkout's (an editable install)
+DEFAULT_SCENARIO = SCENARIOS / "f2_full_decentral.yaml"
 
 
 def bench_fl(scenario_file: Path = DEFAULT_SCENARIO) -> dict:

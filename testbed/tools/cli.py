@@ -23,6 +23,7 @@ from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 from fedgrid.testbed.tools.bench_plant import bench_plant
+from fedgrid.testbed.tools.bench_sweep import DEFAULT_EXPERIMENT, bench_sweep
 from fedgrid.testbed.tools.bench_transport import bench_transport
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
 from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
@@ -274,6 +275,17 @@ def cmd_bench(args) -> int:
               f"mean {r['local_training_mean_s']:.2f} s) + protocol overhead {r['round_protocol_s']:.2f} s")
         print(f"  execution phase: cold run {r['execute_cold_s']:.1f} s, warm run {r['execute_warm_s']:.1f} s "
               f"({r['steps_per_s']:.0f} steps/s)")
+    if args.what == "sweep":
+        if args.seeds is not None and args.seeds < 1:
+            print(f"--seeds: expected a count >= 1, found {args.seeds}", file=sys.stderr)
+            return EXIT_USAGE
+        r = bench_sweep(Path(args.experiment) if args.experiment else DEFAULT_EXPERIMENT, args.seeds)
+        seeds = f", seeds: {r['seeds']}" if r["seeds"] is not None else ""
+        print(f"sweep: {r['experiment']}{seeds} ({r['runs']} runs, cold model cache each), one after the other:")
+        print(f"  --jobs 1: {r['jobs1_s']:.1f} s; --jobs 2: {r['jobs2_s']:.1f} s; speed-up {r['speedup']:.2f}x (goal >= 1.7)")
+        print(f"  peak memory per run (--jobs 2, each a job process): median {r['run_peak_mb_median']:.0f} MiB, "
+              f"max {r['run_peak_mb_max']:.0f} MiB; largest process of the command: --jobs 1 "
+              f"{r['jobs1_peak_mb']:.0f} MiB, --jobs 2 {r['jobs2_peak_mb']:.0f} MiB")
     if args.what == "plant":
         r = bench_plant(repeats=args.repeats)
         print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
@@ -361,10 +373,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
     c.set_defaults(func=cmd_chaos)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant", "transport", "fl"])
+    b.add_argument("what", choices=["plant", "transport", "fl", "sweep"])
     b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")
     b.add_argument("--repeats", type=int, default=5)
     b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
+    b.add_argument("--experiment", help="sweep: the experiment file (default scenarios/experiments/table3.yaml)")
+    b.add_argument("--seeds", type=int, help="sweep: run it with this many seeds instead of its own")
     b.set_defaults(func=cmd_bench)
     return p
 

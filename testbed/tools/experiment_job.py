@@ -3,13 +3,15 @@
 ``python -m fedgrid.testbed.tools.experiment_job RUN_DIR CACHE``: runs the resolved scenario
 in ``RUN_DIR/scenario.yaml`` exactly as a serial experiment would (``experiment.run_cell``,
 the model cache at ``CACHE``, shared with the other jobs under its lock) and writes its
-summary row to ``RUN_DIR/job.json``. It dies with the experiment (``FEDGRID_PARENT_PID``)
+summary row to ``RUN_DIR/job.json``, with ``peak_rss_mb``: the peak resident memory of the
+job process or of its largest child (``up``'s processes), MiB. It dies with the experiment (``FEDGRID_PARENT_PID``)
 and stops on SIGTERM or SIGINT, its own processes first (exit 130).
 """
 
 from __future__ import annotations
 
 import json
+import resource
 import signal
 import sys
 from pathlib import Path
@@ -18,6 +20,12 @@ from fedgrid.testbed.contracts.rundir import _json_safe
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.shells.procutil import die_with_parent
 from fedgrid.testbed.tools.experiment import run_cell
+
+
+def peak_rss_mb() -> float:
+    """The larger of this process's peak resident set and its largest waited-for child's, MiB
+    (``getrusage``: Linux reports KiB)."""
+    return max(resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
 
 
 def main(argv=None) -> int:
@@ -29,6 +37,7 @@ def main(argv=None) -> int:
         row, _ = run_cell(scenario, run_dir, cache, {}, say=print, progress=False)
     except KeyboardInterrupt:
         return 130
+    row["peak_rss_mb"] = peak_rss_mb()
     (run_dir / "job.json").write_text(json.dumps(_json_safe(row)) + "\n")
     return 0
 

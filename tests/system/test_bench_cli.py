@@ -13,3 +13,22 @@ def test_bench_plant_times_the_loop_the_roles_and_the_command_in_one_run():
     command = re.search(r"testbed run command .*: ([\d.]+) s = ([\d.]+)x the plant loop", r.stdout)
     assert roles and command, r.stdout
     assert float(roles.group(2)) > 1 and float(command.group(1)) > float(roles.group(1))
+
+
+def test_bench_sweep_times_both_arms_of_a_small_experiment(tmp_path):
+    import yaml
+
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump({"name": "b", "plant": {"horizon": 4.0}, "grid": {"fault": "F2"}}))
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump({
+        "experiment": "tiny", "base": "base.yaml",
+        "variants": {"controller": {"CPFL": {"deployment": {"default": "cpfl"}}, "DPFL": {"deployment": {"default": "dpfl"}}}},
+        "tables": [{"rows": ["avg"], "columns": "controller", "value": "average_stability_time_s"}]}))
+    r = run_cli("bench", "sweep", "--experiment", str(tmp_path / "tiny.yaml"), "--seeds", "2", timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "seeds: 2 (4 runs, cold model cache each)" in r.stdout
+    m = re.search(r"--jobs 1: ([\d.]+) s; --jobs 2: ([\d.]+) s; speed-up ([\d.]+)x", r.stdout)
+    assert m and float(m.group(3)) > 0, r.stdout
+    peak = re.search(r"peak memory per run .*: median (\d+) MiB, max (\d+) MiB", r.stdout)
+    assert peak and 30 < int(peak.group(1)) <= int(peak.group(2)) < 4000, r.stdout
+    r = run_cli("bench", "sweep", "--seeds", "0")
+    assert r.returncode == 2 and r.stderr.startswith("--seeds")

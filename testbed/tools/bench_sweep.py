@@ -1,0 +1,74 @@
+"""``testbed bench sweep``: the wall time of one experiment with ``--jobs 1`` and with
+``--jobs 2``, one after the other in one sitting, and the peak memory per run.
+
+Both arms are cold and alike: each ``testbed experiment`` gets its own ``--out`` (so its
+own empty model cache: every model it needs it trains, under ``--jobs 2`` two at once) in
+a scratch directory. ``--seeds N`` runs a copy of the experiment file with ``seeds: N``
+(and its base and variant files resolved), so that a smaller sweep of the same kind fits
+a sitting. Peak memory: every run of the ``--jobs 2`` arm is a job process that records
+its own peak resident set (or its largest child's, under ``up``: ``peak_rss_mb`` in its
+row); for both arms, the peak of the largest process of the whole command (``wait4``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from fedgrid.testbed.tools.bench_fl import SCENARIOS
+
+DEFAULT_EXPERIMENT = SCENARIOS / "experiments" / "table3.yaml"
+
+
+def experiment_copy(source: Path, seeds: int | None, folder: Path) -> Path:
+    """``source`` as it is, or a copy in ``folder`` with ``seeds`` and absolute file paths."""
+    if seeds is None:
+        return source
+    raw = yaml.safe_load(source.read_text())
+    raw["seeds"] = seeds
+    if isinstance(raw.get("base"), str):
+        raw["base"] = str((source.parent / raw["base"]).resolve())
+    for labels in (raw.get("variants") or {}).values():
+        for label, over in labels.items():
+            if isinstance(over, str):
+                labels[label] = str((source.parent / over).resolve())
+    copy = folder / source.name
+    copy.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return copy
+
+
+def timed_experiment(experiment: Path, out: Path, jobs: int) -> tuple[float, float, int]:
+    """(wall s, peak resident MiB of the command's largest process, exit code) of one
+    ``testbed experiment`` run."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.cli", "experiment", str(experiment),
+                             "--out", str(out), "--jobs", str(jobs)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return time.perf_counter() - t0, usage.ru_maxrss / 1024, proc.returncode
+
+
+def bench_sweep(experiment: Path = DEFAULT_EXPERIMENT, seeds: int | None = None) -> dict:
+    with tempfile.TemporaryDirectory(prefix="fedgrid-bench-sweep-") as tmp:
+        tmp = Path(tmp)
+        target = experiment_copy(experiment, seeds, tmp)
+        serial_s, serial_peak, serial_code = timed_experiment(target, tmp / "jobs1", 1)
+        parallel_s, parallel_peak, parallel_code = timed_experiment(target, tmp / "jobs2", 2)
+        if serial_code != 0 or parallel_code != 0:
+            raise RuntimeError(f"the experiment failed (exit {serial_code} with --jobs 1, {parallel_code} with --jobs 2)")
+        rows = json.loads((tmp / "jobs2" / "summary.json").read_text())["rows"]
+    peaks = [r["peak_rss_mb"] for r in rows if r.get("peak_rss_mb") is not None]
+    return {"experiment": str(experiment), "seeds": seeds, "runs": len(rows),
+            "jobs1_s": serial_s, "jobs2_s": parallel_s, "speedup": serial_s / parallel_s,
+            "jobs1_peak_mb": serial_peak, "jobs2_peak_mb": parallel_peak,
+            "run_peak_mb_median": statistics.median(peaks) if peaks else None,
+            "run_peak_mb_max": max(peaks) if peaks else None}
