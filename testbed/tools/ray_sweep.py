@@ -124,8 +124,8 @@ def run_sweep(ray, scenarios: list[Scenario], out: Path, cache: Path, say, finis
         return False
     except KeyboardInterrupt:
         cancel_all(ray, pending, say)
-        for name in pending.values():
-            finished(name, None)
+        for ref, name in pending.items():  # a run that ended on its own meanwhile counts as finished
+            finished(name, _ended_on_its_own(ray, ref, out / name))
         return True
     finally:
         signal.signal(signal.SIGTERM, old_term)
@@ -141,6 +141,19 @@ def _collect(ray, ref, run_dir: Path, say) -> int:
     if result["archive"] is not None:
         unpack(result["archive"], run_dir)
     return result["code"]
+
+
+def _ended_on_its_own(ray, ref, run_dir: Path) -> int | None:
+    """0 if a cancelled task had in fact finished its run, else None (interrupted)."""
+    try:
+        result = ray.get(ref, timeout=0)
+    except Exception:  # cancelled, or still being killed
+        return None
+    if result["code"] != 0:
+        return None
+    if result["archive"] is not None:
+        unpack(result["archive"], run_dir)
+    return 0
 
 
 def cancel_all(ray, pending: dict, say) -> None:
