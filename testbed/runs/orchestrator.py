@@ -63,7 +63,7 @@ from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.procutil import signal_process
 
 STOP_GRACE_S = 3.0
-ROUTER_START_S = 10.0
+ROUTER_START_S = 30.0  # s; a machine at load 12 on 2 cores once took more than 10 s to start the router
 DRAIN_S = 5.0  # after the plant's end, how long the others get to leave
 
 

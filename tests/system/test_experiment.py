@@ -192,7 +192,7 @@ def test_ctrl_c_stops_every_job_of_a_parallel_sweep_and_keeps_the_summary(tmp_pa
     proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out), "--jobs", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     with stopped_at_exit(proc):
-        wait_for(lambda: all((out / n / "processes.json").exists() for n in ("long1", "long2")), 90, "two runs")
+        wait_for(lambda: all((out / n / "processes.json").exists() for n in ("long1", "long2")), 240, "two runs")
         infos = [wait_for(lambda n=n: processes(out / n)["pids"].get("plant") and processes(out / n), 60, n)
                  for n in ("long1", "long2")]
         proc.send_signal(signal.SIGINT)
