@@ -29,11 +29,14 @@ DEFAULT_EXPERIMENT = SCENARIOS / "experiments" / "table3.yaml"
 
 
 def experiment_copy(source: Path, seeds: int | None, folder: Path) -> Path:
-    """``source`` as it is, or a copy in ``folder`` with ``seeds`` and absolute file paths."""
+    """``source`` as it is, or a copy in ``folder`` with ``seeds`` and absolute file paths
+    (without its paired comparisons when ``seeds`` is 1)."""
     if seeds is None:
         return source
     raw = yaml.safe_load(source.read_text())
     raw["seeds"] = seeds
+    if seeds < 2:
+        raw.pop("comparisons", None)  # a paired comparison needs two seeds
     if isinstance(raw.get("base"), str):
         raw["base"] = str((source.parent / raw["base"]).resolve())
     for labels in (raw.get("variants") or {}).values():
@@ -45,26 +48,38 @@ def experiment_copy(source: Path, seeds: int | None, folder: Path) -> Path:
     return copy
 
 
-def timed_experiment(experiment: Path, out: Path, jobs: int) -> tuple[float, float, int]:
-    """(wall s, peak resident MiB of the command's largest process, exit code) of one
-    ``testbed experiment`` run."""
+class SweepFailed(RuntimeError):
+    """An arm's ``testbed experiment`` did not exit 0; the message has its last error line."""
+
+
+def timed_experiment(experiment: Path, out: Path, jobs: int) -> tuple[float, float]:
+    """(wall s, peak resident MiB of the command's largest process) of one ``testbed
+    experiment`` run; SweepFailed if it fails."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.cli", "experiment", str(experiment),
-                             "--out", str(out), "--jobs", str(jobs)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    return time.perf_counter() - t0, usage.ru_maxrss / 1024, proc.returncode
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.cli", "experiment", str(experiment),
+                                 "--out", str(out), "--jobs", str(jobs)],
+                                stdout=subprocess.DEVNULL, stderr=err, stdin=subprocess.DEVNULL)
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        except BaseException:  # Ctrl-C: the experiment got it too (same process group); let it finish stopping
+            proc.wait()
+            raise
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        err.seek(0)
+        lines = err.read().decode(errors="replace").strip().splitlines()
+    if proc.returncode != 0:
+        raise SweepFailed(f"testbed experiment --jobs {jobs} exited {proc.returncode}: {lines[-1] if lines else '(no output)'}")
+    return wall, usage.ru_maxrss / 1024
 
 
 def bench_sweep(experiment: Path = DEFAULT_EXPERIMENT, seeds: int | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="fedgrid-bench-sweep-") as tmp:
         tmp = Path(tmp)
         target = experiment_copy(experiment, seeds, tmp)
-        serial_s, serial_peak, serial_code = timed_experiment(target, tmp / "jobs1", 1)
-        parallel_s, parallel_peak, parallel_code = timed_experiment(target, tmp / "jobs2", 2)
-        if serial_code != 0 or parallel_code != 0:
-            raise RuntimeError(f"the experiment failed (exit {serial_code} with --jobs 1, {parallel_code} with --jobs 2)")
+        serial_s, serial_peak = timed_experiment(target, tmp / "jobs1", 1)
+        parallel_s, parallel_peak = timed_experiment(target, tmp / "jobs2", 2)
         rows = json.loads((tmp / "jobs2" / "summary.json").read_text())["rows"]
     peaks = [r["peak_rss_mb"] for r in rows if r.get("peak_rss_mb") is not None]
     return {"experiment": str(experiment), "seeds": seeds, "runs": len(rows),

@@ -23,7 +23,7 @@ from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 from fedgrid.testbed.tools.bench_plant import bench_plant
-from fedgrid.testbed.tools.bench_sweep import DEFAULT_EXPERIMENT, bench_sweep
+from fedgrid.testbed.tools.bench_sweep import DEFAULT_EXPERIMENT, SweepFailed, bench_sweep
 from fedgrid.testbed.tools.bench_transport import bench_transport
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
 from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
@@ -279,7 +279,11 @@ def cmd_bench(args) -> int:
         if args.seeds is not None and args.seeds < 1:
             print(f"--seeds: expected a count >= 1, found {args.seeds}", file=sys.stderr)
             return EXIT_USAGE
-        r = bench_sweep(Path(args.experiment) if args.experiment else DEFAULT_EXPERIMENT, args.seeds)
+        try:
+            r = bench_sweep(Path(args.experiment) if args.experiment else DEFAULT_EXPERIMENT, args.seeds)
+        except SweepFailed as exc:
+            print(f"bench sweep: {exc}", file=sys.stderr)
+            return 1
         seeds = f", seeds: {r['seeds']}" if r["seeds"] is not None else ""
         print(f"sweep: {r['experiment']}{seeds} ({r['runs']} runs, cold model cache each), one after the other:")
         print(f"  --jobs 1: {r['jobs1_s']:.1f} s; --jobs 2: {r['jobs2_s']:.1f} s; speed-up {r['speedup']:.2f}x (goal >= 1.7)")

@@ -32,3 +32,7 @@ def test_bench_sweep_times_both_arms_of_a_small_experiment(tmp_path):
     assert peak and 30 < int(peak.group(1)) <= int(peak.group(2)) < 4000, r.stdout
     r = run_cli("bench", "sweep", "--seeds", "0")
     assert r.returncode == 2 and r.stderr.startswith("--seeds")
+    (tmp_path / "broken.yaml").write_text(yaml.safe_dump({"experiment": "broken", "base": "missing.yaml"}))
+    r = run_cli("bench", "sweep", "--experiment", str(tmp_path / "broken.yaml"), timeout=300)
+    assert r.returncode == 1 and r.stderr.startswith("bench sweep: testbed experiment --jobs 1 exited 2: "), r.stderr
+    assert "missing.yaml" in r.stderr and "Traceback" not in r.stderr
