@@ -132,3 +132,46 @@ def session_as(out, user: str, endpoint: str | None = None):
 
     info = processes(out)
     return open_client(endpoint or info["endpoint"], load_secrets(Path(out) / SECRETS_FILE).credential(user))
+
+
+def small_run(name: str, **extra) -> dict:
+    """A 6 s F2 scenario under CPFL (a raw mapping), with ``extra`` keys on top."""
+    return {"name": name, "plant": {"horizon": 6.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}, **extra}
+
+
+def write_mixed_set(d: Path) -> Path:
+    """Three small runs in ``d``: a (a link down, in one process), b (DPFL, in one process),
+    c (a center outage: under ``up``)."""
+    d.mkdir(parents=True, exist_ok=True)
+    write_scenario(d / "a.yaml", small_run("a", network=[{"kind": "link_down", "link": "G6<->center", "window": [1.0, 3.0]}]))
+    write_scenario(d / "b.yaml", small_run("b", deployment={"default": "dpfl"}))
+    write_scenario(d / "c.yaml", small_run("c", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    return d
+
+
+def assert_same_results(reference: Path, other: Path) -> None:
+    """Two experiments of ``write_mixed_set``: the same rows in the same order, and the
+    in-process runs' trajectories bit for bit."""
+    import numpy as np
+
+    rows = [json.loads((p / "summary.json").read_text())["rows"] for p in (reference, other)]
+    assert [r["scenario"] for r in rows[1]] == ["a", "b", "c"]
+    for r_row, o_row in zip(*rows):
+        for key in ("status", "engine", "average_stability_time_s", "messages_dropped", "fell_back"):
+            assert r_row[key] == o_row[key], (r_row["scenario"], key)
+    for name in ("a", "b"):
+        with np.load(reference / name / "trajectory.npz") as x, np.load(other / name / "trajectory.npz") as y:
+            assert np.array_equal(x["delta"], y["delta"])
+
+
+LONG_RUNS = ("long1", "long2", "long3")
+
+
+def write_long_set(d: Path) -> Path:
+    """Three 300 s runs under ``up`` (a center outage at 200 s makes them ``up`` runs) in
+    ``d``: a sweep to interrupt."""
+    d.mkdir(parents=True, exist_ok=True)
+    for name in LONG_RUNS:
+        write_scenario(d / f"{name}.yaml", {**small_run(name, outages=[{"process": "center", "action": "kill", "at": 200.0}]),
+                                           "plant": {"horizon": 300.0}})
+    return d

@@ -2,11 +2,9 @@
 
 import json
 
-from tests.support import run_cli, write_scenario
+from tests.support import run_cli, small_run, write_scenario
 
-
-def small(name, **extra):
-    return {"name": name, "plant": {"horizon": 6.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}, **extra}
+small = small_run
 
 
 def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
@@ -155,39 +153,31 @@ def test_an_experiment_with_seeds_reports_intervals_and_paired_differences(tmp_p
 
 
 def test_jobs_2_runs_two_at_once_and_gives_the_serial_results(tmp_path):
-    d = tmp_path / "set"
-    d.mkdir()
-    write_scenario(d / "a.yaml", small("a", network=[{"kind": "link_down", "link": "G6<->center", "window": [1.0, 3.0]}]))
-    write_scenario(d / "b.yaml", small("b", deployment={"default": "dpfl"}))
-    write_scenario(d / "c.yaml", small("c", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    from tests.support import assert_same_results, write_mixed_set
+
+    d = write_mixed_set(tmp_path / "set")
     serial = run_cli("experiment", str(d), "--out", str(tmp_path / "serial"), timeout=600)
     parallel = run_cli("experiment", str(d), "--out", str(tmp_path / "parallel"), "--jobs", "2", timeout=600)
     assert serial.returncode == 0 and parallel.returncode == 0, parallel.stdout[-3000:] + parallel.stderr
     assert "2 running" in parallel.stdout
-    rows = {name: json.loads((tmp_path / name / "summary.json").read_text())["rows"] for name in ("serial", "parallel")}
-    assert [r["scenario"] for r in rows["parallel"]] == ["a", "b", "c"]
-    for s_row, p_row in zip(rows["serial"], rows["parallel"]):
-        for key in ("status", "engine", "average_stability_time_s", "messages_dropped", "fell_back"):
-            assert s_row[key] == p_row[key], (s_row["scenario"], key)
-    for name in ("a", "b"):  # in-process runs: the same trajectory bit for bit
-        import numpy as np
-
-        with np.load(tmp_path / "serial" / name / "trajectory.npz") as x, \
-                np.load(tmp_path / "parallel" / name / "trajectory.npz") as y:
-            assert np.array_equal(x["delta"], y["delta"])
+    assert_same_results(tmp_path / "serial", tmp_path / "parallel")  # in-process runs: bit for bit
 
 
 def test_ctrl_c_stops_every_job_of_a_parallel_sweep_and_keeps_the_summary(tmp_path):
     import signal
     import subprocess
 
-    from tests.support import assert_group_gone, cli_exe, pid_alive, processes, stopped_at_exit, wait_for
+    from tests.support import (
+        assert_group_gone,
+        cli_exe,
+        pid_alive,
+        processes,
+        stopped_at_exit,
+        wait_for,
+        write_long_set,
+    )
 
-    d = tmp_path / "set"
-    d.mkdir()
-    for name in ("long1", "long2", "long3"):
-        write_scenario(d / f"{name}.yaml", {**small(name, outages=[{"process": "center", "action": "kill", "at": 200.0}]),
-                                           "plant": {"horizon": 300.0}})
+    d = write_long_set(tmp_path / "set")
     out = tmp_path / "out"
     proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out), "--jobs", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,17 +13,20 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tests.support import (
     assert_group_gone,
+    assert_same_results,
     cli_exe,
     pid_alive,
     processes,
     run_cli,
+    small_run,
     stopped_at_exit,
     wait_for,
+    write_long_set,
+    write_mixed_set,
     write_scenario,
 )
 
@@ -94,8 +97,7 @@ def cluster():
         assert not left, f"processes of the Ray head left after its stop: {left}"
 
 
-def small(name, **extra):
-    return {"name": name, "plant": {"horizon": 6.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}, **extra}
+small = small_run
 
 
 def run_ray(env, *args, timeout=600):
@@ -107,25 +109,15 @@ def test_a_sweep_on_ray_gives_the_serial_results(tmp_path, cluster):
     """Three runs (two in one process, one under ``up``) as Ray tasks on shared storage:
     the rows of a serial run, the in-process trajectories bit for bit."""
     address, env = cluster
-    d = tmp_path / "set"
-    d.mkdir()
-    write_scenario(d / "a.yaml", small("a", network=[{"kind": "link_down", "link": "G6<->center", "window": [1.0, 3.0]}]))
-    write_scenario(d / "b.yaml", small("b", deployment={"default": "dpfl"}))
-    write_scenario(d / "c.yaml", small("c", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    d = write_mixed_set(tmp_path / "set")
     serial = run_cli("experiment", str(d), "--out", str(tmp_path / "serial"), timeout=600)
     on_ray = run_ray(env, "experiment", str(d), "--out", str(tmp_path / "ray"), "--ray", address)
     assert serial.returncode == 0 and on_ray.returncode == 0, on_ray.stdout[-3000:] + on_ray.stderr[-3000:]
     assert "3 runs submitted to Ray (2 CPUs in the cluster)" in on_ray.stdout
     summaries = {n: json.loads((tmp_path / n / "summary.json").read_text()) for n in ("serial", "ray")}
     assert summaries["ray"]["runner"] == {"ray": address} and summaries["serial"]["runner"] == {"jobs": 1}
-    rows = {n: s["rows"] for n, s in summaries.items()}
-    assert [r["scenario"] for r in rows["ray"]] == ["a", "b", "c"]
-    for s_row, r_row in zip(rows["serial"], rows["ray"]):
-        for key in ("status", "engine", "average_stability_time_s", "messages_dropped", "fell_back"):
-            assert s_row[key] == r_row[key], (s_row["scenario"], key)
+    assert_same_results(tmp_path / "serial", tmp_path / "ray")
     for name in ("a", "b"):
-        with np.load(tmp_path / "serial" / name / "trajectory.npz") as x, np.load(tmp_path / "ray" / name / "trajectory.npz") as y:
-            assert np.array_equal(x["delta"], y["delta"])
         assert (tmp_path / "ray" / name / "provenance.json").exists()
 
 
@@ -154,11 +146,7 @@ def test_ctrl_c_cancels_every_ray_task_and_keeps_the_summary(tmp_path, cluster):
     """Three 300 s ``up`` runs on two CPUs: two start, Ctrl-C; exit 130, no process of the
     runs left (each group by pid and start time, and the job processes), the third never ran."""
     address, env = cluster
-    d = tmp_path / "set"
-    d.mkdir()
-    for name in ("long1", "long2", "long3"):
-        write_scenario(d / f"{name}.yaml", {**small(name, outages=[{"process": "center", "action": "kill", "at": 200.0}]),
-                                           "plant": {"horizon": 300.0}})
+    d = write_long_set(tmp_path / "set")
     out = tmp_path / "out"
     proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out), "--ray", address],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
