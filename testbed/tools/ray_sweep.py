@@ -131,29 +131,30 @@ def run_sweep(ray, scenarios: list[Scenario], out: Path, cache: Path, say, finis
         signal.signal(signal.SIGTERM, old_term)
 
 
-def _collect(ray, ref, run_dir: Path, say) -> int:
-    """A finished task's job exit code (its archive unpacked first); -1 if the task failed."""
-    try:
-        result = ray.get(ref)
-    except Exception as exc:  # the worker died, or the task raised: the row says so
-        say(f"== {run_dir.name}: the Ray task failed: {str(exc).splitlines()[0]}")
-        return -1
+def _finish(ray, ref, run_dir: Path, timeout: float | None = None) -> int:
+    """A finished task's job exit code, its archive (if it shipped one) unpacked into
+    ``run_dir`` first; raises what ``ray.get`` raises (a failed or cancelled task)."""
+    result = ray.get(ref, timeout=timeout)
     if result["archive"] is not None:
         unpack(result["archive"], run_dir)
     return result["code"]
 
 
+def _collect(ray, ref, run_dir: Path, say) -> int:
+    """A finished task's job exit code; -1 if the task failed (the row says so)."""
+    try:
+        return _finish(ray, ref, run_dir)
+    except Exception as exc:  # the worker died, or the task raised
+        say(f"== {run_dir.name}: the Ray task failed: {str(exc).splitlines()[0]}")
+        return -1
+
+
 def _ended_on_its_own(ray, ref, run_dir: Path) -> int | None:
     """0 if a cancelled task had in fact finished its run, else None (interrupted)."""
     try:
-        result = ray.get(ref, timeout=0)
+        return 0 if _finish(ray, ref, run_dir, timeout=0) == 0 else None
     except Exception:  # cancelled, or still being killed
         return None
-    if result["code"] != 0:
-        return None
-    if result["archive"] is not None:
-        unpack(result["archive"], run_dir)
-    return 0
 
 
 def cancel_all(ray, pending: dict, say) -> None:

@@ -4,15 +4,13 @@ import json
 
 from tests.support import run_cli, small_run, write_scenario
 
-small = small_run
-
 
 def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
     d = tmp_path / "set"
     d.mkdir()
-    write_scenario(d / "a_links.yaml", small("a_links", network=[{"kind": "link_down", "link": "G6<->center",
+    write_scenario(d / "a_links.yaml", small_run("a_links", network=[{"kind": "link_down", "link": "G6<->center",
                                                                   "window": [1.0, 3.0]}]))
-    write_scenario(d / "b_center.yaml", small("b_center", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
+    write_scenario(d / "b_center.yaml", small_run("b_center", outages=[{"process": "center", "action": "kill", "at": 1.0}]))
     r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"), timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr
     rows = json.loads((tmp_path / "out" / "summary.json").read_text())["rows"]
@@ -30,8 +28,8 @@ def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
 def test_a_bad_file_in_the_set_stops_it_before_anything_runs(tmp_path):
     d = tmp_path / "set"
     d.mkdir()
-    write_scenario(d / "good.yaml", small("good"))
-    write_scenario(d / "bad.yaml", small("bad", outages=[{"process": "plant", "action": "kill", "at": 1.0}]))
+    write_scenario(d / "good.yaml", small_run("good"))
+    write_scenario(d / "bad.yaml", small_run("bad", outages=[{"process": "plant", "action": "kill", "at": 1.0}]))
     r = run_cli("experiment", str(d), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "outages[0].process" in r.stderr
     assert not (tmp_path / "out").exists()
@@ -64,7 +62,7 @@ def test_every_shipped_experiment_expands_to_valid_scenarios():
 
 
 def test_a_bad_experiment_file_names_its_problem(tmp_path):
-    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": small("b"),
+    f = write_scenario(tmp_path / "e.yaml", {"experiment": "x", "base": small_run("b"),
                                              "variants": {"fault": {"F2": {"grid": {"fault": "F9"}}}},
                                              "tables": [{"rows": "fault", "columns": "nothing", "value": "x"}]})
     r = run_cli("experiment", str(f), "--out", str(tmp_path / "out"))
@@ -88,10 +86,10 @@ def test_ctrl_c_stops_the_experiment_its_processes_and_keeps_what_finished(tmp_p
 
     d = tmp_path / "set"
     d.mkdir()
-    write_scenario(d / "a_quick.yaml", small("a_quick"))
+    write_scenario(d / "a_quick.yaml", small_run("a_quick"))
     long = {"plant": {"horizon": 300.0}, "outages": [{"process": "center", "action": "kill", "at": 200.0}]}
-    write_scenario(d / "b_long.yaml", small("b_long", **long))
-    write_scenario(d / "c_never.yaml", small("c_never", **long))
+    write_scenario(d / "b_long.yaml", small_run("b_long", **long))
+    write_scenario(d / "c_never.yaml", small_run("c_never", **long))
     out = tmp_path / "out"
     proc = subprocess.Popen([cli_exe(), "experiment", str(d), "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -114,7 +112,7 @@ def test_ctrl_c_stops_the_experiment_its_processes_and_keeps_what_finished(tmp_p
 def test_without_out_an_experiment_shares_the_model_cache_of_testbed_run(tmp_path):
     """A model `testbed run` trained is not trained again by an experiment (and the other way
     round): without --out both use logs/cache."""
-    raw = small("shared", plant={"horizon": 5.0}, deployment={"default": "nn"},
+    raw = small_run("shared", plant={"horizon": 5.0}, deployment={"default": "nn"},
                 training={"horizon": 20.0, "hidden": [4], "epochs": 1, "batch_size": 128},
                 federation={"rounds": 2})
     f = write_scenario(tmp_path / "shared.yaml", raw)
@@ -129,7 +127,7 @@ def test_without_out_an_experiment_shares_the_model_cache_of_testbed_run(tmp_pat
 def test_an_experiment_with_seeds_reports_intervals_and_paired_differences(tmp_path):
     import yaml
 
-    raw = {"experiment": "seeded", "base": small("b", network=[{"kind": "loss", "link": "G6<->center",
+    raw = {"experiment": "seeded", "base": small_run("b", network=[{"kind": "loss", "link": "G6<->center",
                                                                "p": 0.3, "window": [1.0, 5.0]}]),
            "seeds": 2,
            "variants": {"controller": {"CPFL": {}, "DPFL": {"deployment": {"default": "dpfl"}}}},

@@ -97,9 +97,6 @@ def cluster():
         assert not left, f"processes of the Ray head left after its stop: {left}"
 
 
-small = small_run
-
-
 def run_ray(env, *args, timeout=600):
     return subprocess.run([cli_exe(), *args], capture_output=True, text=True, env=env, timeout=timeout,
                           stdin=subprocess.DEVNULL)
@@ -130,7 +127,7 @@ def test_a_node_without_the_shared_path_ships_the_run_back(tmp_path):
 
     staged = tmp_path / "driver_side"
     staged.mkdir()
-    write_resolved(staged, parse_scenario(small("lonely")).to_dict())
+    write_resolved(staged, parse_scenario(small_run("lonely")).to_dict())
     text = (staged / "scenario.yaml").read_text()
     result = ray_sweep.run_job(str(tmp_path / "not_on_this_node" / "lonely"), str(tmp_path / "cache"), text)
     assert result["code"] == 0 and result["archive"]
@@ -172,7 +169,7 @@ def test_ctrl_c_cancels_every_ray_task_and_keeps_the_summary(tmp_path, cluster):
 def test_an_unreachable_cluster_is_one_line_and_exit_2(tmp_path):
     d = tmp_path / "set"
     d.mkdir()
-    write_scenario(d / "a.yaml", small("a"))
+    write_scenario(d / "a.yaml", small_run("a"))
     env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
     r = run_ray(env, "experiment", str(d), "--out", str(tmp_path / "out"), "--ray", f"127.0.0.1:{free_port()}", timeout=180)
     assert r.returncode == 2, r.stdout + r.stderr
