@@ -30,3 +30,8 @@ tables:
     columns: [avg]
     value: average_stability_time_s
     paper: {F1: [inf], F2: [inf], F3: [inf], F4: [inf], F5: [inf]}
+  - title: DF_i (%) on F3 of the generators that lead it here or in the paper
+    rows: train
+    columns: [G4, G5, G6, G7, G8, G9]
+    value: generators.{col}.df_percent
+    digits: 1
