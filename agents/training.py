@@ -47,18 +47,19 @@ def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSe
     last = 0.0
     for _ in range(settings.epochs):
         order = torch.randperm(len(xt), generator=gen)
+        xs, ys = xt[order], yt[order]  # shuffled once: each batch is then a view, not a gather
         total, count = 0.0, 0
         for start in range(0, len(xt), settings.batch_size):
-            idx = order[start:start + settings.batch_size]
+            xb, yb = xs[start:start + settings.batch_size], ys[start:start + settings.batch_size]
             opt.zero_grad()
-            loss = torch.mean((model(xt[idx]) - yt[idx]) ** 2)
+            loss = torch.mean((model(xb) - yb) ** 2)
             objective = loss
             if anchor is not None:
                 objective = loss + 0.5 * settings.fedprox_mu * sum(
                     torch.sum((p - a) ** 2) for p, a in zip(model.parameters(), anchor))
             objective.backward()
             opt.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
+            total += float(loss.detach()) * len(xb)
+            count += len(xb)
         last = total / count
     return last

@@ -209,6 +209,8 @@ class AgentRole(Role):
     def _cmd_on_time(self, k: int) -> bool:
         """Whether the command of step k arrives on time over the emulated ``center->Gi``
         link (its fate is looked up once per step, so the ledger counts it once)."""
+        if self.links.emulator is None:
+            return True
         copies = self._cmd_fates.get(k)
         if copies is None:
             copies = self._cmd_fates[k] = self.links.fate("center", self.gen, "cmd", k, k * self.dt)

@@ -29,6 +29,17 @@ from fedgrid.testbed.contracts.scenario import Scenario
 MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arrived
 
 
+def local_update(spec: ModelSpec, settings: TrainSettings, x, y, params: dict, seed: int) -> tuple[dict, float, float]:
+    """One client's local training from the global ``params``: its new parameters, the mean
+    loss of its last epoch and the wall time it took (s). Pure: the same inputs give the same
+    update bit for bit wherever it runs (torch on one thread), so a shell may run it ahead."""
+    net = new_network(spec, 0)  # every parameter is then overwritten by the global model
+    set_params(net, params)
+    t0 = time.perf_counter()
+    loss = train_local(net, x, y, settings, seed)
+    return get_params(net), loss, time.perf_counter() - t0
+
+
 def round_seed(seed: int, gen_index: int, round_: int) -> int:
     """The seed of a client's local training in a round: from the scenario seed, the client's
     column among the case's generators (``gen_index``) and the round."""
@@ -51,7 +62,7 @@ class FLClientRole(Role):
         self.spec = ModelSpec.from_training(tr)
         self.settings = TrainSettings(tr.epochs, tr.batch_size, tr.learning_rate, tr.fedprox_mu)
         self.x, self.y = data.xy(self.spec.use_rocof, self.spec.scaling)
-        self.net = new_network(self.spec, 0)  # overwritten by every global model
+        self._ahead: tuple | None = None  # (params, seed, local_update's result) computed by the shell
         self.trained_round = 0
         self.last_update: Out | None = None
         self.last_loss: float | None = None
@@ -110,15 +121,30 @@ class FLClientRole(Role):
             return []
         if r == self.trained_round:
             return [self.last_update._replace(step=msg.step)]
-        set_params(self.net, params)
-        t0 = time.perf_counter()
-        self.last_loss = train_local(self.net, self.x, self.y, self.settings, round_seed(self.seed, self.gen_index, r))
-        self.train_s += time.perf_counter() - t0
+        seed = round_seed(self.seed, self.gen_index, r)
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[0] is params and ahead[1] == seed:
+            new_params, self.last_loss, train_s = ahead[2]
+        else:
+            new_params, self.last_loss, train_s = local_update(self.spec, self.settings, self.x, self.y, params, seed)
+        self.train_s += train_s
         self.trained_round = r
         self.last_update = Out(f"fl/update/{self.gen}", "fl_update",
-                               {"gen": self.gen, "round": r, "params": get_params(self.net),
+                               {"gen": self.gen, "round": r, "params": new_params,
                                 "n_samples": len(self.x), "loss": self.last_loss}, step=msg.step)
         return [self.last_update]
+
+    def work(self, topic, msg):
+        """The local training a new round's global model would start (``local_update``)."""
+        b = msg.body
+        r = b.get("round")
+        if (msg.kind != "fl_global" or msg.src != "aggregator" or b.get("done") or not isinstance(r, int)
+                or r <= self.trained_round or not isinstance(b.get("params"), dict) or self.spec.check(b["params"])):
+            return None
+        return local_update, (self.spec, self.settings, self.x, self.y, b["params"], round_seed(self.seed, self.gen_index, r))
+
+    def take_work(self, args, result) -> None:
+        self._ahead = (args[4], args[5], result)
 
     def stats(self) -> dict:
         return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,

@@ -160,6 +160,16 @@ class Role:
         self.rejected += 1
         return []
 
+    def work(self, topic: str, msg: Message) -> tuple | None:
+        """The heavy, pure computation ``on_message(topic, msg)`` would do, as ``(function,
+        args)`` (picklable; None: none). A shell with workers may run several roles' at once
+        and hand each result back with ``take_work`` before it delivers the message; the role
+        computes it itself otherwise, with the same result."""
+        return None
+
+    def take_work(self, args: tuple, result) -> None:
+        pass
+
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         return []
 

@@ -18,6 +18,7 @@ from fedgrid.testbed.runs.phases import drive
 from fedgrid.testbed.runs.run_metrics import finish_run_dir
 from fedgrid.testbed.shells.inprocess import run_phase
 from fedgrid.testbed.shells.phase_roles import data_path
+from fedgrid.testbed.shells.workers import train_workers, worker_pool
 
 
 @dataclass
@@ -69,13 +70,16 @@ def write_collect_outputs(out: Path, scenario: Scenario, plant_role) -> None:
 
 def _train_single_threaded(scenario: Scenario, model: GridModel, out: Path):
     """The train phase with torch on one thread: its tiny batches run ~3x slower on two
-    (measured: 2.8 vs 0.8 s per local epoch of 100k samples)."""
+    (measured: 2.8 vs 0.8 s per local epoch of 100k samples). The clients of a round train
+    at once on ``train_workers`` processes (one thread each); the model is the same bit for
+    bit with any number."""
     import torch
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return run_phase(scenario, "train", model, workdir=out)
+        with worker_pool(train_workers(len(scenario.federation.clients))) as pool:
+            return run_phase(scenario, "train", model, workdir=out, pool=pool)
     finally:
         torch.set_num_threads(threads)
 

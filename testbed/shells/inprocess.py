@@ -4,14 +4,18 @@ Deterministic: messages are delivered in the order they were sent, to subscriber
 order. The virtual clock only moves when nothing is in flight and a role waits on a
 deadline (which a complete lockstep run never does). ``wire=True`` passes every message
 through the msgpack encoder and decoder, as the Zenoh shell does (with the run's generators,
-``gens``). A query (``get``) is
-answered at once by the role that serves it, and the replies go to the asking role only.
-Role notes are collected in ``notes`` as ``(role, line)``.
+``gens``). A query (``get``) is answered at once by the role that serves it, and the
+replies go to the asking role only. Role notes are collected in ``notes`` as ``(role,
+line)``. With a ``pool`` (``shells.workers``), a message about to reach several roles first
+has their ``work`` run on it at once, e.g. nine clients' local training of a round; the
+results are the ones the roles would compute themselves, bit for bit.
 """
 
 from __future__ import annotations
 
 from collections import deque
+
+_new_tuple = tuple.__new__  # a Message without the NamedTuple constructor's extra call (the hot path)
 
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire as wire_format
@@ -26,23 +30,41 @@ class StalledError(RuntimeError):
 
 
 class InProcessShell:
-    def __init__(self, roles: list[Role], wire: bool = False, gens: tuple[str, ...] | None = None):
+    def __init__(self, roles: list[Role], wire: bool = False, gens: tuple[str, ...] | None = None, pool=None):
         self.roles = roles
+        self.pool = pool  # a multiprocessing pool for the roles' ``work``, or None
         self.wire = wire
         self.gens = gens
         self.now = 0.0
         self.queue: deque[tuple[str, Message, Role | None]] = deque()  # (topic, message, only this role)
         self.seq = 0
-        self._handlers: dict[str, list] = {}
+        self._subscribers: dict[str, tuple] = {}
         self.notes: list[tuple[str, str]] = []
 
-    def handlers(self, topic: str) -> list:
-        """The ``on_message`` of every role subscribed to ``topic``, in role order."""
-        found = self._handlers.get(topic)
+    def subscribers(self, topic: str) -> tuple:
+        """``(role, role.on_message)`` of every role subscribed to ``topic``, in role order."""
+        found = self._subscribers.get(topic)
         if found is None:
-            found = self._handlers[topic] = [r.on_message for r in self.roles
-                                             if any(topic_matches(p, topic) for p in r.subscriptions)]
+            found = self._subscribers[topic] = tuple((r, r.on_message) for r in self.roles
+                                                     if any(topic_matches(p, topic) for p in r.subscriptions))
         return found
+
+    def send(self, role: Role, outs: list[Out]) -> None:
+        append, src = self.queue.append, role.name
+        for o in outs:
+            if o.kind == "get":
+                for server in self.roles:
+                    if server.queryable == o.topic:
+                        for reply in server.answer(o.topic):
+                            append((o.topic, self._message(server.name, reply), role))
+                        self._take_notes(server)
+            elif self.wire:
+                append((o.topic, self._message(src, o), None))
+            else:
+                self.seq += 1
+                append((o.topic, _new_tuple(Message, (o.kind, src, self.seq, o.step, o.t, o.body)), None))
+        if role.notes:
+            self._take_notes(role)
 
     def _message(self, src: str, o: Out) -> Message:
         self.seq += 1
@@ -51,22 +73,18 @@ class InProcessShell:
             return wire_format.decode(payload, kinds_for_topic(o.topic), self.gens)
         return Message(o.kind, src, self.seq, o.step, o.t, o.body)
 
-    def send(self, role: Role, outs: list[Out]) -> None:
-        for o in outs:
-            if o.kind == "get":
-                for server in self.roles:
-                    if server.queryable == o.topic:
-                        for reply in server.answer(o.topic):
-                            self.queue.append((o.topic, self._message(server.name, reply), role))
-                        self._take_notes(server)
-            else:
-                self.queue.append((o.topic, self._message(role.name, o), None))
-        self._take_notes(role)
-
     def _take_notes(self, role: Role) -> None:
         if role.notes:
             self.notes += [(role.name, line) for line in role.notes]
             role.notes.clear()
+
+    def _work_ahead(self, topic: str, msg: Message, subs: tuple) -> None:
+        """The ``work`` of the roles a message is about to reach, on the pool at once (when
+        there is more than one)."""
+        jobs = [(role, job) for role, _ in subs if (job := role.work(topic, msg)) is not None]
+        if len(jobs) > 1:
+            for (role, (_, args)), result in zip(jobs, self.pool.starmap(call, [job for _, job in jobs])):
+                role.take_work(args, result)
 
     def run(self, main: Role) -> None:
         """Run until ``main`` is done."""
@@ -76,18 +94,21 @@ class InProcessShell:
                     self.send(r, r.on_peer(peer.name, True, self.now))
         for r in self.roles:
             self.send(r, r.start(self.now))
-        owner = {r.on_message: r for r in self.roles}
-        queue, send, handlers = self.queue, self.send, self.handlers
+        queue, send, subscribers = self.queue, self.send, self.subscribers
         while True:
+            now = self.now
             while queue:
                 topic, msg, only = queue.popleft()
                 if only is not None:
-                    send(only, only.on_message(topic, msg, self.now))
+                    send(only, only.on_message(topic, msg, now))
                     continue
-                for on_message in handlers(topic):
-                    outs = on_message(topic, msg, self.now)
+                subs = subscribers(topic)
+                if self.pool is not None and len(subs) > 1:
+                    self._work_ahead(topic, msg, subs)
+                for role, on_message in subs:
+                    outs = on_message(topic, msg, now)
                     if outs:
-                        send(owner[on_message], outs)
+                        send(role, outs)
             if main.done:
                 for r in self.roles:
                     self._take_notes(r)
@@ -102,13 +123,18 @@ class InProcessShell:
                     send(r, r.on_timer(self.now))
 
 
+def call(function, args):
+    """``function(*args)``: a role's ``work`` on a pool worker."""
+    return function(*args)
+
+
 def run_phase(scenario: Scenario, phase: str = "execute", model: GridModel | None = None, wire: bool = False,
-              workdir=None) -> tuple[dict[str, Role], InProcessShell]:
-    """All roles of one phase of ``scenario`` in one process: the roles by name, and the shell
-    (its ``notes``)."""
+              workdir=None, pool=None) -> tuple[dict[str, Role], InProcessShell]:
+    """All roles of one phase of ``scenario`` in one process (their ``work`` on ``pool``, if
+    given): the roles by name, and the shell (its ``notes``)."""
     model = model or grid_model(scenario)
     roles = [build_role(name, scenario, model, phase=phase, workdir=workdir) for name in phase_roles(phase, scenario)]
-    shell = InProcessShell(roles, wire=wire, gens=scenario.generators)
+    shell = InProcessShell(roles, wire=wire, gens=scenario.generators, pool=pool)
     shell.run(roles[0])
     return {r.name: r for r in roles}, shell
 

@@ -16,14 +16,18 @@ def die_with_parent() -> None:
     SIGTERM: a process paused with SIGSTOP holds a SIGTERM until it is continued, and an
     orchestrator that died cannot continue it (an orphan that keeps the router's port)."""
     parent = os.environ.get("FEDGRID_PARENT_PID")
-    if not parent:
-        return
+    if parent:
+        die_with(int(parent))
+
+
+def die_with(parent: int) -> None:
+    """``die_with_parent`` for the parent pid ``parent``."""
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     except OSError:
         pass
-    if os.getppid() != int(parent):
+    if os.getppid() != parent:
         sys.exit(1)
 
 

@@ -21,6 +21,7 @@ from fedgrid.testbed.runs.run_metrics import slip_text
 from fedgrid.testbed.shells.bus import add_tls_arguments, tls_from
 from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
+from fedgrid.testbed.shells.workers import train_workers
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 from fedgrid.testbed.tools.bench_plant import bench_plant
 from fedgrid.testbed.tools.bench_sweep import DEFAULT_EXPERIMENT, SweepFailed, bench_sweep
@@ -106,6 +107,11 @@ def cmd_run(args) -> int:
     if scenario.outages:
         print(f"{args.file}: its outages kill and pause real processes, which testbed run (one process) "
               "does not have: use testbed up", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        train_workers(1)  # FEDGRID_TRAIN_WORKERS, if set, must be a number
+    except ValueError as exc:
+        print(str(exc), file=sys.stderr)
         return EXIT_USAGE
     out = Path(args.out) if args.out else default_run_dir(scenario.name)
     metrics = run_to_dir(scenario, out, grid_model(scenario), retrain=args.retrain, say=print)

@@ -83,6 +83,7 @@ from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.provenance import provenance
 from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.shells.workers import available_cpus
 from fedgrid.testbed.tools import ray_sweep
 from fedgrid.testbed.tools.jobs import job_result, start_job, stop_jobs
 from fedgrid.testbed.tools.progress import Progress
@@ -540,7 +541,7 @@ def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, 
                 sc = queue.pop(0)
                 (out / sc.name).mkdir(parents=True, exist_ok=True)
                 write_scenario(out / sc.name, sc.to_dict())
-                running[sc.name] = start_job(out / sc.name, cache)
+                running[sc.name] = start_job(out / sc.name, cache, available_cpus() // jobs)
                 say(f"== {sc.name} started (testbed {_engine(sc)}; {len(running)} running)")
             for name, proc in list(running.items()):
                 if proc.poll() is not None:

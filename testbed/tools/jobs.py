@@ -18,13 +18,17 @@ from pathlib import Path
 
 from fedgrid.testbed.contracts.rundir import _json_restore
 from fedgrid.testbed.shells.procutil import signal_process
+from fedgrid.testbed.shells.workers import WORKERS_ENV
 
 JOB_STOP_GRACE_S = 30.0  # after SIGTERM, how long a job gets to stop its processes
 
 
-def start_job(run_dir: Path, cache: Path) -> subprocess.Popen:
-    """Start the job of ``run_dir`` (its ``scenario.yaml`` written), the model cache ``cache``."""
-    env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+def start_job(run_dir: Path, cache: Path, cpus: int) -> subprocess.Popen:
+    """Start the job of ``run_dir`` (its ``scenario.yaml`` written), the model cache ``cache``;
+    an in-process training trains on ``cpus`` processes (unless ``FEDGRID_TRAIN_WORKERS`` is
+    set already)."""
+    env = {WORKERS_ENV: str(max(1, cpus)), **os.environ, "FEDGRID_PARENT_PID": str(os.getpid()),
+           "PYTHONUNBUFFERED": "1"}
     with open(Path(run_dir) / "job.log", "ab") as log:
         return subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.experiment_job", str(run_dir), str(cache)],
                                 stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,

@@ -69,7 +69,7 @@ def run_job(run_dir: str, cache: str, scenario_text: str) -> dict:
         where = Path(tempfile.mkdtemp(prefix=where.name + "-", dir=scratch / "runs"))
         cache = str(scratch / "cache" / "models")
         (where / SCENARIO).write_text(scenario_text)
-    proc = start_job(where, Path(cache))
+    proc = start_job(where, Path(cache), cpus=1)  # the task's one CPU
     try:
         while proc.poll() is None:
             time.sleep(POLL_S)  # Ray's cancel raises KeyboardInterrupt here, between polls

@@ -1,6 +1,9 @@
 """`testbed run` with a training section: collect, train, execute in one process; the cache."""
 
 import json
+import os
+import signal
+import subprocess
 
 import numpy as np
 import pytest
@@ -13,7 +16,8 @@ from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.model_cache import model_key
 from fedgrid.testbed.shells.phase_roles import build_role, data_path, phase_roles, phases
-from tests.support import run_cli, write_scenario
+from fedgrid.testbed.shells.workers import WORKERS_ENV
+from tests.support import cli_exe, run_cli, session_members, wait_for, write_scenario
 from tests.unit.test_paper_tables import PAPER_WEIGHTS
 
 SMALL = {"name": "small_fl", "seed": 1, "plant": {"horizon": 10.0}, "grid": {"fault": "F2"},
@@ -24,10 +28,11 @@ SMALL = {"name": "small_fl", "seed": 1, "plant": {"horizon": 10.0}, "grid": {"fa
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """One cold `testbed run` of SMALL: (scenario file, run directory, its stdout)."""
+    """One cold `testbed run` of SMALL, its clients trained on two worker processes:
+    (scenario file, run directory, its stdout)."""
     tmp = tmp_path_factory.mktemp("pipeline")
     f = write_scenario(tmp / "small.yaml", SMALL)
-    r = run_cli("run", str(f), "--out", str(tmp / "a"), timeout=300)
+    r = run_cli("run", str(f), "--out", str(tmp / "a"), timeout=300, env={WORKERS_ENV: "2"})
     assert r.returncode == 0, r.stderr
     return f, tmp / "a", r.stdout
 
@@ -74,10 +79,11 @@ def test_each_agent_recorded_exactly_its_own_measurements_and_labels(trained, mo
 
 
 def test_a_second_run_takes_the_model_from_the_cache_and_retrain_makes_the_same(trained, tmp_path):
+    """... also when the clients train one after another in the run's own process."""
     f, first, _ = trained
     warm = run_cli("run", str(f), "--out", str(first.parent / "b"), timeout=300)
     assert warm.returncode == 0 and "from the cache" in warm.stdout and "collect:" not in warm.stdout
-    again = run_cli("run", str(f), "--out", str(first.parent / "c"), "--retrain", timeout=300)
+    again = run_cli("run", str(f), "--out", str(first.parent / "c"), "--retrain", timeout=300, env={WORKERS_ENV: "1"})
     assert again.returncode == 0 and "collect:" in again.stdout
     a, b, c = (read_run_dir(first.parent / n).trajectory for n in "abc")
     for key in ("delta", "omega", "p_u"):
@@ -85,6 +91,35 @@ def test_a_second_run_takes_the_model_from_the_cache_and_retrain_makes_the_same(
     assert (a["source"][100:, 1:] == 3).all()  # G2..G10 under "nn" after activation
     for p in (first.parent / "b" / "model.npz", first.parent / "c" / "model.npz"):
         assert all(np.array_equal(v, load_model(first / "model.npz")[1][k]) for k, v in load_model(p)[1].items())
+
+
+def test_ctrl_c_while_the_workers_train_leaves_no_process(tmp_path):
+    """Ctrl-C (SIGINT to the terminal's process group) in the train phase: exit 130, and
+    neither the run nor its worker processes are left."""
+    long = {**SMALL, "name": "long_fl", "federation": {"rounds": 200}}
+    f = write_scenario(tmp_path / "long.yaml", long)
+    proc = subprocess.Popen([cli_exe(), "run", str(f), "--out", str(tmp_path / "out")], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            env={**os.environ, WORKERS_ENV: "2"})
+    try:
+        wait_for(lambda: (tmp_path / "out" / "fl_rounds.jsonl").is_file(), 240, "the first round")
+        assert len(session_members(proc.pid)) >= 3  # the run and its two workers (and multiprocessing's tracker)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) == 130
+        wait_for(lambda: not session_members(proc.pid), 10, "every process of the run to end")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        proc.stdout.close()
+
+
+def test_a_train_workers_setting_that_is_not_a_number_is_one_line_and_exit_2(tmp_path):
+    r = run_cli("run", str(write_scenario(tmp_path / "s.yaml", SMALL)), "--out", str(tmp_path / "o"),
+                env={WORKERS_ENV: "two"})
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"{WORKERS_ENV}='two': expected a whole number of processes"]
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("change", [{"seed": 2}, {"federation": {"rounds": 4}}, {"plant": {"alpha": 0.4}},

@@ -22,6 +22,7 @@ from tests.support import (
     pid_alive,
     processes,
     run_cli,
+    session_members,
     small_run,
     stopped_at_exit,
     wait_for,
@@ -39,21 +40,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def session_members(sid: int) -> list[int]:
-    """The pids of the live processes in session ``sid``."""
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as fh:
-                    fields = fh.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[3]) == sid and fields[0] != "Z":
-                out.append(int(d))
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -111,7 +111,7 @@ def test_a_dead_center_makes_cpfl_agents_fall_back_to_dpfl(model):
         return original(topic, msg, now)
 
     center.on_message = dying
-    shell._handlers.clear()
+    shell._subscribers.clear()
     shell.run(roles[0])
     tr = roles[0].trajectory
     assert np.all(tr.source[101:, 1:] == 1)  # dpfl at G2..G10
