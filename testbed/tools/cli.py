@@ -25,6 +25,7 @@ from fedgrid.testbed.shells.workers import train_workers
 from fedgrid.testbed.tools.bench_fl import DEFAULT_SCENARIO, bench_fl
 from fedgrid.testbed.tools.bench_plant import bench_plant
 from fedgrid.testbed.tools.bench_sweep import DEFAULT_EXPERIMENT, SweepFailed, bench_sweep
+from fedgrid.testbed.tools.bench_train import bench_train
 from fedgrid.testbed.tools.bench_transport import bench_transport
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
 from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
@@ -262,7 +263,7 @@ def cmd_router_config(args) -> int:
 
 def cmd_bench(args) -> int:
     if args.what == "transport":
-        r = bench_transport(steps=args.steps, repeats=args.repeats)
+        r = bench_transport(steps=args.steps, repeats=args.repeats or 5)
         print(f"transport, {r['steps']} lockstep steps, median of {r['repeats']} runs:")
         print(f"  floor (bare Zenoh, 1 publisher + 9 responders, 2 hops): {r['floor_steps_per_s']:.0f} steps/s")
         print(f"  testbed up, F2 CPFL (plant -> center -> agent -> plant, 3 hops): {r['cpfl_steps_per_s']:.0f} steps/s"
@@ -281,6 +282,25 @@ def cmd_bench(args) -> int:
               f"mean {r['local_training_mean_s']:.2f} s) + protocol overhead {r['round_protocol_s']:.2f} s")
         print(f"  execution phase: cold run {r['execute_cold_s']:.1f} s, warm run {r['execute_warm_s']:.1f} s "
               f"({r['steps_per_s']:.0f} steps/s)")
+    if args.what == "train":
+        if (args.workers is not None and args.workers < 1) or (args.repeats is not None and args.repeats < 1):
+            print("--workers and --repeats: expected counts >= 1", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            r = bench_train(Path(args.scenario) if args.scenario else DEFAULT_SCENARIO, args.workers, args.repeats or 1)
+        except (ScenarioError, ValueError) as exc:
+            print(f"bench train: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        s, p = r["serial"], r["parallel"]
+        print(f"train, {r['scenario']} in one process, cold ({r['rounds']} rounds, {r['clients']} clients), "
+              f"median of {r['repeats']}:")
+        for label, arm in (("clients one after another", s), (f"clients on {r['workers']} processes", p)):
+            print(f"  {label}: collect {arm['collect']:.1f} s, train {arm['train']:.1f} s, "
+                  f"execute {arm['execute']:.1f} s, whole {arm['total']:.1f} s")
+        print(f"  speed-up: train {r['train_speedup']:.2f}x, whole pipeline {r['total_speedup']:.2f}x; "
+              f"same model bit for bit: {'yes' if r['same_model'] else 'NO'}")
+        if not r["same_model"]:
+            return 1
     if args.what == "sweep":
         if args.seeds is not None and args.seeds < 1:
             print(f"--seeds: expected a count >= 1, found {args.seeds}", file=sys.stderr)
@@ -297,7 +317,7 @@ def cmd_bench(args) -> int:
               f"max {r['run_peak_mb_max']:.0f} MiB; largest process of the command: --jobs 1 "
               f"{r['jobs1_peak_mb']:.0f} MiB, --jobs 2 {r['jobs2_peak_mb']:.0f} MiB")
     if args.what == "plant":
-        r = bench_plant(repeats=args.repeats)
+        r = bench_plant(repeats=args.repeats or 5)
         print(f"plant: {r['simulated_s']:g} s of F2 under CPFL ({r['steps']} RK4 steps), median of {r['runs']} runs: "
               f"{r['wall_s_median']:.3f} s wall = {r['realtime_factor']:.0f}x real time ({r['us_per_step']:.1f} us/step)")
         print(f"  the same run through the roles in one process: {r['roles_s_median']:.3f} s = "
@@ -383,9 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
     c.set_defaults(func=cmd_chaos)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant", "transport", "fl", "sweep"])
-    b.add_argument("--scenario", help="fl: the scenario (default scenarios/f2_full_decentral.yaml)")
-    b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("what", choices=["plant", "transport", "fl", "train", "sweep"])
+    b.add_argument("--scenario", help="fl, train: the scenario (default scenarios/f2_full_decentral.yaml)")
+    b.add_argument("--repeats", type=int, help="rounds of each arm (default 5; train: 1)")
+    b.add_argument("--workers", type=int, help="train: training processes of the parallel arm (default: the CPUs)")
     b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
     b.add_argument("--experiment", help="sweep: the experiment file (default scenarios/experiments/table3.yaml)")
     b.add_argument("--seeds", type=int, help="sweep: run it with this many seeds instead of its own")

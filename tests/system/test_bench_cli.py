@@ -1,4 +1,4 @@
-"""``testbed bench plant`` runs as the README says."""
+"""``testbed bench plant``, ``sweep`` and ``train`` run as the README says."""
 
 import re
 
@@ -36,3 +36,18 @@ def test_bench_sweep_times_both_arms_of_a_small_experiment(tmp_path):
     r = run_cli("bench", "sweep", "--experiment", str(tmp_path / "broken.yaml"), timeout=300)
     assert r.returncode == 1 and r.stderr.startswith("bench sweep: testbed experiment --jobs 1 exited 2: "), r.stderr
     assert "missing.yaml" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bench_train_times_both_arms_and_finds_the_same_model(tmp_path):
+    from tests.support import write_scenario
+    from tests.system.test_pipeline import SMALL
+
+    f = write_scenario(tmp_path / "small.yaml", SMALL)
+    r = run_cli("bench", "train", "--scenario", str(f), "--workers", "2", timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    arms = re.findall(r"collect ([\d.]+) s, train ([\d.]+) s, execute ([\d.]+) s, whole ([\d.]+) s", r.stdout)
+    assert len(arms) == 2 and "clients on 2 processes" in r.stdout, r.stdout
+    assert all(float(whole) > float(train) > 0 for _, train, _, whole in arms)
+    assert re.search(r"speed-up: train [\d.]+x, whole pipeline [\d.]+x; same model bit for bit: yes", r.stdout)
+    r = run_cli("bench", "train", "--scenario", str(write_scenario(tmp_path / "plain.yaml", {"name": "p"})))
+    assert r.returncode == 2 and r.stderr.startswith("bench train: ") and "no training section" in r.stderr
