@@ -21,7 +21,7 @@ class TrainSettings:
 
 
 def get_params(model: torch.nn.Module) -> dict[str, np.ndarray]:
-    return {k: v.detach().cpu().numpy().astype(np.float64) for k, v in model.state_dict().items()}
+    return {k: np.array(v.detach().cpu().numpy(), dtype=np.float64, order="C") for k, v in model.state_dict().items()}  # a copy
 
 
 def set_params(model: torch.nn.Module, params: dict[str, np.ndarray]) -> None:

@@ -36,7 +36,21 @@ def test_gradients_reach_every_coefficient():
     loss.backward()
     for layer in net.layers:
         assert layer.coeffs.shape == (layer.in_features, layer.out_features, 5)
-        assert torch.all(layer.coeffs.grad != 0)
+        assert torch.all(layer.weight.grad != 0)
+
+
+def test_the_state_dict_shows_coefficients_as_in_out_degree_and_loads_them_back():
+    torch.manual_seed(2)
+    net = ChebyKAN([4, 6, 1], degree=3)
+    state = net.state_dict()
+    assert {k: tuple(v.shape) for k, v in state.items()} == {"layers.0.coeffs": (4, 6, 4), "layers.1.coeffs": (6, 1, 4)}
+    c = state["layers.0.coeffs"]
+    assert c[1, 2, 3] == net.layers[0].weight[3 * 4 + 1, 2]  # weight[n * in + i, o] = c[i, o, n]
+    other = ChebyKAN([4, 6, 1], degree=3)
+    other.load_state_dict({k: v.clone() for k, v in state.items()})
+    assert all(torch.equal(a, b) for a, b in zip(net.parameters(), other.parameters()))
+    with pytest.raises(RuntimeError):
+        other.load_state_dict({"layers.0.coeffs": torch.zeros(6, 4, 4), "layers.1.coeffs": state["layers.1.coeffs"]})
 
 
 def test_layer_rejects_degree_zero():
