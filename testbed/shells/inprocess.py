@@ -15,14 +15,14 @@ from __future__ import annotations
 
 from collections import deque
 
-_new_tuple = tuple.__new__  # a Message without the NamedTuple constructor's extra call (the hot path)
-
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire as wire_format
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, topic_matches
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.contracts.wire import Message
 from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
+
+_new_tuple = tuple.__new__  # a Message without the NamedTuple constructor's extra call (the hot path)
 
 
 class StalledError(RuntimeError):
