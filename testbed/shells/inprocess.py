@@ -94,7 +94,7 @@ class InProcessShell:
                     self.send(r, r.on_peer(peer.name, True, self.now))
         for r in self.roles:
             self.send(r, r.start(self.now))
-        queue, send, subscribers = self.queue, self.send, self.subscribers
+        queue, send, subscribers, pool = self.queue, self.send, self.subscribers, self.pool
         while True:
             now = self.now
             while queue:
@@ -103,7 +103,7 @@ class InProcessShell:
                     send(only, only.on_message(topic, msg, now))
                     continue
                 subs = subscribers(topic)
-                if self.pool is not None and len(subs) > 1:
+                if pool is not None and len(subs) > 1:
                     self._work_ahead(topic, msg, subs)
                 for role, on_message in subs:
                     outs = on_message(topic, msg, now)
