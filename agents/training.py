@@ -3,6 +3,7 @@ parameter maps that travel to the aggregator. Features and data: ``agents.featur
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,9 +35,11 @@ def set_params(model: torch.nn.Module, params: dict[str, np.ndarray]) -> None:
     model.load_state_dict({k: torch.as_tensor(v, dtype=state[k].dtype) for k, v in params.items()})
 
 
-def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSettings, seed: int) -> float:
+def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSettings, seed: int,
+                pulse: Callable[[], None] | None = None) -> float:
     """Adam on the MSE between ``model(x)`` and ``y`` (both scaled), in place; deterministic
-    for a given seed. Returns the mean training loss of the last epoch."""
+    for a given seed. Returns the mean training loss of the last epoch. ``pulse()``, if
+    given, is called after every mini-batch (a process's heartbeat: it is making progress)."""
     if len(x) == 0:
         raise ValueError("no training samples")
     gen = torch.Generator().manual_seed(seed)
@@ -61,5 +64,7 @@ def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSe
             opt.step()
             total += float(loss.detach()) * len(xb)
             count += len(xb)
+            if pulse is not None:
+                pulse()
         last = total / count
     return last

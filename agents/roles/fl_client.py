@@ -29,14 +29,16 @@ from fedgrid.testbed.contracts.scenario import Scenario
 MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arrived
 
 
-def local_update(spec: ModelSpec, settings: TrainSettings, x, y, params: dict, seed: int) -> tuple[dict, float, float]:
+def local_update(spec: ModelSpec, settings: TrainSettings, x, y, params: dict, seed: int,
+                 pulse=None) -> tuple[dict, float, float]:
     """One client's local training from the global ``params``: its new parameters, the mean
     loss of its last epoch and the wall time it took (s). Pure: the same inputs give the same
-    update bit for bit wherever it runs (torch on one thread), so a shell may run it ahead."""
+    update bit for bit wherever it runs (torch on one thread), so a shell may run it ahead.
+    ``pulse``: called after every mini-batch (the process's heartbeat)."""
     net = new_network(spec, 0)  # every parameter is then overwritten by the global model
     set_params(net, params)
     t0 = time.perf_counter()
-    loss = train_local(net, x, y, settings, seed)
+    loss = train_local(net, x, y, settings, seed, pulse)
     return get_params(net), loss, time.perf_counter() - t0
 
 
@@ -126,7 +128,8 @@ class FLClientRole(Role):
         if ahead is not None and ahead[0] is params and ahead[1] == seed:
             new_params, self.last_loss, train_s = ahead[2]
         else:
-            new_params, self.last_loss, train_s = local_update(self.spec, self.settings, self.x, self.y, params, seed)
+            new_params, self.last_loss, train_s = local_update(self.spec, self.settings, self.x, self.y, params, seed,
+                                                               self.pulse)
         self.train_s += train_s
         self.trained_round = r
         self.last_update = Out(f"fl/update/{self.gen}", "fl_update",

@@ -129,6 +129,10 @@ def sender_ok(topic: str, src: str) -> bool:
     return False
 
 
+def _no_pulse(now: float | None = None) -> None:
+    pass
+
+
 class Role:
     """Base of every role: answers ``sync`` with ``ready`` and stops on ``end``."""
 
@@ -140,6 +144,7 @@ class Role:
         self.done = False
         self.rejected = 0  # messages dropped by the role's own checks (stale, duplicate, unexpected)
         self.notes: list[str] = []  # log lines for the shell to write (and clear)
+        self.pulse = _no_pulse  # a long computation inside a handler calls it now and then (the shell's heartbeat)
 
     def answer(self, topic: str) -> list[Out]:
         """Replies to a query on ``queryable``."""

@@ -60,7 +60,8 @@ from fedgrid.testbed.runs.supervision import (
 )
 from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
-from fedgrid.testbed.shells.procutil import signal_process
+from fedgrid.testbed.shells.freezer import frozen
+from fedgrid.testbed.shells.procutil import KILL_WAIT_S, kill, reap, signal_process, unkillable_line
 
 STOP_GRACE_S = 3.0
 ROUTER_START_S = 30.0  # s; a machine at load 12 on 2 cores once took more than 10 s to start the router
@@ -73,16 +74,25 @@ def log_name(role: str) -> str:
 
 @dataclass
 class Group:
-    """The child processes of one run, by role name."""
+    """The child processes of one run, by role name. No wait for a child is unbounded: one
+    that outlives SIGKILL by ``KILL_WAIT_S`` (frozen, in state ``D``) is *unkillable*: it is
+    named once (``stop_all``'s answer), left behind and never waited for again (its SIGKILL
+    stays pending: it dies when it is thawed, and ``PR_SET_PDEATHSIG`` kills it if it
+    outlives the orchestrator)."""
 
     log_dir: Path
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     exited: dict[str, int] = field(default_factory=dict)
+    abandoned: list[subprocess.Popen] = field(default_factory=list)  # replaced while they could not die
+    unkillable: set[int] = field(default_factory=set)  # pids already reported
 
     def start(self, name: str, argv: list[str], secret: tuple[str, str] | None = None) -> subprocess.Popen:
         """Start ``argv``; ``secret`` = (flag, text) hands ``text`` to the child through an
         inherited pipe, as ``flag FD`` (never on its command line or in its environment)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        old = self.procs.get(name)
+        if old is not None and old.poll() is None:
+            self.abandoned.append(old)  # it could not die: kept to be reaped if it ever does
         log = open(self.log_dir / log_name(name), "ab")
         env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         pipe = None
@@ -111,33 +121,52 @@ class Group:
         return done
 
     def alive(self) -> list[str]:
-        return [n for n, p in self.procs.items() if p.poll() is None]
+        return [n for n, p in self.procs.items() if p.poll() is None and p.pid not in self.unkillable]
 
     def wait_all(self, timeout: float) -> None:
         end = time.monotonic() + timeout
         while self.alive() and time.monotonic() < end:
             time.sleep(0.05)
 
-    def stop_all(self, grace: float = STOP_GRACE_S) -> None:
-        """SIGTERM every live child (router last), then SIGKILL what is left; reap all. A
-        paused child (SIGSTOP) is continued first, so that it can leave."""
-        roles = [n for n in self.procs if n != "router"]
-        for name in self.procs:
-            signal_process(self.procs[name], signal.SIGCONT)
-        for batch in (roles, [n for n in self.procs if n == "router"]):
-            for name in batch:
-                signal_process(self.procs[name], signal.SIGTERM)
-            self._reap(batch, grace)
+    def kill(self, name: str) -> str | None:
+        """SIGKILL ``name`` and wait at most KILL_WAIT_S; None once it is gone, else the one
+        line that names it as unkillable (reported once)."""
+        proc = self.procs[name]
+        if kill(proc) is not None:
+            return None
+        self.unkillable.add(proc.pid)
+        return unkillable_line(name, proc)
 
-    def _reap(self, names: list[str], grace: float) -> None:
+    def stop_all(self, grace: float = STOP_GRACE_S) -> list[tuple[str, str]]:
+        """SIGTERM every live child (router last), then SIGKILL what is left after ``grace``;
+        reap all within KILL_WAIT_S more. A paused child (SIGSTOP) is continued first, so that
+        it can leave. Returns (name, line) for each child newly found unkillable."""
+        for proc in self.procs.values():
+            signal_process(proc, signal.SIGCONT)
+        left: list[tuple[str, str]] = []
+        for batch in ([n for n in self.procs if n != "router"], [n for n in self.procs if n == "router"]):
+            live = [n for n in batch if self.procs[n].poll() is None and self.procs[n].pid not in self.unkillable]
+            held = [n for n in live if frozen(self.procs[n].pid)]  # it cannot act on SIGTERM: no grace
+            for name in live:
+                signal_process(self.procs[name], signal.SIGKILL if name in held else signal.SIGTERM)
+            left += self._reap([n for n in live if n not in held], grace, held)
+        for proc in self.abandoned:
+            proc.poll()
+        return left
+
+    def _reap(self, names: list[str], grace: float, killed: list[str] = ()) -> list[tuple[str, str]]:
         end = time.monotonic() + grace
-        for name in names:
+        late = [n for n in names if reap(self.procs[n], end - time.monotonic()) is None] + list(killed)
+        for name in late:
+            signal_process(self.procs[name], signal.SIGKILL)
+        end = time.monotonic() + KILL_WAIT_S
+        left = []
+        for name in late:
             proc = self.procs[name]
-            try:
-                proc.wait(timeout=max(0.0, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                signal_process(proc, signal.SIGKILL)
-                proc.wait()
+            if reap(proc, end - time.monotonic()) is None:
+                self.unkillable.add(proc.pid)
+                left.append((name, unkillable_line(name, proc)))
+        return left
 
 
 class _Interrupted(Exception):
@@ -204,6 +233,7 @@ class Run:
     labelled: bool = False  # several phases: the progress lines name theirs
     wall_s: dict = field(default_factory=dict)  # per phase
     execute_started: float | None = None  # wall clock (s since the epoch)
+    unkillable: list[dict] = field(default_factory=list)  # processes that outlived SIGKILL: process, pid, state, phase
 
     def run_phase(self, phase: str) -> None:
         """One phase as a process group (the phase driver's shell)."""
@@ -269,8 +299,23 @@ class Run:
     def start_role(self, group: Group, name: str, phase: str, resume: bool = False) -> None:
         """Start role ``name`` of ``phase``, handing it its credential on a secure bus."""
         secret = None if self.secrets is None else ("--credential-fd", self.secrets.credential(name).to_json())
-        group.start(name, self.argv(name, phase, resume), secret)
-        self.watchdog.started(name)
+        proc = group.start(name, self.argv(name, phase, resume), secret)
+        self.watchdog.started(name, time.monotonic(), proc.pid)
+
+    def left_behind(self, group: Group, name: str, line: str, phase: str | None = None) -> None:
+        """``name`` outlived its SIGKILL (``Group.kill``/``stop_all``): one line, an event, a
+        record in ``outcome.json``; the command goes on without waiting for it."""
+        pid = group.procs[name].pid
+        self.unkillable.append({"process": name, "pid": pid, "state": proc_state(pid), "phase": phase or self.current,
+                                "what": line})
+        self.event({"t": None, "step": None, "kind": "process_unkillable", "what": line, "process": name,
+                    "phase": phase or self.current, "pid": pid, "wall_time": time.time()})
+        self.progress.say(line)
+
+    def stop_group(self, group: Group) -> None:
+        """``group.stop_all()``, every child left behind recorded."""
+        for name, line in group.stop_all():
+            self.left_behind(group, name, line)
 
 
 def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, clock: str | None = None,
@@ -350,12 +395,22 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         progress.close()
         try:
             if run is not None and run.group is not None:
-                run.group.stop_all()
-            router.stop_all()
+                run.stop_group(run.group)
+            if run is not None:
+                run.stop_group(router)
+            else:
+                for _, line in router.stop_all():
+                    progress.say(line)
         finally:
             if session is not None:
                 session.close()
             (out / SECRETS_FILE).unlink(missing_ok=True)
+    fatal = [u for u in (run.unkillable if run is not None else []) if u["process"] in ("router", "plant")]
+    if fatal and result.code != 130:
+        result.code = 1
+        result.reason = result.reason or f"the {'Zenoh router' if fatal[0]['process'] == 'router' else 'plant'} " \
+                                         f"(pid {fatal[0]['pid']}) could not be stopped: {fatal[0]['what']}"
+    write_outcome(out, result, run)
     (out / "telemetry.json").write_text(json.dumps(telemetry, indent=1, sort_keys=True) + "\n")
     result.steps_per_s = _steps_per_s(telemetry.get("plant", {}))
     if result.code == 0:
@@ -363,6 +418,22 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         (out / "plant_events.jsonl").unlink()
         result.metrics = finish_run_dir(out, scenario, grid_model(scenario).case, plant_events + run.events, telemetry)
     return result
+
+
+def write_outcome(out: Path, result: UpResult, run: Run | None) -> None:
+    """``outcome.json``, whatever the end: the exit code and reason, the processes called
+    hung, those left behind unkillable, and per process the heartbeats heard and the longest
+    silence between two of them (wall s)."""
+    events = run.events if run is not None else []
+    dog = run.watchdog if run is not None else None
+    doc = {"code": result.code, "reason": result.reason,
+           "hung": [{k: e.get(k) for k in ("process", "phase", "what", "t")} for e in events if e["kind"] == "process_hung"],
+           "unkillable": run.unkillable if run is not None else [],
+           "heartbeats": {n: {"beats": dog.beats[n], "max_gap_s": round(dog.gaps.get(n, 0.0), 3)}
+                          for n in sorted(dog.beats)} if dog is not None else {}}
+    tmp = out / "outcome.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    os.replace(tmp, out / "outcome.json")
 
 
 def _steps_per_s(plant: dict) -> float | None:
@@ -395,7 +466,7 @@ def _run_phase(run: Run, phase: str) -> None:
             _run_phase_once(run, phase)
             return
         except RestartPhase as again:
-            run.group.stop_all()
+            run.stop_group(run.group)
             run.group = None
             if attempt == MAX_PHASE_RESTARTS:
                 raise PhaseFailed(1, f"{again} (the {phase} phase was already restarted {attempt} times)") from None
@@ -422,7 +493,7 @@ def _run_phase_once(run: Run, phase: str) -> None:
                          + creds)
     _supervise(run, group, phase, main)
     group.wait_all(DRAIN_S)
-    group.stop_all()
+    run.stop_group(group)
     run.group = None
 
 
@@ -464,10 +535,12 @@ def _apply_outages(run: Run, group: Group, phase: str) -> None:
             kind, what = "process_paused", f"{name} paused (SIGSTOP): {action.outage.describe()}"
         elif action.do == "cont":
             signal_process(proc, signal.SIGCONT)
-            run.watchdog.started(name)  # its token comes back now: not silent since the pause
+            run.watchdog.started(name, time.monotonic(), proc.pid)  # not silent since the pause: it was paused
             kind, what = "process_resumed", f"{name} resumed (SIGCONT)"
         else:
-            proc.wait()
+            if reap(proc, KILL_WAIT_S) is None:  # killed by the plan, but it cannot die (frozen)
+                group.unkillable.add(proc.pid)
+                run.left_behind(group, name, unkillable_line(name, proc), phase)
             group.exited.pop(name, None)
             run.start_role(group, name, phase, resume=name == "aggregator" and phase == "train")
             _write_processes(run, phase)
@@ -494,18 +567,25 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
             raise PhaseFailed(1, f"the Zenoh router exited ({exit_text(router.returncode)}; see logs/router.log)")
         now = time.monotonic()
         scripted = set(run.plan.paused()) if run.plan is not None else set()
-        states = {n: proc_state(p.pid) for n, p in group.procs.items() if p.poll() is None and n not in scripted}
+        watched = {n: p.pid for n, p in group.procs.items() if p.poll() is None and n not in scripted}
         if router is not None:
-            states["router"] = proc_state(router.pid)
-        hung = run.watchdog.observe(now, states, run.router_up())
+            watched["router"] = router.pid
+        states = {n: proc_state(pid) for n, pid in watched.items()}
+        held = {n for n, pid in watched.items() if frozen(pid)}
+        hung = run.watchdog.observe(now, states, run.router_up(), phase, held)
         for name, why in hung:
             if name == "router":
                 where = "" if router is not None else f" at {run.endpoint}"
+                run.event({"t": run.plant_t if phase == "execute" else None, "step": None, "kind": "process_hung",
+                           "what": f"router is {why}", "process": "router", "phase": phase, "wall_time": time.time()})
                 raise PhaseFailed(1, f"the Zenoh router{where} is {why}")
         for name, rc in group.poll():
             if run.plan is not None and run.plan.is_down(name) and rc < 0:
                 continue  # the scripted outage itself (recorded as process_killed)
             if name == main and rc == 0:
+                lost = _router_trouble(run, router)
+                if lost:  # the phase ran without its bus at the end: its result is not the scenario's
+                    raise PhaseFailed(1, f"the Zenoh router {lost} when the {name} finished the {phase} phase")
                 run.progress.tick(force=True)
                 return
             if rc == 0:
@@ -520,12 +600,27 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
             proc = group.procs.get(name)
             if proc is None or proc.poll() is not None:
                 continue
-            signal_process(proc, signal.SIGKILL)
-            proc.wait()
-            group.exited[name] = proc.returncode
-            _after_death(run, group, phase, main, name, f"is {why}; killed (SIGKILL)", restarts, kind="process_hung")
+            line = group.kill(name)
+            group.exited[name] = proc.returncode if line is None else -signal.SIGKILL
+            how = f"is {why}; killed (SIGKILL)"
+            if line is not None:
+                how += f", but it did not die within {KILL_WAIT_S:.0f} s (pid {proc.pid}, state {proc_state(proc.pid)})"
+                run.left_behind(group, name, line, phase)
+            _after_death(run, group, phase, main, name, how, restarts, kind="process_hung")
         run.progress.tick()
         time.sleep(0.05)
+
+
+def _router_trouble(run: Run, router: subprocess.Popen | None) -> str | None:
+    """Why the router cannot be trusted right now (unreachable, stopped, frozen), or None."""
+    if run.router_up() is False:
+        return "was unreachable (the orchestrator's session had no router)"
+    if router is not None and router.poll() is None:
+        if proc_state(router.pid) == "T":
+            return "was stopped (state T)"
+        if frozen(router.pid):
+            return "was frozen by a cgroup freezer"
+    return None
 
 
 def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: str, restarts: dict[str, int],
@@ -535,14 +630,15 @@ def _after_death(run: Run, group: Group, phase: str, main: str, name: str, how: 
     what = f"{name} {how}"
     if phase in ("collect", "train"):
         run.disturbed.append(what)
-    if action == FAIL:
-        raise PhaseFailed(1, f"the {'Zenoh router' if name == 'router' else name} {how} in the {phase} phase")
-    if action != RESTART:
-        raise RestartPhase(what)
     t_sim = run.plant_t if phase == "execute" else None
-    n = restarts.get(name, 0)
     ev = {"t": t_sim, "step": None, "kind": kind, "what": what, "process": name, "phase": phase,
           "wall_time": time.time(), **({"returncode": returncode} if returncode is not None else {})}
+    if action != RESTART:
+        run.event(ev)
+        if action == FAIL:
+            raise PhaseFailed(1, f"the {'Zenoh router' if name == 'router' else name} {how} in the {phase} phase")
+        raise RestartPhase(what)
+    n = restarts.get(name, 0)
     if n >= MAX_RESTARTS:
         if name == main:
             raise PhaseFailed(1, f"{what}, and it was already restarted {n} times in the {phase} phase")
@@ -600,6 +696,8 @@ def _on_telemetry(sample, run: Run, telemetry: dict) -> None:
     except wire.DecodeError:
         return
     role, stats = msg.body["role"], msg.body["stats"]
+    pid = stats.get("pid")
+    run.watchdog.heard(role, pid if isinstance(pid, int) else None, time.monotonic())
     telemetry[role if run.current == "execute" else f"{run.current}/{role}"] = stats
     if role == "plant":
         run.plant_t = stats.get("t")

@@ -9,7 +9,11 @@ validates each one (a bad one, or one whose ``src`` does not own its topic: ``wr
 dropped, counted by reason, and logged), then hands it to the role; what
 the role returns is encoded and published. Queries (``get``) and their replies, and queries
 to a role's queryable, go through the same queue. Control-loop topics use congestion
-control BLOCK, telemetry DROP. Every wait has a deadline. At the end the plant writes
+control BLOCK, telemetry DROP. Every wait has a deadline. The telemetry (every 0.5 s, with
+``pid`` and ``beat``, a counter) is the heartbeat the orchestrator supervises: sent by the
+main loop, and from within a long handler through ``role.pulse`` (an FL client's local
+training beats after every mini-batch), so it stops exactly when the main thread stops
+making progress. SIGUSR1 / SIGUSR2 inject a deadlock / a busy loop (``procutil``). At the end the plant writes
 ``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json`` (under ``training/``
 in the collect phase), and a recording agent its ``training/data/<Gi>.npz``.
 """
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import queue
 import sys
 import time
@@ -33,7 +38,7 @@ from fedgrid.testbed.contracts.rundir import write_events, write_trajectory
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.shells.bus import Tls, add_tls_arguments, key, open_client, tls_from
 from fedgrid.testbed.shells.phase_roles import build_role, data_path
-from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
+from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
 
 TELEMETRY_PERIOD_S = 0.5
 QUERY_TIMEOUT_MS = 2000
@@ -64,6 +69,9 @@ class ZenohShell:
         self.malformed_by_topic: Counter[str] = Counter()
         self.events_sent = 0  # the role's events published on ``events`` so far (the plant has them)
         self.session = None
+        self.beats = 0  # telemetry messages sent: the heartbeat the orchestrator's watchdog counts
+        self.next_telemetry = 0.0  # monotonic s
+        role.pulse = self.pulse  # a long computation inside a handler (local training) keeps beating
 
     # --- I/O ------------------------------------------------------------------------------------
 
@@ -155,12 +163,12 @@ class ZenohShell:
     def _loop(self) -> None:
         role = self.role
         self.send(role.start(time.monotonic()))
-        next_telemetry = time.monotonic() + TELEMETRY_PERIOD_S
+        self.next_telemetry = time.monotonic()  # the first heartbeat at once: the process is up
         alive_prefix = self.prefix + "alive/"
         while not role.done:
             now = time.monotonic()
             deadline = role.next_deadline()
-            wake = min(next_telemetry, deadline) if deadline is not None else next_telemetry
+            wake = min(self.next_telemetry, deadline) if deadline is not None else self.next_telemetry
             try:
                 item = self.inbox.get(timeout=max(0.0, wake - now))
             except queue.Empty:
@@ -191,9 +199,15 @@ class ZenohShell:
             if self.started_wall is None and getattr(role, "state", None) in ("stepping", "done"):
                 self.started_wall = time.time()
                 self.log.info("started stepping")
-            if now >= next_telemetry:
-                self.send_telemetry()
-                next_telemetry = now + TELEMETRY_PERIOD_S
+            self.pulse(now)
+
+    def pulse(self, now: float | None = None) -> None:
+        """Send the telemetry (the heartbeat) if it is due: from the loop, and from within a
+        long handler through ``role.pulse``."""
+        now = time.monotonic() if now is None else now
+        if now >= self.next_telemetry:
+            self.send_telemetry()
+            self.next_telemetry = now + TELEMETRY_PERIOD_S
 
     def _deliver(self, key_expr: str, data: bytes, now: float) -> None:
         topic = key_expr[len(self.prefix):] if key_expr.startswith(self.prefix) else key_expr
@@ -213,8 +227,9 @@ class ZenohShell:
         self.send(self.role.on_message(topic, msg, now))
 
     def send_telemetry(self) -> None:
+        self.beats += 1
         stats = {k: v for k, v in self.role.stats().items() if isinstance(v, (int, float, str, bool))}
-        stats.update({"received": self.received, "sent": self.sent, "handler_errors": self.handler_errors,
+        stats.update({"pid": os.getpid(), "beat": self.beats, "received": self.received, "sent": self.sent, "handler_errors": self.handler_errors,
                       "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
                       "started_wall": self.started_wall})
         stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
@@ -253,6 +268,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     die_with_parent()
     raise_on_signals()
+    install_hang_injection()
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {args.role} %(levelname)s %(message)s", stream=sys.stdout)
     log = logging.getLogger("fedgrid")
     try:  # a signal may land anywhere, the start-up included: always the same clean exit

@@ -1,13 +1,28 @@
-"""Process hygiene for children of ``testbed up``: die with the parent, stop on signals."""
+"""Process hygiene for children of ``testbed up``: die with the parent, stop on signals,
+stop a child without ever waiting for ever, and the hangs a chaos experiment may inject.
+
+Hang injection (``install_hang_injection``, every ``testbed node``): SIGUSR1 makes the
+process deadlock (its main thread blocks on a lock it already holds: state ``S``, no CPU),
+SIGUSR2 makes it spin (a busy loop in its main thread: state ``R``, a core at 100 %). Either
+way the role stops answering and its heartbeat stops while the process and its Zenoh session
+stay up (the runtime's own threads go on: liveliness and the transport lease look healthy).
+Only a process allowed to signal it (the same user) can inject them, as it could SIGKILL it.
+"""
 
 from __future__ import annotations
 
 import ctypes
 import os
 import signal
+import subprocess
 import sys
+import threading
+import time
 
 PR_SET_PDEATHSIG = 1
+DEADLOCK_SIGNAL = signal.SIGUSR1
+SPIN_SIGNAL = signal.SIGUSR2
+KILL_WAIT_S = 5.0  # s a child gets to be gone after SIGKILL; longer: it cannot die (frozen, in state D)
 
 
 def die_with_parent() -> None:
@@ -55,3 +70,71 @@ def signal_process(proc, sig: int) -> None:
             proc.send_signal(sig)
         except ProcessLookupError:
             pass
+
+
+def proc_state(pid: int) -> str | None:
+    """The kernel's state letter of ``pid`` (``R``, ``S``, ``D``, ``T``, ``Z``...), or None."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def reap(proc: subprocess.Popen, timeout: float) -> int | None:
+    """Wait at most ``timeout`` s for ``proc`` to end: its return code, or None if it is still there."""
+    try:
+        return proc.wait(timeout=max(0.0, timeout))
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def kill(proc: subprocess.Popen, wait: float = KILL_WAIT_S) -> int | None:
+    """SIGKILL ``proc`` and wait at most ``wait`` s: its return code, or None if it did not
+    die (a frozen process keeps a SIGKILL pending until it is thawed)."""
+    signal_process(proc, signal.SIGKILL)
+    return reap(proc, wait)
+
+
+def stop(proc: subprocess.Popen, grace: float, wait: float = KILL_WAIT_S, sig: int = signal.SIGTERM) -> int | None:
+    """``sig``, ``grace`` s to leave, then SIGKILL and ``wait`` s more: the return code, or
+    None if the process is still there after all that (never blocks for longer)."""
+    signal_process(proc, sig)
+    code = reap(proc, grace)
+    return code if code is not None else kill(proc, wait)
+
+
+def unkillable_line(name: str, proc: subprocess.Popen, wait: float = KILL_WAIT_S) -> str:
+    """One line for a child that outlived SIGKILL by ``wait`` s: name, PID and state."""
+    state = proc_state(proc.pid) or "?"
+    why = " (frozen or blocked in the kernel)" if state == "D" else ""
+    return f"{name} (pid {proc.pid}, state {state}{why}) did not die within {wait:.0f} s of SIGKILL: left behind"
+
+
+def _deadlock() -> None:
+    lock = threading.Lock()
+    lock.acquire()
+    while True:  # a signal handler that raises (SIGTERM: Stop) is the only way out, as from a real deadlock
+        lock.acquire()
+
+
+def _spin() -> None:
+    clock = time.monotonic  # a busy loop of bytecode: signal handlers still run (SIGTERM stops it)
+    while True:
+        clock()
+
+
+def install_hang_injection(before=None) -> None:
+    """SIGUSR1: deadlock the main thread; SIGUSR2: make it spin (see the module docstring).
+    ``before()``, if given, runs first (the router closes its Zenoh session: its routing is
+    done by the runtime's threads, which a stuck main thread would not stop)."""
+
+    def hang(how):
+        def handler(signum, frame):
+            if before is not None:
+                before()
+            how()
+        return handler
+
+    signal.signal(DEADLOCK_SIGNAL, hang(_deadlock))
+    signal.signal(SPIN_SIGNAL, hang(_spin))

@@ -6,7 +6,9 @@ checks every client's user and password against them (the dictionary lives in an
 in-memory file, never on disk) and enforces the run's deny-by-default access control
 (``testbed.contracts.access``); without it the bus is open (``testbed up --insecure``).
 ``--config FILE`` runs a router from a ``zenohd`` configuration instead (what ``testbed
-router-config`` writes), as a stand-in for an external ``zenohd``.
+router-config`` writes), as a stand-in for an external ``zenohd``. SIGUSR1 / SIGUSR2 make it
+hang (``procutil.install_hang_injection``): it closes its Zenoh session (it routes nothing
+more) and its process deadlocks (state ``S``) or spins (``R``).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import threading
 
 from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control, read_fd
 from fedgrid.testbed.shells.bus import zenoh_config
-from fedgrid.testbed.shells.procutil import Stop, die_with_parent, raise_on_signals
+from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
 
 # What the router's log (logs/router.log) records: warnings and every refused sign-in (a wrong
 # or missing password). RUST_LOG overrides it; adding
@@ -63,6 +65,7 @@ def main(argv=None) -> int:
             print(f"router: {exc}", file=sys.stderr, flush=True)
             return 2
         session = zenoh.open(conf)
+        install_hang_injection(before=session.close)  # a deadlocked or spinning router routes nothing
         if users is not None:
             os.close(users)  # read when the session opened
         print(f"router listening on {args.listen or args.config}"

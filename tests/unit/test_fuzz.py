@@ -97,12 +97,14 @@ class Sample:
 def test_the_orchestrator_listeners_ignore_what_they_cannot_read(case):
     from fedgrid.testbed.runs import orchestrator
     from fedgrid.testbed.runs.observer import RunObserver
+    from fedgrid.testbed.runs.supervision import Watchdog
 
     class FakeRun:
         sim_step = None
         current = "execute"
         plant_t = None
         progress = RunObserver()
+        watchdog = Watchdog()
 
     run = FakeRun()
     orchestrator._on_pdc(Sample(case[1]), run)
