@@ -191,3 +191,28 @@ def write_long_set(d: Path) -> Path:
         write_scenario(d / f"{name}.yaml", {**small_run(name, outages=[{"process": "center", "action": "kill", "at": 200.0}]),
                                            "plant": {"horizon": 300.0}})
     return d
+
+
+@contextmanager
+def cpu_hogs(n: int = 2):
+    """``n`` busy processes beside the block (a loaded machine), stopped by their own handles."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+        for h in hogs:
+            h.wait(timeout=10)
+
+
+def freezer_or_skip(version: str | None = None) -> str:
+    """The cgroup freezer version the tests can use (v1 by default), or skip with the reason."""
+    import pytest
+
+    from fedgrid.testbed.shells import freezer
+
+    found, why = freezer.available(version or freezer.V1)
+    if found is None or (version is not None and found != version):
+        pytest.skip(f"no cgroup freezer {version or ''}: {why}")
+    return found

@@ -25,7 +25,7 @@ from fedgrid.plant.trajectory import SOURCES
 from fedgrid.testbed.contracts.netem import merge_ledgers
 
 OUTAGE_KINDS = ("process_killed", "process_restarted", "process_paused", "process_resumed", "process_exit",
-                "process_hung", "phase_restarted")
+                "process_hung", "process_unkillable", "phase_restarted")
 
 
 def control_steps(source: np.ndarray, gens, k_act: int) -> dict[str, dict[str, int]]:

@@ -7,10 +7,17 @@ itself hold every invariant. It gives each phase's duration (seconds from the fi
 ``processes.json`` shows the phase to the next phase's start, or the command's end) and the
 wall time W0 that bounds every trial (see ``hang_bound``). Trials 1..N each draw, from their
 own ``random.Random(f"{seed}:{index}")``, a phase, then ``per_trial`` shots: a victim (the
-router or a role of the phase, filtered by ``--roles``), a signal (kill = SIGKILL, stop =
-SIGSTOP, term = SIGTERM) and a moment, a fraction in [0, 0.9) of the phase's baseline
-duration; so ``--seed S --trial I`` replays trial I (the same phase, victims, signals and
-fractions; the moments in seconds scale with the replay's own baseline).
+router or a role of the phase, filtered by ``--roles``), a signal and a moment, a fraction in
+[0, 0.9) of the phase's baseline duration; so ``--seed S --trial I`` replays trial I (the
+same phase, victims, signals and fractions; the moments in seconds scale with the replay's
+own baseline). The signals (``--signals``, default ``kill,stop,term``): ``kill`` SIGKILL,
+``stop`` SIGSTOP, ``term`` SIGTERM, and the hangs that leave the process up: ``freeze``
+(the cgroup freezer, as ``docker pause``: v1 where mounted and writable, state ``D``, else
+v2; skipped with the reason where neither is), ``deadlock`` (SIGUSR1: its main thread
+blocks, state ``S``) and ``spin`` (SIGUSR2: a busy loop, state ``R``); see
+``testbed.shells.procutil`` and ``testbed.shells.freezer``. A frozen process is thawed once
+``testbed up`` has returned (a pending SIGKILL then ends it), before the survivors are
+checked.
 
 Invariants of every run (``check_*``, pure; each failure a short string): it ended within
 the bound; exit 0 or 1, with 1 a last stderr line ``testbed up failed: <reason>``, no
@@ -51,10 +58,14 @@ import numpy as np
 from fedgrid.testbed.contracts.rundir import default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.supervision import proc_stat
+from fedgrid.testbed.shells import freezer, procutil
+from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, SPIN_SIGNAL
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.phase_roles import phases as phases_of
 
-SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "term": signal.SIGTERM}
+FREEZE = "freeze"  # not a signal: the cgroup freezer
+SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "term": signal.SIGTERM, FREEZE: None,
+           "deadlock": DEADLOCK_SIGNAL, "spin": SPIN_SIGNAL}
 DEFAULT_SIGNALS = ("kill", "stop", "term")
 FATAL_VICTIMS = ("router", "plant")  # their loss ends the run (exit 1); any other is an outage
 MOMENT_FRACTION = 0.9  # a shot lands in the first 90 % of its phase's baseline duration
@@ -91,7 +102,8 @@ class Trial:
 
 
 def parse_signals(text: str | None) -> tuple[str, ...]:
-    """``kill,stop,term`` (any subset, in any order) as a tuple; ChaosError otherwise."""
+    """A comma-separated subset of ``SIGNALS`` (default ``kill,stop,term``) as a tuple;
+    ChaosError otherwise."""
     names = tuple(s.strip() for s in (text or ",".join(DEFAULT_SIGNALS)).split(",") if s.strip())
     bad = [s for s in names if s not in SIGNALS]
     if bad or not names:
@@ -339,6 +351,7 @@ class RunRecord:
     hung: bool = False
     phase_starts: dict[str, float] = field(default_factory=dict)
     shots: list[dict] = field(default_factory=list)  # per shot: victim, signal, moment_s, sent, missed, pid
+    frozen: list = field(default_factory=list)  # freezer.Frozen handles, thawed when testbed up has returned
     seen: dict[tuple[int, int], str] = field(default_factory=dict)  # (pid, start time) -> name
     endpoint: str | None = None
     stdout: str = ""
@@ -409,11 +422,22 @@ class _Watch:
             if phase == "execute" and (self.file.parent / "plant_result.json").exists():
                 rec["after_end"] = True  # the plant has finished: the run's outcome is in
             try:
-                os.kill(pid, SIGNALS[shot.signal])
+                if shot.signal == FREEZE:
+                    self.record.frozen.append(freezer.freeze(pid))
+                else:
+                    os.kill(pid, SIGNALS[shot.signal])
                 rec["sent"] = True
             except ProcessLookupError:
                 rec["missed"] = "process already gone"
+            except RuntimeError as exc:  # the freezer: the process went meanwhile, or no cgroup for it
+                rec["missed"] = str(exc)[:120]
         return rec
+
+
+def thaw_all(record: RunRecord) -> None:
+    """Thaw every process the run froze (a SIGKILL sent meanwhile then ends it)."""
+    for handle in record.frozen:
+        handle.thaw()
 
 
 def up_argv(scenario_file: Path, run_dir: Path, retrain: bool) -> list[str]:
@@ -452,9 +476,11 @@ def run_up(argv: list[str], run_dir: Path, trial: Trial | None, bound: float) ->
         finally:
             signal.signal(signal.SIGINT, old)
         raise
+    finally:
+        thaw_all(record)  # testbed up has returned (or was stopped): nothing stays frozen
     record.wall_s = time.monotonic() - t0
     record.read_output()
-    record.code = proc.wait()
+    record.code = procutil.reap(proc, STOP_GRACE_S)  # it has exited (poll() said so, or stop_run stopped it)
     watch.poll(record.wall_s)
     for shot in pending:
         never = trial.phase not in record.phase_starts
@@ -467,13 +493,9 @@ def run_up(argv: list[str], run_dir: Path, trial: Trial | None, bound: float) ->
 def stop_run(proc: subprocess.Popen, record: RunRecord) -> None:
     """SIGTERM the orchestrator, SIGKILL it after STOP_GRACE_S, then SIGKILL every recorded
     process of the group still alive (by pid and start time)."""
+    thaw_all(record)  # a frozen child must be able to die
     if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(STOP_GRACE_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        procutil.stop(proc, STOP_GRACE_S)
     kill_survivors(record)
 
 
@@ -627,6 +649,13 @@ def run_chaos(scenario_file: str, scenario: Scenario, trials: int | None = None,
     ChaosError on bad arguments."""
 
     sigs = parse_signals(signals)
+    if FREEZE in sigs:
+        version, why = freezer.available()
+        if version is None:
+            sigs = tuple(s for s in sigs if s != FREEZE)
+            say(f"freeze skipped: {why}")
+            if not sigs:
+                raise ChaosError(f"--signals: freeze is not available here ({why}) and no other signal is left")
     victims = victims_by_phase(scenario, roles, only_phases)
     if only is None and (trials is None or trials < 1):
         raise ChaosError("--trials: expected a number of trials >= 1 (or --trial I to replay one)")

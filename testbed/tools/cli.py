@@ -393,7 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("file")
     c.add_argument("--trials", type=int, help="number of trials (after the baseline, trial 0)")
     c.add_argument("--seed", type=int, default=0, help="seed of the plan (default 0)")
-    c.add_argument("--signals", help="comma-separated subset of kill,stop,term (default all three)")
+    c.add_argument("--signals", help="comma-separated subset of kill,stop,term,freeze,deadlock,spin (default "
+                                     "kill,stop,term); freeze: the cgroup freezer (docker pause), deadlock / spin: the "
+                                     "process's main thread blocks / busy-loops (SIGUSR1 / SIGUSR2)")
     c.add_argument("--roles", help="comma-separated shell patterns of the victims, e.g. router,plant,agent/* "
                                    "(default all)")
     c.add_argument("--phases", help="comma-separated phases to strike in (default every phase of the scenario)")
