@@ -96,14 +96,12 @@ def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tupl
 
 
 def stop_with_sigint(proc: subprocess.Popen, grace: float = 30) -> None:
-    """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    proc.wait()
+    """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``;
+    never waits for ever (a process that outlives its SIGKILL fails the test, by PID and state)."""
+    from fedgrid.testbed.shells.procutil import stop, unkillable_line
+
+    if proc.poll() is None and stop(proc, grace, sig=signal.SIGINT) is None:
+        raise AssertionError(unkillable_line(" ".join(map(str, proc.args[:3])), proc))
 
 
 def start_up(scenario_file, out, *extra):

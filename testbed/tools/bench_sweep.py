@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import yaml
 
+from fedgrid.testbed.shells import procutil
 from fedgrid.testbed.tools.bench_fl import SCENARIOS
 
 DEFAULT_EXPERIMENT = SCENARIOS / "experiments" / "table3.yaml"
@@ -63,7 +65,7 @@ def timed_experiment(experiment: Path, out: Path, jobs: int) -> tuple[float, flo
         try:
             _, status, usage = os.wait4(proc.pid, 0)
         except BaseException:  # Ctrl-C: the experiment got it too (same process group); let it finish stopping
-            proc.wait()
+            procutil.stop(proc, grace=60.0, sig=signal.SIGINT)  # bounded: SIGKILL after a minute
             raise
         proc.returncode = os.waitstatus_to_exitcode(status)
         wall = time.perf_counter() - t0

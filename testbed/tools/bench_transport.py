@@ -28,6 +28,7 @@ from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.shells.bus import free_port, open_client, port_accepts
+from fedgrid.testbed.shells.procutil import kill, reap, stop
 
 
 def bench_scenario(deployment: str, steps: int = 100):
@@ -111,13 +112,9 @@ def floor_steps_per_s(steps: int) -> float:
         return rate
     finally:
         for p in procs[1:]:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        procs[0].terminate()
-        procs[0].wait()
+            if reap(p, 5.0) is None:
+                kill(p)
+        stop(procs[0], grace=3.0)
 
 
 def testbed_run(steps: int, deployment: str, insecure: bool = False) -> tuple[float, float]:

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from fedgrid.testbed.contracts.rundir import _json_restore
-from fedgrid.testbed.shells.procutil import signal_process
+from fedgrid.testbed.shells.procutil import kill, reap, signal_process, unkillable_line
 from fedgrid.testbed.shells.workers import WORKERS_ENV
 
 JOB_STOP_GRACE_S = 30.0  # after SIGTERM, how long a job gets to stop its processes
@@ -35,18 +35,16 @@ def start_job(run_dir: Path, cache: Path, cpus: int) -> subprocess.Popen:
                                 env=env)
 
 
-def stop_jobs(procs: list[subprocess.Popen], grace: float = JOB_STOP_GRACE_S) -> None:
+def stop_jobs(procs: list[subprocess.Popen], grace: float = JOB_STOP_GRACE_S, say=print) -> None:
     """SIGTERM to every job (each stops its own processes first), SIGKILL to those not
-    ended ``grace`` seconds later; returns once all have ended."""
+    ended ``grace`` seconds later; returns once all have ended, or names (``say``) each that
+    outlived its SIGKILL (frozen: it dies when thawed) and leaves it behind."""
     for proc in procs:
         signal_process(proc, signal.SIGTERM)
     end = time.monotonic() + grace
     for proc in procs:
-        try:
-            proc.wait(timeout=max(0.1, end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            signal_process(proc, signal.SIGKILL)
-            proc.wait()
+        if reap(proc, max(0.1, end - time.monotonic())) is None and kill(proc) is None:
+            say(unkillable_line(f"the job of {proc.args[-2]}", proc))
 
 
 def job_result(run_dir: Path, name: str, code: int | None) -> tuple[dict, dict | None]:

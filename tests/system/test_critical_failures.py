@@ -14,6 +14,7 @@ import time
 import pytest
 import yaml
 
+from fedgrid.testbed.shells.procutil import kill
 from fedgrid.testbed.tools.chaos import port_free
 from tests.support import SCENARIOS, cli_exe, pid_alive, port_of, processes, wait_for, write_scenario
 
@@ -71,8 +72,7 @@ def test_the_router_or_the_plant_failing_ends_the_run_naming_it(tmp_path, victim
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+            kill(proc)
     assert proc.returncode == 1, stderr[-2000:]
     reason = stderr.strip().splitlines()[-1]
     assert reason.startswith("testbed up failed: ") and "Traceback" not in stderr, stderr[-2000:]
@@ -93,12 +93,10 @@ def test_a_paused_router_does_not_outlive_a_killed_orchestrator(tmp_path):
         info = wait_for(lambda: ready_to_hit(out, "execute"), 300, "the execution to be under way")
         os.kill(info["pids"]["router"], signal.SIGSTOP)
         time.sleep(1.0)
-        proc.kill()  # SIGKILL: no chance to stop anything itself
-        proc.wait()
+        kill(proc)  # SIGKILL: no chance to stop anything itself
         wait_for(lambda: not any(pid_alive(p) for p in info["pids"].values()), 10,
                  "every child, the paused router included, to be gone")
         assert wait_for(lambda: port_free(port_of(info["endpoint"])), 10, "the router's port to be free")
     finally:
         if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+            kill(proc)

@@ -13,7 +13,6 @@ run, one each; the aggregator's cells share one short training."""
 
 import json
 import os
-import signal
 import subprocess
 import time
 
@@ -22,10 +21,19 @@ import yaml
 
 from fedgrid.testbed.runs.supervision import SILENT_S, STOPPED_S
 from fedgrid.testbed.shells.freezer import freeze
-from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, KILL_WAIT_S, SPIN_SIGNAL
+from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, KILL_WAIT_S, SPIN_SIGNAL, kill
 from fedgrid.testbed.tools.chaos import port_free
-from tests.support import (SCENARIOS, cli_exe, cpu_hogs, freezer_or_skip, pid_alive, port_of, processes, wait_for,
-                           write_scenario)
+from tests.support import (
+    SCENARIOS,
+    cli_exe,
+    cpu_hogs,
+    freezer_or_skip,
+    pid_alive,
+    port_of,
+    processes,
+    wait_for,
+    write_scenario,
+)
 
 SLACK_S = 6.0  # wall s beyond a rule's bound for the poll, the kill and a loaded machine
 STOP_S = 3.0 + KILL_WAIT_S + 10.0  # the group's stop: SIGTERM grace, the kill wait, the router after the roles
@@ -68,8 +76,7 @@ class Hit:
             self.stdout, err = self.proc.communicate(timeout=timeout)
         finally:
             if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait()
+                kill(self.proc)
             took = time.monotonic() - t0
             for f in self.frozen:
                 f.thaw()
@@ -106,19 +113,24 @@ PAIRS = {"a": (("center", "freeze"), ("agent/G5", "deadlock")),
 
 @pytest.fixture(scope="module")
 def restarted(tmp_path_factory):
-    """Per pair: both victims struck at once once the plant steps (realtime, 25 s), two CPU hogs beside."""
+    """The run of a pair, made when a test first asks for it: both victims struck at once once
+    the plant steps (realtime, 25 s), two CPU hogs beside it."""
     freezer_or_skip()
     runs = {}
-    with cpu_hogs(2):
-        for key, pair in PAIRS.items():
-            hit = Hit(tmp_path_factory.mktemp(f"restart-{key}"), cpfl(25.0, runtime={"clock": "realtime"}))
-            try:
-                hit.when(lambda: stepping(hit), "the plant to step")
-                for victim, how in pair:
-                    hit.strike(victim, how)
-            finally:
-                runs[key] = (hit, *hit.result(120))
-    return runs
+
+    def run_of(key: str):
+        if key not in runs:
+            with cpu_hogs(2):
+                hit = Hit(tmp_path_factory.mktemp(f"restart-{key}"), cpfl(25.0, runtime={"clock": "realtime"}))
+                try:
+                    hit.when(lambda: stepping(hit), "the plant to step")
+                    for victim, how in PAIRS[key]:
+                        hit.strike(victim, how)
+                finally:
+                    runs[key] = (hit, *hit.result(120))
+        return runs[key]
+
+    return run_of
 
 
 def hung_events(out) -> list[dict]:
@@ -131,7 +143,7 @@ CELLS = [(key, victim, how) for key, pair in PAIRS.items() for victim, how in pa
 
 @pytest.mark.parametrize("key,victim,how", CELLS, ids=[f"{v}-{h}" for _, v, h in CELLS])
 def test_a_hung_center_or_agent_is_restarted_and_the_run_goes_on(restarted, key, victim, how):
-    hit, code, err, took = restarted[key]
+    hit, code, err, _ = restarted(key)
     assert code == 0, err[-2000:]
     hung = {e["process"]: e for e in hung_events(hit.out)}
     assert set(hung) == {v for v, _ in PAIRS[key]}, hung  # the victims, and no healthy process on a loaded machine
@@ -216,7 +228,7 @@ def aggregator_run(tmp_path_factory):
 
 @pytest.mark.parametrize("how", ["freeze", "deadlock"])
 def test_a_hung_aggregator_is_restarted_and_resumes_the_rounds(aggregator_run, how):
-    hit, code, err, took = aggregator_run
+    hit, code, err, _ = aggregator_run
     assert code == 0, err[-2000:]
     hung = hit.outcome()["hung"]
     assert [h["process"] for h in hung] == ["aggregator", "aggregator"], hung  # nobody else

@@ -16,6 +16,7 @@ from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.model_cache import model_key
 from fedgrid.testbed.shells.phase_roles import build_role, data_path, phase_roles, phases
+from fedgrid.testbed.shells.procutil import kill
 from fedgrid.testbed.shells.workers import WORKERS_ENV
 from tests.support import cli_exe, run_cli, session_members, wait_for, write_scenario
 from tests.unit.test_paper_tables import PAPER_WEIGHTS
@@ -109,8 +110,7 @@ def test_ctrl_c_while_the_workers_train_leaves_no_process(tmp_path):
         wait_for(lambda: not session_members(proc.pid), 10, "every process of the run to end")
     finally:
         if proc.poll() is None:
-            proc.kill()
-        proc.wait()
+            kill(proc)
         proc.stdout.close()
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from fedgrid.testbed.shells.procutil import stop
 from tests.support import (
     assert_group_gone,
     assert_same_results,
@@ -69,12 +70,7 @@ def cluster():
         assert head.poll() is None, (temp / "head.log").read_text()[-3000:]
         yield f"127.0.0.1:{port}", env
     finally:
-        head.send_signal(signal.SIGTERM)
-        try:
-            head.wait(timeout=90)
-        except subprocess.TimeoutExpired:
-            head.kill()
-            head.wait()
+        stop(head, grace=90)  # SIGTERM, SIGKILL after 90 s; bounded either way
         left = session_members(head.pid)
         for pid in left:  # by pid, members of the session this fixture started; none expected
             os.kill(pid, signal.SIGKILL)

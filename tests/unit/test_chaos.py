@@ -179,7 +179,7 @@ def test_a_survivor_is_told_by_pid_and_start_time():
         assert not pid_alive(p.pid) and chaos.alive_of(record.seen) == []
     finally:
         p.kill()
-        p.wait()
+        p.wait(timeout=10)
     assert chaos.start_time(p.pid) is None
 
 
