@@ -10,7 +10,7 @@ import pytest
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.tools import chaos
 from fedgrid.testbed.tools.chaos import Shot
-from tests.support import SCENARIOS, pid_alive, run_cli
+from tests.support import SCENARIOS, freezer_or_skip, pid_alive, run_cli
 
 
 @pytest.fixture(scope="module")
@@ -91,3 +91,23 @@ def test_the_ci_chaos_sample_holds_every_invariant(tmp_path):
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["trial-000"]
     assert (out / "runs" / "trial-000" / "metrics.json").exists()
 
+
+
+def test_a_chaos_trial_that_freezes_an_agent_holds_every_invariant(tmp_path):
+    """``--signals freeze,deadlock,spin``: the plan of seed 39 freezes agent G3 (the cgroup
+    freezer: state D, a SIGKILL pending until the thaw); the run carries it, ``testbed up``
+    returns, the thaw leaves nothing of the group."""
+    freezer_or_skip()
+    out = tmp_path / "chaos"
+    r = run_cli("chaos", str(SCENARIOS / "chaos" / "cpfl_short.yaml"), "--trials", "1", "--seed", "39",
+                "--signals", "freeze,deadlock,spin", "--out", str(out), "--keep", timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    doc = json.loads((out / "chaos.json").read_text())
+    assert doc["signals"] == ["freeze", "deadlock", "spin"]
+    (trial,) = doc["trials"]
+    shot = trial["shots"][0]
+    assert (shot["victim"], shot["signal"]) == ("agent/G3", "freeze") and trial["invariant_failures"] == [], trial
+    if shot["sent"] and trial["exit_code"] == 0:
+        outcome = json.loads((out / "runs" / "trial-001" / "outcome.json").read_text())
+        # frozen while the run went on: called hung and left behind; frozen as it ended: left behind by the stop
+        assert [u["process"] for u in outcome["unkillable"]] == ["agent/G3"], outcome
