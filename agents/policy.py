@@ -57,6 +57,11 @@ def predict(mats: list, x) -> "np.ndarray":
     return h
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the inference kernel for the arrays it is called with."""
+    predict([np.zeros((2 * 4, 2))], np.zeros(4))
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     widths: tuple[int, ...] = (4, 32, 16, 1)

@@ -35,6 +35,15 @@ def set_params(model: torch.nn.Module, params: dict[str, np.ndarray]) -> None:
     model.load_state_dict({k: torch.as_tensor(v, dtype=state[k].dtype) for k, v in params.items()})
 
 
+def warm_up() -> None:
+    """One Adam step on a tiny network: torch's lazy start (its first backward pass and
+    optimizer step load more of torch: seconds on a loaded machine) happens now."""
+    net = torch.nn.Linear(2, 1)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    torch.mean(net(torch.zeros(4, 2)) ** 2).backward()
+    opt.step()
+
+
 def train_local(model: ChebyKAN, x: np.ndarray, y: np.ndarray, settings: TrainSettings, seed: int,
                 pulse: Callable[[], None] | None = None) -> float:
     """Adam on the MSE between ``model(x)`` and ``y`` (both scaled), in place; deterministic

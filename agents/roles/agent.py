@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fedgrid.agents import policy
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import LearnedPolicy, ModelSpec
 from fedgrid.plant.laws import dpfl, feedback_linearizing
@@ -81,6 +82,10 @@ class AgentRole(Role):
         self.unready_steps = 0  # steps acted "none" after a restart, before delta* and the model were in
 
     # --- the global model -------------------------------------------------------------------
+
+    def warm_up(self) -> None:
+        if self.needs_model:
+            policy.warm_up()
 
     def start(self, now):
         return self._ask_model(now) if self.needs_model else []

@@ -21,6 +21,7 @@ from __future__ import annotations
 import time
 
 from fedgrid.agents.policy import ModelSpec, new_network
+from fedgrid.agents import training
 from fedgrid.agents.training import LocalData, TrainSettings, get_params, set_params, train_local
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
@@ -148,6 +149,9 @@ class FLClientRole(Role):
 
     def take_work(self, args, result) -> None:
         self._ahead = (args[4], args[5], result)
+
+    def warm_up(self) -> None:
+        training.warm_up()
 
     def stats(self) -> dict:
         return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,

@@ -175,6 +175,11 @@ class Role:
     def take_work(self, args: tuple, result) -> None:
         pass
 
+    def warm_up(self) -> None:
+        """First-use costs of the role's heavy code (numba's kernels, torch's first optimizer
+        step), paid once before the shell's loop starts, not inside a handler (where they
+        would silence the heartbeat for seconds on a loaded machine)."""
+
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         return []
 

@@ -305,11 +305,10 @@ class Run:
     def left_behind(self, group: Group, name: str, line: str, phase: str | None = None) -> None:
         """``name`` outlived its SIGKILL (``Group.kill``/``stop_all``): one line, an event, a
         record in ``outcome.json``; the command goes on without waiting for it."""
-        pid = group.procs[name].pid
-        self.unkillable.append({"process": name, "pid": pid, "state": proc_state(pid), "phase": phase or self.current,
-                                "what": line})
-        self.event({"t": None, "step": None, "kind": "process_unkillable", "what": line, "process": name,
-                    "phase": phase or self.current, "pid": pid, "wall_time": time.time()})
+        pid, phase = group.procs[name].pid, phase or self.current
+        self.unkillable.append({"process": name, "pid": pid, "state": proc_state(pid), "phase": phase, "what": line})
+        self.event({"t": self.plant_t if phase == "execute" else None, "step": None, "kind": "process_unkillable",
+                    "what": line, "process": name, "phase": phase, "pid": pid, "wall_time": time.time()})
         self.progress.say(line)
 
     def stop_group(self, group: Group) -> None:
@@ -422,14 +421,16 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
 
 def write_outcome(out: Path, result: UpResult, run: Run | None) -> None:
     """``outcome.json``, whatever the end: the exit code and reason, the processes called
-    hung, those left behind unkillable, and per process the heartbeats heard and the longest
-    silence between two of them (wall s)."""
+    hung, those left behind unkillable, and per phase and process (``execute/plant``) the
+    heartbeats heard, the longest silence between two of them and the longest time from a
+    (re)start to the first (wall s)."""
     events = run.events if run is not None else []
     dog = run.watchdog if run is not None else None
     doc = {"code": result.code, "reason": result.reason,
            "hung": [{k: e.get(k) for k in ("process", "phase", "what", "t")} for e in events if e["kind"] == "process_hung"],
            "unkillable": run.unkillable if run is not None else [],
-           "heartbeats": {n: {"beats": dog.beats[n], "max_gap_s": round(dog.gaps.get(n, 0.0), 3)}
+           "heartbeats": {n: {"beats": dog.beats[n], "max_gap_s": round(dog.gaps.get(n, 0.0), 3),
+                              "first_s": round(dog.firsts.get(n, 0.0), 3)}
                           for n in sorted(dog.beats)} if dog is not None else {}}
     tmp = out / "outcome.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1) + "\n")
@@ -697,7 +698,7 @@ def _on_telemetry(sample, run: Run, telemetry: dict) -> None:
         return
     role, stats = msg.body["role"], msg.body["stats"]
     pid = stats.get("pid")
-    run.watchdog.heard(role, pid if isinstance(pid, int) else None, time.monotonic())
+    run.watchdog.heard(role, pid if isinstance(pid, int) else None, time.monotonic(), run.current)
     telemetry[role if run.current == "execute" else f"{run.current}/{role}"] = stats
     if role == "plant":
         run.plant_t = stats.get("t")

@@ -132,7 +132,8 @@ class Watchdog:
     (``heard``, from any thread); every poll, ``observe`` with each local process's state
     letter, which of them a cgroup freezer holds, and whether its session has a router; it
     answers with the processes that hang now, each once, with a one-line reason (the router
-    first). ``gaps`` keeps, per process, the longest silence between two heartbeats seen."""
+    first). ``gaps`` keeps, per process, the longest silence between two heartbeats seen, and
+    ``firsts`` the longest time from a (re)start to its first heartbeat."""
 
     stopped_s: float = STOPPED_S
     router_lost_s: float = ROUTER_LOST_S
@@ -143,6 +144,7 @@ class Watchdog:
     heard_at: dict[str, float] = field(default_factory=dict)
     beats: dict[str, int] = field(default_factory=dict)
     gaps: dict[str, float] = field(default_factory=dict)
+    firsts: dict[str, float] = field(default_factory=dict)  # the longest (re)start to first heartbeat, wall s
     router_lost_since: float | None = None
     reported: set[str] = field(default_factory=set)
 
@@ -154,16 +156,20 @@ class Watchdog:
         self.started_at[name] = now
         self.pids[name] = pid
 
-    def heard(self, name: str, pid: int | None, now: float) -> None:
-        """A heartbeat of ``name`` from ``pid`` (one of an earlier process of that name is ignored)."""
+    def heard(self, name: str, pid: int | None, now: float, phase: str | None = None) -> None:
+        """A heartbeat of ``name`` from ``pid`` (one of an earlier process of that name is
+        ignored); ``beats`` and ``gaps`` count it under ``<phase>/<name>`` if a phase is given."""
         expected = self.pids.get(name)
         if expected is not None and pid is not None and pid != expected:
             return
         last = self.heard_at.get(name)
+        label = f"{phase}/{name}" if phase else name
         if last is not None:
-            self.gaps[name] = max(self.gaps.get(name, 0.0), now - last)
+            self.gaps[label] = max(self.gaps.get(label, 0.0), now - last)
+        elif name in self.started_at:
+            self.firsts[label] = max(self.firsts.get(label, 0.0), now - self.started_at[name])
         self.heard_at[name] = now
-        self.beats[name] = self.beats.get(name, 0) + 1
+        self.beats[label] = self.beats.get(label, 0) + 1
 
     def observe(self, now: float, states: dict[str, str | None], router_up: bool | None, phase: str = "execute",
                 frozen: frozenset[str] | set[str] = frozenset()) -> list[tuple[str, str]]:

@@ -152,6 +152,7 @@ class ZenohShell:
             queryable = (self.session.declare_queryable(key(self.run_id, self.role.queryable), self._on_query)
                          if self.role.queryable else None)
             token = self.session.liveliness().declare_token(key(self.run_id, f"alive/{self.role.name}"))
+            self.pulse()  # the first heartbeat: from here on the watchdog's silence bound applies
             self.log.info("%s up: connected to %s, run %s", self.role.name, self.endpoint, self.run_id)
             self._loop()
             self.send_telemetry()
@@ -163,7 +164,6 @@ class ZenohShell:
     def _loop(self) -> None:
         role = self.role
         self.send(role.start(time.monotonic()))
-        self.next_telemetry = time.monotonic()  # the first heartbeat at once: the process is up
         alive_prefix = self.prefix + "alive/"
         while not role.done:
             now = time.monotonic()
@@ -302,6 +302,7 @@ def _run(args, log: logging.Logger) -> int:
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
+    role.warm_up()  # before the loop: its first-use costs must not silence the heartbeat
     shell = ZenohShell(role, args.run_id, args.connect, log, scenario.generators, credential, tls)
     try:
         shell.run()

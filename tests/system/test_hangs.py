@@ -241,3 +241,21 @@ def test_a_hung_aggregator_is_restarted_and_resumes_the_rounds(aggregator_run, h
     if how == "freeze":
         assert [u["process"] for u in hit.outcome()["unkillable"]] == ["aggregator"]
     hit.assert_nothing_left()
+
+
+def test_the_center_and_an_agent_frozen_while_the_group_starts_are_replaced_and_the_run_goes_on(tmp_path):
+    """Frozen before they could say ready: the plant would give up after
+    ``runtime.start_timeout_s``; the fast path replaces both well before that."""
+    freezer_or_skip()
+    hit = Hit(tmp_path, cpfl(10.0))
+    try:
+        hit.when(lambda: (hit.out / "processes.json").exists(), "the group to start")
+        for victim in ("center", "agent/G5"):
+            hit.strike(victim, "freeze")
+    finally:
+        code, err, _ = hit.result(180)
+    assert code == 0, err[-2000:]
+    outcome = hit.outcome()
+    assert sorted(h["process"] for h in outcome["hung"]) == ["agent/G5", "center"], outcome["hung"]
+    assert sorted(u["process"] for u in outcome["unkillable"]) == ["agent/G5", "center"]
+    hit.assert_nothing_left()
