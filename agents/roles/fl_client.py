@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import time
 
-from fedgrid.agents.policy import ModelSpec, new_network
 from fedgrid.agents import training
+from fedgrid.agents.policy import ModelSpec, new_network
 from fedgrid.agents.training import LocalData, TrainSettings, get_params, set_params, train_local
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role

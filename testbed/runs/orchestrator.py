@@ -59,8 +59,8 @@ from fedgrid.testbed.runs.supervision import (
     proc_state,
 )
 from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
-from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.freezer import frozen
+from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.procutil import KILL_WAIT_S, kill, reap, signal_process, unkillable_line
 
 STOP_GRACE_S = 3.0
@@ -427,7 +427,8 @@ def write_outcome(out: Path, result: UpResult, run: Run | None) -> None:
     events = run.events if run is not None else []
     dog = run.watchdog if run is not None else None
     doc = {"code": result.code, "reason": result.reason,
-           "hung": [{k: e.get(k) for k in ("process", "phase", "what", "t")} for e in events if e["kind"] == "process_hung"],
+           "hung": [{k: e.get(k) for k in ("process", "phase", "what", "t")} for e in events
+                    if e["kind"] == "process_hung"],
            "unkillable": run.unkillable if run is not None else [],
            "heartbeats": {n: {"beats": dog.beats[n], "max_gap_s": round(dog.gaps.get(n, 0.0), 3),
                               "first_s": round(dog.firsts.get(n, 0.0), 3)}

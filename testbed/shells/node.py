@@ -13,9 +13,10 @@ control BLOCK, telemetry DROP. Every wait has a deadline. The telemetry (every 0
 ``pid`` and ``beat``, a counter) is the heartbeat the orchestrator supervises: sent by the
 main loop, and from within a long handler through ``role.pulse`` (an FL client's local
 training beats after every mini-batch), so it stops exactly when the main thread stops
-making progress. SIGUSR1 / SIGUSR2 inject a deadlock / a busy loop (``procutil``). At the end the plant writes
-``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json`` (under ``training/``
-in the collect phase), and a recording agent its ``training/data/<Gi>.npz``.
+making progress. SIGUSR1 / SIGUSR2 inject a deadlock / a busy loop (``procutil``; sent before
+the handlers are installed, in the first moments of the process, they kill it instead). At
+the end the plant writes ``trajectory.npz``, ``plant_events.jsonl`` and ``plant_result.json``
+(under ``training/`` in the collect phase), and a recording agent its ``training/data/<Gi>.npz``.
 """
 
 from __future__ import annotations
@@ -229,8 +230,8 @@ class ZenohShell:
     def send_telemetry(self) -> None:
         self.beats += 1
         stats = {k: v for k, v in self.role.stats().items() if isinstance(v, (int, float, str, bool))}
-        stats.update({"pid": os.getpid(), "beat": self.beats, "received": self.received, "sent": self.sent, "handler_errors": self.handler_errors,
-                      "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
+        stats.update({"pid": os.getpid(), "beat": self.beats, "received": self.received, "sent": self.sent,
+                      "handler_errors": self.handler_errors, "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
                       "started_wall": self.started_wall})
         stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
         stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})

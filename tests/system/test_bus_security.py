@@ -24,7 +24,9 @@ from fedgrid.testbed.shells.bus import key, open_client
 from fedgrid.testbed.shells.inprocess import run_in_process
 from tests.support import processes, session_as, start_up, stopped_at_exit, wait_for, write_scenario
 
-RAW = {"name": "attacked", "plant": {"horizon": 20.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
+# 60 s: the attack (two refused sign-ins, 3 s of forgeries, the monitor's) must land while the run
+# runs; at 20 s the run ended before it on a machine with two CPU hogs (secrets.json already gone)
+RAW = {"name": "attacked", "plant": {"horizon": 60.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
 # the router logs each refused message (and each allowed one) at trace level: on for this test only
 AUDIT = "warn,zenoh_transport::unicast::establishment::accept=debug,zenoh::net::routing::interceptor::access_control=trace"
 

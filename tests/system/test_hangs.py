@@ -91,7 +91,7 @@ class Hit:
 
     def assert_nothing_left(self):
         pids = set(self.pids.values()) | {pid for pid, _ in self.struck.values()}
-        wait_for(lambda: not any(pid_alive(p) for p in pids), 15, "every process of the group to be gone after the thaw")
+        wait_for(lambda: not any(pid_alive(p) for p in pids), 15, "the group to be gone after the thaw")
         info = processes(self.out)
         assert wait_for(lambda: port_free(port_of(info["endpoint"])), 15, "the router's port to be free")
 
@@ -214,13 +214,12 @@ def aggregator_run(tmp_path_factory):
     hit = Hit(tmp_path_factory.mktemp("aggregator"), short_training())
     rounds = hit.out / "fl_rounds.jsonl"
     try:
-        hit.when(lambda: processes(hit.out)["phase"] == "train" and rounds.exists() if (hit.out / "processes.json").exists()
-                 else False, "round 1 to be in", 300)
+        hit.when(lambda: rounds.exists() and processes(hit.out)["phase"] == "train", "round 1 to be in", 300)
         first = hit.strike("aggregator", "freeze")
         hit.when(lambda: processes(hit.out)["pids"]["aggregator"] != first
                  and hit.log("aggregator", "train").count(" up: connected") >= 2, "the aggregator to be restarted")
         hit.strike("aggregator", "deadlock")  # the restarted one, before it can finish the rounds
-        hit.when(lambda: hit.log("aggregator", "train").count(" up: connected") >= 3, "the aggregator to be restarted again")
+        hit.when(lambda: hit.log("aggregator", "train").count(" up: connected") >= 3, "the second restart")
     finally:
         result = hit.result(180)
     return hit, *result
