@@ -88,9 +88,11 @@ def all_generators_shown(text: str) -> bool:
 def test_the_monitor_shows_phase_generators_and_a_link_down_and_leaves_cleanly(tmp_path):
     # long enough that the run is still stepping, with G6's link down, when both observers
     # are done on a fast idle machine (60 s simulated took under 50 s of wall time here); the
-    # test stops it at the end
+    # test stops it at the end. The link goes down at 30 s simulated: the monitor sees only the
+    # events after it attached, and with two CPU hogs beside the suite its start-up outlasted
+    # 8 s simulated (~4 s of wall time at 2x real time)
     raw = {"name": "watched", "plant": {"horizon": 300.0}, "grid": {"fault": "F2"},
-           "network": [{"kind": "link_down", "link": "G6<->center", "window": [8.0, 280.0]}]}
+           "network": [{"kind": "link_down", "link": "G6<->center", "window": [30.0, 280.0]}]}
     f = write_scenario(tmp_path / "watched.yaml", raw)
     logs = tmp_path / "logs"
     up = start_up(f, logs / "watched")

@@ -21,9 +21,11 @@ def test_the_freezer_freezes_and_thaws_a_process(version):
     freezer_or_skip(version)
     proc = subprocess.Popen(SLEEPER)
     try:
+        wait_for(lambda: proc_state(proc.pid) == "S", 30, "the sleeper to be asleep")  # past its start-up
         with freezer.freeze(proc.pid, version) as handle:
             assert freezer.frozen(proc.pid)
-            assert proc_state(proc.pid) == ("D" if version == freezer.V1 else "S")
+            want = "D" if version == freezer.V1 else "S"
+            wait_for(lambda: proc_state(proc.pid) == want, 5, f"state {want}")
         assert handle.thawed and not freezer.frozen(proc.pid) and not handle.cgroup.exists()
         assert proc.poll() is None  # thawed, not harmed
     finally:
