@@ -66,6 +66,7 @@ from fedgrid.testbed.shells.procutil import KILL_WAIT_S, kill, reap, signal_proc
 STOP_GRACE_S = 3.0
 ROUTER_START_S = 30.0  # s; a machine at load 12 on 2 cores once took more than 10 s to start the router
 DRAIN_S = 5.0  # after the plant's end, how long the others get to leave
+FREEZER_POLL_S = 0.5  # s between looks at the processes' cgroup freezers (the rule's bound is STOPPED_S)
 
 
 def log_name(role: str) -> str:
@@ -234,6 +235,8 @@ class Run:
     wall_s: dict = field(default_factory=dict)  # per phase
     execute_started: float | None = None  # wall clock (s since the epoch)
     unkillable: list[dict] = field(default_factory=list)  # processes that outlived SIGKILL: process, pid, state, phase
+    held: set[str] = field(default_factory=set)  # the processes a cgroup freezer held at the last look
+    held_at: float = float("-inf")  # monotonic s of that look
 
     def run_phase(self, phase: str) -> None:
         """One phase as a process group (the phase driver's shell)."""
@@ -301,6 +304,7 @@ class Run:
         secret = None if self.secrets is None else ("--credential-fd", self.secrets.credential(name).to_json())
         proc = group.start(name, self.argv(name, phase, resume), secret)
         self.watchdog.started(name, time.monotonic(), proc.pid)
+        self.held.discard(name)  # what the freezer held was the process it replaces
 
     def left_behind(self, group: Group, name: str, line: str, phase: str | None = None) -> None:
         """``name`` outlived its SIGKILL (``Group.kill``/``stop_all``): one line, an event, a
@@ -573,8 +577,9 @@ def _supervise(run: Run, group: Group, phase: str, main: str) -> None:
         if router is not None:
             watched["router"] = router.pid
         states = {n: proc_state(pid) for n, pid in watched.items()}
-        held = {n for n, pid in watched.items() if frozen(pid)}
-        hung = run.watchdog.observe(now, states, run.router_up(), phase, held)
+        if now - run.held_at >= FREEZER_POLL_S:  # ~0.5 ms a process: not every 50 ms poll
+            run.held, run.held_at = {n for n, pid in watched.items() if frozen(pid)}, now
+        hung = run.watchdog.observe(now, states, run.router_up(), phase, run.held & watched.keys())
         for name, why in hung:
             if name == "router":
                 where = "" if router is not None else f" at {run.endpoint}"
