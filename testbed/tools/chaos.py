@@ -23,7 +23,8 @@ Invariants of every run (``check_*``, pure; each failure a short string): it end
 the bound; exit 0 or 1, with 1 a last stderr line ``testbed up failed: <reason>``, no
 Traceback in its output; the expected outcome (a signal that reached the router or the plant
 ends the run with exit 1 and a reason naming it; any other victim, or a missed shot, leaves
-exit 0); no process of the group left (pid and start time); the router's port free;
+exit 0); nobody but a victim called hung (``outcome.json``); no process of the group left
+(pid and start time); the router's port free;
 ``fl_rounds.jsonl`` rounds exactly 1..n (n = ``federation.rounds`` with exit 0); the
 checkpoint's round and history agree with it, and with exit 0 ``model.npz`` has the
 checkpoint's parameters; ``testbed report`` reads the run directory (exit 0, or 2 after a
@@ -222,6 +223,14 @@ def check_outcome(code: int | None, reason: str | None, fired: list[str], after_
     if fatal and not any(re.search(rf"\b{v}\b", reason or "") for v in fatal):
         return [f"the reason does not name the {' or the '.join(fatal)}: {reason!r}"]
     return []
+
+
+def check_blame(hung: list[str], fired: list[str]) -> list[str]:
+    """``hung``: the processes ``testbed up`` called hung (``outcome.json``); each must be one
+    that was signalled: a healthy process, a peer of the victim included, is never blamed."""
+    wrong = [n for n in dict.fromkeys(hung) if n not in fired]
+    victims = f"only {', '.join(dict.fromkeys(fired))} was" if fired else "nothing was"
+    return [f"{n} called hung, but {victims} signalled" for n in wrong]
 
 
 def check_survivors(alive: list[tuple[int, str]]) -> list[str]:
@@ -526,15 +535,26 @@ def check_run(record: RunRecord, scenario: Scenario, bound: float) -> list[str]:
     port = endpoint_port(record.endpoint)
     failures += check_port(port, port is None or wait_until(lambda: port_free(port), SETTLE_S))
     if not record.hung:
-        failures += check_files(record.run_dir, record.code, scenario)
+        failures += check_files(record.run_dir, record.code, scenario, record.fired)
         failures += report_failures(record.run_dir, record.code, record.stdout)
     return failures
 
 
-def check_files(run_dir: Path, code: int | None, scenario: Scenario) -> list[str]:
-    """``fl_rounds.jsonl``, ``checkpoint.npz`` and ``model.npz`` of a run directory."""
+def check_files(run_dir: Path, code: int | None, scenario: Scenario, fired: list[str] = ()) -> list[str]:
+    """``outcome.json`` (nobody but the victims ``fired`` called hung), ``fl_rounds.jsonl``,
+    ``checkpoint.npz`` and ``model.npz`` of a run directory."""
 
     rounds_file, ck_file, model_file = (run_dir / n for n in ("fl_rounds.jsonl", "checkpoint.npz", "model.npz"))
+    try:
+        outcome = json.loads((run_dir / "outcome.json").read_text())
+        blame = check_blame([h["process"] for h in outcome["hung"]], list(fired))
+    except (OSError, ValueError, KeyError, TypeError):
+        blame = ["outcome.json missing or unreadable"]
+    return blame + _check_fl_files(rounds_file, ck_file, model_file, code, scenario)
+
+
+def _check_fl_files(rounds_file: Path, ck_file: Path, model_file: Path, code: int | None,
+                    scenario: Scenario) -> list[str]:
     failures, records = [], []
     if rounds_file.exists():
         records, failures = read_rounds(rounds_file.read_text())

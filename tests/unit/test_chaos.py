@@ -13,6 +13,7 @@ from fedgrid.testbed.shells.phase_roles import agent_roles
 from fedgrid.testbed.tools import chaos
 from fedgrid.testbed.tools.chaos import (
     ChaosError,
+    check_blame,
     check_checkpoint,
     check_exit,
     check_files,
@@ -213,8 +214,9 @@ def test_the_checkpoint_agrees_with_the_rounds_and_the_model():
         "model.npz parameters differ from the checkpoint's"]
 
 
-def write_fl_files(run_dir, logged, history, ck_round, model_w):
+def write_fl_files(run_dir, logged, history, ck_round, model_w, hung=()):
     run_dir.mkdir()
+    (run_dir / "outcome.json").write_text(json.dumps({"code": 0, "hung": [{"process": h} for h in hung]}))
     (run_dir / "fl_rounds.jsonl").write_text("".join(json.dumps(r) + "\n" for r in logged))
     np.savez(run_dir / "checkpoint.npz", __round__=np.array(ck_round), __history__=np.array(json.dumps(history)),
              **{"p/w": np.arange(3.0)})
@@ -233,7 +235,12 @@ def test_the_run_directory_files_are_checked(tmp_path, trained):
                                               "model.npz parameters differ from the checkpoint's"]
     (short / "checkpoint.npz").write_bytes(b"not a zip")
     assert check_files(short, 1, trained)[0].startswith("checkpoint.npz or model.npz unreadable")
-    assert check_files(tmp_path / "none", 0, trained) == []  # no training files: nothing to check
+    assert check_files(tmp_path / "none", 0, trained) == ["outcome.json missing or unreadable"]
+    blamed = tmp_path / "blamed"  # G5 frozen: the plant, waiting on it by design, must not be called hung
+    write_fl_files(blamed, rounds(1, 2), rounds(1, 2), 2, np.zeros(3), hung=["agent/G5", "plant"])
+    assert check_files(blamed, 1, trained, ["agent/G5"]) == ["plant called hung, but only agent/G5 was signalled"]
+    assert check_blame(["agent/G5", "agent/G5"], ["agent/G5"]) == []
+    assert check_blame(["router"], []) == ["router called hung, but nothing was signalled"]
 
 
 def test_the_report_check():
