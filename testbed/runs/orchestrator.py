@@ -56,12 +56,11 @@ from fedgrid.testbed.runs.supervision import (
     died,
     exit_text,
     policy,
-    proc_state,
 )
 from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
 from fedgrid.testbed.shells.freezer import frozen
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
-from fedgrid.testbed.shells.procutil import KILL_WAIT_S, kill, reap, signal_process, unkillable_line
+from fedgrid.testbed.shells.procutil import KILL_WAIT_S, kill, proc_state, reap, signal_process, unkillable_line
 
 STOP_GRACE_S = 3.0
 ROUTER_START_S = 30.0  # s; a machine at load 12 on 2 cores once took more than 10 s to start the router

@@ -119,12 +119,6 @@ def proc_stat(pid: int) -> list[str] | None:
         return None
 
 
-def proc_state(pid: int) -> str | None:
-    """The kernel's state letter of ``pid`` (``R``, ``S``, ``T`` stopped, ``Z``...), or None."""
-    fields = proc_stat(pid)
-    return fields[0] if fields else None
-
-
 @dataclass
 class Watchdog:
     """Hang detection from observations (wall s, monotonic; see the table above). The
