@@ -13,7 +13,11 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import pytest
 import yaml
+
+from fedgrid.testbed.shells import freezer
+from fedgrid.testbed.shells.procutil import stop, unkillable_line
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -98,8 +102,6 @@ def run_in_pty(argv: list[str], timeout: float, cwd: Path | None = None) -> tupl
 def stop_with_sigint(proc: subprocess.Popen, grace: float = 30) -> None:
     """SIGINT (the orchestrator stops its group), SIGKILL if that takes longer than ``grace``;
     never waits for ever (a process that outlives its SIGKILL fails the test, by PID and state)."""
-    from fedgrid.testbed.shells.procutil import stop, unkillable_line
-
     if proc.poll() is None and stop(proc, grace, sig=signal.SIGINT) is None:
         raise AssertionError(unkillable_line(" ".join(map(str, proc.args[:3])), proc))
 
@@ -206,10 +208,6 @@ def cpu_hogs(n: int = 2):
 
 def freezer_or_skip(version: str | None = None) -> str:
     """The cgroup freezer version the tests can use (v1 by default), or skip with the reason."""
-    import pytest
-
-    from fedgrid.testbed.shells import freezer
-
     found, why = freezer.available(version or freezer.V1)
     if found is None or (version is not None and found != version):
         pytest.skip(f"no cgroup freezer {version or ''}: {why}")

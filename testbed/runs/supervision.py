@@ -32,7 +32,7 @@ A process *hangs* when it shows no progress, whatever its state (``Watchdog``):
 | rule | bound (wall s) | catches |
 | --- | --- | --- |
 | state ``T`` (SIGSTOP) or held by a cgroup freezer | ``STOPPED_S`` = 3 | a paused process or container (``docker pause``: state ``D`` under cgroup v1, ``S`` under v2) |
-| no heartbeat since its last one | ``SILENT_S`` = 10 (``SILENT_S_BY_ROLE``) | a frozen, deadlocked (``S``) or spinning (``R``) process, or one stuck in the kernel (``D``) |
+| no heartbeat since its last one | ``SILENT_S`` = 10 | a frozen, deadlocked (``S``) or spinning (``R``) process, or one stuck in the kernel (``D``) |
 | no first heartbeat since it was started | ``START_S`` = 60 | the same during start-up (imports, numba, the role's build, the session) |
 | the orchestrator's session has had no router | ``ROUTER_LOST_S`` = 3 | a dead, paused, frozen or deadlocked router, or an external one unreachable |
 | every supervised process silent for its bound at once | as above | a router that holds its sessions but routes nothing: it is blamed, not the others |
@@ -60,13 +60,13 @@ MAX_RESTARTS = 3  # per process and phase
 MAX_PHASE_RESTARTS = 2  # collect phase repeats
 STOPPED_S = 3.0  # wall s in state T, or frozen by a cgroup freezer, before a process counts as hung
 ROUTER_LOST_S = 3.0  # wall s without a router session
-HEARTBEAT_S = 0.5  # the nodes' telemetry period (testbed.shells.node.TELEMETRY_PERIOD_S)
-# Wall s without a heartbeat before a process that has beaten counts as hung: 20 periods. The
-# longest silence of a healthy process measured on this 2-core machine under two CPU hogs is
-# in docs/ARCHITECTURE.md ("Supervision"); no handler of a role legitimately blocks its loop
-# for long (local training beats per mini-batch; numba compiles before the loop).
+# Wall s without a heartbeat before a process that has beaten counts as hung: 20 periods of
+# the nodes' telemetry (0.5 s), one bound for every role and phase (none measured needs
+# another). The longest silence of a healthy process measured on this 2-core machine beside
+# two CPU hogs is in docs/ARCHITECTURE.md ("Supervision"); no handler of a role legitimately
+# blocks its loop for long (local training beats per mini-batch; first-use costs are paid in
+# ``Role.warm_up``, before the loop).
 SILENT_S = 10.0
-SILENT_S_BY_ROLE: dict[tuple[str, str], float] = {}  # (role kind, phase) -> bound, where one needs another
 START_S = 60.0  # wall s from a (re)start to the first heartbeat: imports, numba, torch, the role's build
 
 FAIL, RESTART, RESTART_PHASE = "fail", "restart", "restart the phase"
@@ -104,21 +104,6 @@ def exit_text(returncode: int) -> str:
     return f"exit code {returncode}"
 
 
-def silent_bound(name: str, phase: str) -> float:
-    """How long ``name`` may go without a heartbeat in ``phase`` (wall s)."""
-    return SILENT_S_BY_ROLE.get((role_kind(name), phase), SILENT_S)
-
-
-def proc_stat(pid: int) -> list[str] | None:
-    """The fields of /proc/PID/stat after the command name (the state letter first), or None
-    if there is no such process."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-
-
 @dataclass
 class Watchdog:
     """Hang detection from observations (wall s, monotonic; see the table above). The
@@ -131,6 +116,7 @@ class Watchdog:
 
     stopped_s: float = STOPPED_S
     router_lost_s: float = ROUTER_LOST_S
+    silent_s: float = SILENT_S
     start_s: float = START_S
     stopped_since: dict[str, float] = field(default_factory=dict)
     started_at: dict[str, float] = field(default_factory=dict)
@@ -212,7 +198,7 @@ class Watchdog:
                 if since >= self.start_s:
                     silent.append((name, f"silent: no heartbeat within {since:.1f} s of its start (state {state})"))
                 continue
-            quiet, bound = now - last, silent_bound(name, phase)
+            quiet, bound = now - last, self.silent_s
             if quiet >= bound:
                 silent.append((name, f"silent: no heartbeat for {quiet:.1f} s (bound {bound:.0f} s; state {state}: "
                                      f"{STATE_WORDS.get(state or '', 'not making progress')})"))

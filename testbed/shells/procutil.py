@@ -72,13 +72,20 @@ def signal_process(proc, sig: int) -> None:
             pass
 
 
-def proc_state(pid: int) -> str | None:
-    """The kernel's state letter of ``pid`` (``R``, ``S``, ``D``, ``T``, ``Z``...), or None."""
+def proc_stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command name (the state letter first), or None
+    if there is no such process."""
     try:
         with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0]
+            return fh.read().rsplit(")", 1)[1].split()
     except (OSError, IndexError):
         return None
+
+
+def proc_state(pid: int) -> str | None:
+    """The kernel's state letter of ``pid`` (``R``, ``S``, ``D``, ``T``, ``Z``...), or None."""
+    fields = proc_stat(pid)
+    return fields[0] if fields else None
 
 
 def reap(proc: subprocess.Popen, timeout: float) -> int | None:

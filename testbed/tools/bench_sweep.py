@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -65,7 +64,8 @@ def timed_experiment(experiment: Path, out: Path, jobs: int) -> tuple[float, flo
         try:
             _, status, usage = os.wait4(proc.pid, 0)
         except BaseException:  # Ctrl-C: the experiment got it too (same process group); let it finish stopping
-            procutil.stop(proc, grace=60.0, sig=signal.SIGINT)  # bounded: SIGKILL after a minute
+            if procutil.reap(proc, 60.0) is None:  # bounded: SIGKILL after a minute
+                procutil.kill(proc)
             raise
         proc.returncode = os.waitstatus_to_exitcode(status)
         wall = time.perf_counter() - t0

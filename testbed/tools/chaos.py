@@ -58,11 +58,10 @@ import numpy as np
 
 from fedgrid.testbed.contracts.rundir import default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario
-from fedgrid.testbed.runs.supervision import proc_stat
 from fedgrid.testbed.shells import freezer, procutil
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.phase_roles import phases as phases_of
-from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, SPIN_SIGNAL
+from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, SPIN_SIGNAL, proc_stat
 
 FREEZE = "freeze"  # not a signal: the cgroup freezer
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "term": signal.SIGTERM, FREEZE: None,

@@ -35,16 +35,16 @@ def start_job(run_dir: Path, cache: Path, cpus: int) -> subprocess.Popen:
                                 env=env)
 
 
-def stop_jobs(procs: list[subprocess.Popen], grace: float = JOB_STOP_GRACE_S, say=print) -> None:
+def stop_jobs(procs: list[subprocess.Popen], grace: float = JOB_STOP_GRACE_S) -> None:
     """SIGTERM to every job (each stops its own processes first), SIGKILL to those not
-    ended ``grace`` seconds later; returns once all have ended, or names (``say``) each that
-    outlived its SIGKILL (frozen: it dies when thawed) and leaves it behind."""
+    ended ``grace`` seconds later; returns once all have ended, or prints a line for each
+    that outlived its SIGKILL (frozen: it dies when thawed) and leaves it behind."""
     for proc in procs:
         signal_process(proc, signal.SIGTERM)
     end = time.monotonic() + grace
     for proc in procs:
         if reap(proc, max(0.1, end - time.monotonic())) is None and kill(proc) is None:
-            say(unkillable_line(f"the job of {proc.args[-2]}", proc))
+            print(unkillable_line(f"the job of {proc.args[-2]}", proc), flush=True)
 
 
 def job_result(run_dir: Path, name: str, code: int | None) -> tuple[dict, dict | None]:
