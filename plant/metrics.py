@@ -30,11 +30,12 @@ def nadir(omega: np.ndarray) -> np.ndarray:
 
 def stability_time(t: np.ndarray, omega: np.ndarray, t_activation: float, band: float = 0.01) -> np.ndarray:
     """Seconds from activation until |omega_i| <= band for good; inf if it is outside the band
-    at the last sample. 0 if it never leaves the band after activation."""
+    at the last sample. 0 if it never leaves the band after activation. A non-finite sample
+    counts as outside the band."""
     after = t >= t_activation - 1e-9
     out = np.empty(omega.shape[1])
     for i in range(omega.shape[1]):
-        outside = np.flatnonzero(after & (np.abs(omega[:, i]) > band))
+        outside = np.flatnonzero(after & ~(np.abs(omega[:, i]) <= band))  # a non-finite sample is outside
         if outside.size == 0:
             out[i] = 0.0
         elif outside[-1] == len(t) - 1:

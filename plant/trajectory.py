@@ -48,6 +48,14 @@ class Trajectory:
                    np.zeros((n, m), dtype=np.int8), tuple(gens),
                    np.zeros((n, m)) if ess else None, np.zeros((n, m)) if ess else None)
 
+    def head(self, n: int) -> Trajectory:
+        """The first ``n`` samples (k = 0..n-1): the record of a run that ended early."""
+        def cut(a):
+            return None if a is None else a[:n].copy()
+
+        return Trajectory(cut(self.t), cut(self.delta), cut(self.omega), cut(self.p_u), cut(self.source), self.gens,
+                          cut(self.p_ess), cut(self.soc))
+
     def record_ess(self, k: int, p_applied: np.ndarray | None, soc: np.ndarray | None) -> None:
         """Sample k of the ESS arrays (nothing without ratings)."""
         if self.p_ess is not None:

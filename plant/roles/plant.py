@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from fedgrid.plant.dynamics import rk4_step
+from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, saturate, setpoint_bound, state_problem
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import SOURCE_CODE, Source
 from fedgrid.plant.roles.clocks import make_clock
@@ -72,7 +73,11 @@ class PlantRole(Role):
         self.delta_star = model.machines.delta0.copy()
         self.topo_version = 0
         self.state = "syncing"
-        self.failure: str | None = None
+        self.failure: str | None = None  # the run could not be run (a process not ready)
+        self.ended: str | None = None  # the run ended before its horizon: the state left the model's bounds
+        self.setpoint_bound = setpoint_bound(model.machines.p_mech)  # pu (plant.limits)
+        self.saturated: dict[str, int] = {}  # per generator: set-points beyond the bound, saturated
+        self.beyond: set[str] = set()  # the machines whose speed left the model's sense (reported once each)
         self.deadline: float | None = None
         self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
         self.events: list[Event] = []
@@ -191,6 +196,13 @@ class PlantRole(Role):
 
     def _on_action(self, gen: str, step: int | None, p_u: float, source: str, now: float) -> list[Out]:
         i, k, intake = self.index[gen], self.plant.k, self.intake
+        bounded = saturate(p_u, self.setpoint_bound)
+        if bounded != p_u:  # a lie, or a bug: no storage beside one machine delivers that (plant.limits)
+            n = self.saturated[gen] = self.saturated.get(gen, 0) + 1
+            if n == 1:
+                self.events.append(self._event("setpoint_saturated", f"{gen}'s set-point {p_u:.4g} pu saturated to "
+                                               f"{bounded:.4g} pu (the plant's bound; counted from here on)", gen=gen))
+            p_u = bounded
         if self.clock.take_early(intake, gen, i, step, k, p_u, SOURCE_CODE[source]):
             return []
         if step != k or gen not in intake.pending:
@@ -202,6 +214,16 @@ class PlantRole(Role):
         intake.set(i, p_u, SOURCE_CODE[source])
         intake.pending.discard(gen)
         return self._finish_step(now) if not intake.pending else []
+
+    def flooded(self, topic: str, dropped: int, total: int, now: float) -> list[Out]:
+        """A flood on ``topic``: named in an event the first time and at every 10x more dropped."""
+        first = total == dropped
+        if first or len(str(total)) > len(str(total - dropped)):
+            owner = next((name for g, name in self.agent_of.items() if topic == f"act/{g}"), topic)
+            self.events.append(self._event("flood", f"{owner} floods {topic}: {total} messages dropped so far "
+                                           "(more waiting than an honest sender ever has); the others are served "
+                                           "in turn", peer=owner))
+        return super().flooded(topic, dropped, total, now)
 
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         if not self.peers.token(peer, alive):
@@ -308,12 +330,37 @@ class PlantRole(Role):
                 self.events.append(self._event("end", "horizon reached"))
                 return out + [Out("ctl/end", "end", {"reason": "horizon reached"})]
             plant.step(intake.p_u)
+            problem = state_problem(plant.delta, plant.omega, self.scenario.generators, plant.t)
+            if problem is not None:
+                return out + self._end_early(problem)
+            for i in beyond_bound(plant.omega):
+                self._beyond(self.scenario.generators[i], float(plant.omega[i]))
             out += self._begin_step(now)
             if not self.clock.complete(intake):
                 return out
             if any(self.agent_of.get(g, CENTER) in self.alive for g in intake.unresponsive):
                 self.deadline = now  # hung, not gone: let the shell read its inbox (it may be back) every step
                 return out
+
+    def _end_early(self, problem: str) -> list[Out]:
+        """The state left the model's bounds (``plant.limits``): record it and end the run;
+        the trajectory ends at this sample, so no metric can call the run stable."""
+        plant, k = self.plant, self.plant.k
+        tr = self.trajectory
+        tr.delta[k], tr.omega[k] = plant.delta, plant.omega
+        tr.source[k] = Source.MISSING.code
+        self.trajectory = tr.head(k + 1)
+        self.ended = problem
+        self.done, self.state, self.deadline = True, "done", None
+        self.events.append(self._event("diverged", f"run ended: {problem}"))
+        return [Out("ctl/end", "end", {"reason": f"diverged: {problem}"[:200]})]
+
+    def _beyond(self, gen: str, omega: float) -> None:
+        if gen not in self.beyond:
+            self.beyond.add(gen)
+            self.events.append(self._event("beyond_model", f"|omega_{gen}| = {abs(omega):.4g} rad/s exceeds "
+                                           f"{OMEGA_LIMIT_RAD_S:.1f} rad/s (half the synchronous speed): the classical "
+                                           "model no longer describes it", gen=gen))
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -348,4 +395,5 @@ class PlantRole(Role):
         return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
                 "reference": self.reference.gen,
                 "missing_actions": intake.missing_actions, "late_actions": intake.late_actions,
+                "saturated_actions": sum(self.saturated.values()),
                 "rejected": self.rejected, **self.network.links.stats(), **self.snapshot()}

@@ -184,6 +184,12 @@ class Role:
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         return []
 
+    def flooded(self, topic: str, dropped: int, total: int, now: float) -> list[Out]:
+        """The shell dropped ``dropped`` messages on ``topic`` (``total`` so far): more were
+        waiting than an honest sender ever has (``shells.inbox``). Default: a log line."""
+        self.notes.append(f"flood on {topic}: {dropped} messages dropped ({total} so far)")
+        return []
+
     def on_timer(self, now: float) -> list[Out]:
         return []
 

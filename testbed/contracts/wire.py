@@ -21,7 +21,7 @@ import numpy as np
 from fedgrid.plant.modes import Source  # who computed an ESS set-point
 
 VERSION = 1
-MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # a model update of the default ChebyKAN is ~30 kB
+MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # the largest any message may be: a model set (the default ChebyKAN's update is ~30 kB)
 
 
 class DecodeError(ValueError):
@@ -231,6 +231,28 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
+# per kind: the largest payload (bytes, the whole envelope) a receiver decodes; larger is refused
+# (``oversize``) before it is unpacked, by the largest cap among the kinds its topic may carry.
+# A control message is a few scalars (an ``act`` is ~100 bytes): 1 kB, so that a sender with a
+# valid credential cannot make a receiver unpack a 4 MiB map on a control topic. Frames with one
+# entry per generator (pdc ~25 bytes per generator, grid's delta*): 64 kB, about 2000 machines.
+# Blocks of collection (``BLOCK_STEPS`` = 250 steps x 2 x 8 bytes per generator): 1 MiB,
+# about 250 machines. Telemetry (up to 512 scalars): 64 kB. Models: the 4 MiB cap.
+_SMALL, _FRAME, _BLOCK = 1024, 64 * 1024, 1024 * 1024
+MAX_BYTES: dict[str, int] = {
+    "sync": _SMALL, "ready": _SMALL, "pmu": _SMALL, "cmd": _SMALL, "act": _SMALL, "ack": _SMALL, "end": _SMALL,
+    "event": _SMALL, "pdc": _FRAME, "grid": _FRAME, "telemetry": _FRAME,
+    "pmu_block": _BLOCK, "pdc_block": _BLOCK, "cmd_block": _BLOCK,
+    "fl_global": MAX_PAYLOAD_BYTES, "fl_update": MAX_PAYLOAD_BYTES,
+}
+assert MAX_BYTES.keys() == SCHEMAS.keys()
+
+
+def max_bytes(kinds: frozenset[str] | None) -> int:
+    """The largest payload accepted on a topic that carries ``kinds`` (None: any kind)."""
+    return MAX_PAYLOAD_BYTES if kinds is None else max((MAX_BYTES[k] for k in kinds), default=_SMALL)
+
+
 # per kind: the fields a body may leave out (absent: the message is what it was before they
 # existed), and the groups of them that come together or not at all
 OPTIONAL: dict[str, frozenset[str]] = {"fl_global": frozenset({"models", "assign"}), "fl_update": frozenset({"personal"})}
@@ -262,7 +284,7 @@ def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None, gens: tu
     """Validate and decode one payload; raises DecodeError only. ``gens``: the run's
     generators (the length of every generator dimension, the names a ``gen`` field may
     hold); without them every generator dimension of the message must have one length."""
-    if len(payload) > MAX_PAYLOAD_BYTES:
+    if len(payload) > max_bytes(allowed_kinds):
         raise DecodeError("oversize", f"{len(payload)} bytes")
     try:
         raw = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
@@ -279,6 +301,8 @@ def decode(payload: bytes, allowed_kinds: frozenset[str] | None = None, gens: tu
         raise DecodeError("unknown_kind", repr(kind)[:20])
     if allowed_kinds is not None and kind not in allowed_kinds:
         raise DecodeError("wrong_kind", f"{kind} not expected on this topic")
+    if len(payload) > MAX_BYTES[kind]:
+        raise DecodeError("oversize", f"{len(payload)} bytes for {kind} (at most {MAX_BYTES[kind]})")
     src = _SRC.check(raw["src"])
     seq = _COUNT.check(raw["seq"])
     step = None if raw["step"] is None else _COUNT.check(raw["step"])

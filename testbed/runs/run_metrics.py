@@ -40,6 +40,9 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
         raise ValueError(f"the case's generators {case.gen_names} are not the scenario's {gens}")
     n = step_index(min(ps.metrics_window, ps.horizon), ps.dt) + 1
     t, delta, omega, p_u = t[:n], delta[:n], omega[:n], p_u[:n]
+    # the state finite and in bounds over the whole window: else the run diverged (plant.limits
+    # ended it early, or an old record holds NaN) and it is neither stabilized nor synchronous
+    complete = bool(len(t) == n and np.isfinite(delta).all() and np.isfinite(omega).all())
     t_act = scenario.activation_time
     k_act = scenario.activation_step
     nadir = metrics.nadir(omega)
@@ -62,17 +65,20 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
             for i, g in enumerate(gens)
         },
         "average_stability_time_s": avg,
-        "stabilized": bool(math.isfinite(avg)),
+        "stabilized": bool(complete and math.isfinite(avg)),
         "max_angle_spread_rad": float(spread.max()),
-        "synchronous": bool(not slips.any()),
+        "synchronous": bool(complete and not slips.any()),
         "weight_zones_percent": zones,
         "activation_time_s": t_act,
         "window_s": float(t[-1]),
-        "units": {"nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
+        "units": {"trajectory_complete": "whether the state stayed finite and within the model's bounds (plant.limits) "
+                                         "over the whole window; false: the run diverged and ended early",
+                  "nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
                   "pole_slips": f"times delta_i - delta_{scenario.reference} reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
                   "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
                   "weight_zones_percent": f"% of the IIWFedAvg weight of {span(controlled_gens)} within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }
+    out["trajectory_complete"] = complete
     extra = ess_metrics(t, delta, omega, p_u if p_ess is None else p_ess[:n], None if soc is None else soc[:n],
                         scenario, case)
     for g, row in extra.pop("generators").items():

@@ -4,7 +4,10 @@
 [--phase collect|train|execute] [--training-run K] [--resume] [--credential-fd N | --credentials FILE] [--tls-ca ...]``
 (``testbed node`` is the same). The process signs in as its role with the credential it was
 handed (an inherited pipe from ``testbed up``, or a 0600 file for a role on another host).
-Receive path: subscriber callbacks put raw samples on a queue; the main thread decodes and
+Receive path: subscriber callbacks put raw samples on the inbox (``inbox.FairInbox``: one
+bounded lane per topic, drained in turn, so that a sender flooding its own topic is dropped
+and named, ``role.flooded``, and the others are served as before; a sample larger than its
+topic's kinds may be, ``wire.MAX_BYTES``, is refused there, before it is copied); the main thread decodes and
 validates each one (a bad one, or one whose ``src`` does not own its topic: ``wrong_src``, is
 dropped, counted by reason, and logged), then hands it to the role; what
 the role returns is encoded and published. Queries (``get``) and their replies, and queries
@@ -27,7 +30,6 @@ import argparse
 import json
 import logging
 import os
-import queue
 import sys
 import time
 import traceback
@@ -40,6 +42,7 @@ from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, sender_ok
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.shells.bus import Tls, add_tls_arguments, key, open_client, tls_from
+from fedgrid.testbed.shells.inbox import CONTROL, FairInbox
 from fedgrid.testbed.shells.phase_outputs import RoleEvents, write_role_outputs
 from fedgrid.testbed.shells.phase_roles import build_role
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
@@ -62,7 +65,8 @@ class ZenohShell:
         self.endpoint = endpoint
         self.log = log
         self.prefix = key(run_id, "")
-        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.inbox = FairInbox()
+        self._caps: dict[str, int] = {}  # per key: the largest payload its topic's kinds may be (wire.max_bytes)
         self.rejects: Counter[str] = Counter()
         self.handler_errors = 0
         self.received = 0
@@ -112,14 +116,22 @@ class ZenohShell:
                                                            ev.step, ev.t)))
 
     def _on_sample(self, sample) -> None:
-        self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+        key_expr = str(sample.key_expr)
+        payload = sample.payload
+        cap = self._caps.get(key_expr)
+        if cap is None:
+            cap = self._caps[key_expr] = wire.max_bytes(kinds_for_topic(key_expr.removeprefix(self.prefix)))
+        if len(payload) > cap:  # refused by size before it is copied: counted by the main loop
+            self.inbox.put(key_expr, (key_expr, None))
+        elif not self.inbox.full(key_expr):
+            self.inbox.put(key_expr, (key_expr, payload.to_bytes()))
 
     def _on_reply(self, reply) -> None:
         if reply.ok is not None:
-            self.inbox.put((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+            self._on_sample(reply.ok)
 
     def _on_query(self, query) -> None:
-        self.inbox.put((QUERY, query))
+        self.inbox.put(CONTROL, (QUERY, query))
 
     def _answer(self, query) -> None:
         try:
@@ -131,7 +143,7 @@ class ZenohShell:
     def _on_liveliness(self, sample) -> None:
         import zenoh
 
-        self.inbox.put((None, (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
+        self.inbox.put(CONTROL, (None, (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
 
     def reject(self, topic: str, reason: str, detail: str) -> None:
         self.rejects[reason] += 1
@@ -171,10 +183,7 @@ class ZenohShell:
             now = time.monotonic()
             deadline = role.next_deadline()
             wake = min(self.next_telemetry, deadline) if deadline is not None else self.next_telemetry
-            try:
-                item = self.inbox.get(timeout=max(0.0, wake - now))
-            except queue.Empty:
-                item = None
+            item = self.inbox.get(max(0.0, wake - now))
             now = time.monotonic()
             if item is not None:
                 key_expr, data = item
@@ -195,6 +204,9 @@ class ZenohShell:
                 except Exception:  # a bug in a role must not kill the process: count and log it
                     self.handler_errors += 1
                     self.log.error("handler error:\n%s", traceback.format_exc())
+            floods = self.inbox.floods()
+            if floods:
+                self._flooded(floods, now)
             deadline = role.next_deadline()
             if deadline is not None and now >= deadline:
                 self.send(role.on_timer(now))
@@ -202,6 +214,13 @@ class ZenohShell:
                 self.started_wall = time.time()
                 self.log.info("started stepping")
             self.pulse(now)
+
+    def _flooded(self, floods: dict[str, int], now: float) -> None:
+        for key_expr, n in floods.items():
+            topic = key_expr.removeprefix(self.prefix)
+            self.rejects["flood"] += n
+            self.malformed_by_topic[topic] += n
+            self.send(self.role.flooded(topic, n, self.inbox.dropped[key_expr], now))
 
     def pulse(self, now: float | None = None) -> None:
         """Send the telemetry (the heartbeat) if it is due: from the loop, and from within a
@@ -216,6 +235,9 @@ class ZenohShell:
         kinds = self._kinds.get(topic)
         if kinds is None:
             kinds = self._kinds[topic] = kinds_for_topic(topic)
+        if data is None:
+            self.reject(topic, "oversize", f"more than {wire.max_bytes(kinds)} bytes, refused unread")
+            return
         try:
             msg = wire.decode(data, kinds, self.gens)
         except wire.DecodeError as exc:

@@ -61,7 +61,8 @@ def write_role_outputs(out: Path, phase: str, role: Role, started_wall: float | 
     if role.name == PLANT:
         where = phase_dir(out, phase)
         write_trajectory(where, role.trajectory)
-        write_plant_result(where, {"status": role.state, "reason": role.failure, "steps": role.plant.k,
+        write_plant_result(where, {"status": role.state, "reason": role.failure, "ended": role.ended,
+                                   "steps": role.plant.k,
                                    "started_wall": started_wall, "rejected_wire": dict(rejected_wire or {}),
                                    "rejected_role": role.rejected})
         return None
