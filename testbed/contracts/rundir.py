@@ -257,8 +257,9 @@ def merge_training_data(run_dir: Path, runs: int) -> dict[str, LocalData]:
 
 
 def write_plant_result(path: Path, result: dict) -> None:
-    """``plant_result.json``: ``status``, ``reason``, ``ended`` (why the run ended before its horizon, or None), ``steps``, ``started_wall`` (epoch s
-    or null), ``rejected_wire``, ``rejected_role``."""
+    """``plant_result.json``: ``status``, ``reason``, ``ended`` (why the run ended before its
+    horizon, or null), ``steps``, ``started_wall`` (epoch s or null), ``rejected_wire``,
+    ``rejected_role``."""
     write_atomic(Path(path) / PLANT_RESULT, json.dumps(result) + "\n")
 
 

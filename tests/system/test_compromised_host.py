@@ -94,7 +94,7 @@ def compromised(tmp_path_factory):
                 sent["maps"] += 1
                 time.sleep(0.05)
             sent["last_step"] = steps[-1]
-            del sub, act
+            del sub  # the publisher goes with the session
         finally:
             g5.close()
         _, stderr = proc.communicate(timeout=300)
