@@ -39,6 +39,7 @@ class RoundRecord:
     weights: dict[str, float]
     mean_local_loss: float
     rejected: dict[str, str] = field(default_factory=dict)  # client -> reason
+    excluded: list[str] = field(default_factory=list)  # participants the strategy left out (weight 0: robust rules)
 
 
 class FederatedRounds:
@@ -119,7 +120,8 @@ class FederatedRounds:
         ups = [self.updates[c] for c in self.expected if c in self.updates]
         self.models, weights = self.strategy.aggregate_models(ups, self.models)
         record = RoundRecord(self.current, [u.client for u in ups], weights,
-                             float(np.mean([u.loss for u in ups])), dict(self.rejected))
+                             float(np.mean([u.loss for u in ups])), dict(self.rejected),
+                             [u.client for u in ups if weights.get(u.client) == 0.0])
         self.completed += 1
         self.history.append(record)
         self.updates, self.rejected = {}, {}

@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib
 
 from fedgrid.server.strategies.base import ClientUpdate, Context, LocalPlan, Param, Strategy
+from fedgrid.server.strategies.bulyan import Bulyan
 from fedgrid.server.strategies.closeness import ClosenessWeighted
 from fedgrid.server.strategies.clustered import ClusteredFL
 from fedgrid.server.strategies.coherent import CoherentGroups
@@ -22,13 +23,21 @@ from fedgrid.server.strategies.fedavg import FedAvg
 from fedgrid.server.strategies.fedavg_samples import SampleWeightedFedAvg
 from fedgrid.server.strategies.fedper import FedPer
 from fedgrid.server.strategies.iiwfedavg import IIWFedAvg
+from fedgrid.server.strategies.inertia_robust import IIWClip, IIWMedian, IIWMultiKrum
+from fedgrid.server.strategies.krum import Krum, MultiKrum
+from fedgrid.server.strategies.median import Median
+from fedgrid.server.strategies.norm_clip import NormClip
+from fedgrid.server.strategies.trimmed_mean import TrimmedMean
 
 REGISTRY: dict[str, type[Strategy]] = {
     cls.name: cls for cls in (IIWFedAvg, FedAvg, SampleWeightedFedAvg, CouplingWeighted, ClosenessWeighted, ClusteredFL,
-                              CoherentGroups, FedPer, Ditto)}
+                              CoherentGroups, FedPer, Ditto,
+                              # Byzantine-robust (shared maths: robust.py), and their inertia-aware variants
+                              Median, TrimmedMean, Krum, MultiKrum, Bulyan, NormClip, IIWMedian, IIWMultiKrum, IIWClip)}
 
-__all__ = ["REGISTRY", "ClientUpdate", "ClosenessWeighted", "ClusteredFL", "CoherentGroups", "Context", "CouplingWeighted",
-           "Ditto", "FedAvg", "FedPer", "IIWFedAvg", "LocalPlan", "Param", "SampleWeightedFedAvg", "Strategy", "StrategyError",
+__all__ = ["REGISTRY", "Bulyan", "ClientUpdate", "ClosenessWeighted", "ClusteredFL", "CoherentGroups", "Context", "CouplingWeighted",
+           "Ditto", "FedAvg", "FedPer", "IIWClip", "IIWFedAvg", "IIWMedian", "IIWMultiKrum", "Krum", "LocalPlan", "Median",
+           "MultiKrum", "NormClip", "Param", "SampleWeightedFedAvg", "Strategy", "StrategyError", "TrimmedMean",
            "local_plan", "make_strategy", "parameter_values", "resolve"]
 
 

@@ -355,7 +355,7 @@ def test_every_registered_strategy_declares_its_parameters_and_builds_from_a_con
     from fedgrid.server.strategies import Context
 
     case = load_ieee39()
-    ctx = Context(("G2", "G3"), {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}, case)
+    ctx = Context(tuple(case.gen_names[1:]), {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}, case)
     for name, cls in REGISTRY.items():
         assert cls.summary and all(p.doc for p in cls.parameters.values()), name
         assert isinstance(make_strategy(name, ctx), cls)

@@ -21,7 +21,7 @@ def test_the_readme_lists_every_strategy_and_controller_as_the_registries_descri
 def test_the_schema_and_its_messages_read_the_registries():
     assert all(cls.summary in FEDERATION_FIELDS["strategy"].doc for cls in REGISTRY.values())
     with pytest.raises(ScenarioError) as e:
-        parse_scenario({"name": "x", "training": {}, "federation": {"strategy": "median"}})
+        parse_scenario({"name": "x", "training": {}, "federation": {"strategy": "geometric_median"}})
     assert "expected one of " + ", ".join(REGISTRY) + ", or module:Class" in str(e.value)
     with pytest.raises(ScenarioError) as e:
         parse_scenario({"name": "x", "deployment": {"default": "bangbang"}})

@@ -1,0 +1,76 @@
+"""Inertia-aware robust rules: the paper's IIWFedAvg weights (``w_i = H_i / sum H``) kept,
+with a robust rule around them. IIWFedAvg gives G10 (H = 42 s on IEEE 39) 14.9 % of the model,
+so the heaviest machine is the best place to attack from; each rule below bounds that.
+
+- ``iiw_median``: the coordinate-wise weighted median with the IIWFedAvg weights; withstands
+  liars holding less than half of the federation's inertia (G10 alone holds 14.9 %).
+- ``iiw_multikrum``: Multi-Krum selects the ``n - f`` most central updates, IIWFedAvg averages
+  them with its weights renormalized over them (n > 2f + 2).
+- ``iiw_clip``: IIWFedAvg over the updates' changes clipped to norm ``tau`` (0: the round's
+  median): the heavy machine keeps its weight, but its change is bounded like anyone's.
+"""
+
+import numpy as np
+
+from fedgrid.server.strategies.base import Context
+from fedgrid.server.strategies.krum import F_PARAM
+from fedgrid.server.strategies.norm_clip import TAU, clipped_changes
+from fedgrid.server.strategies.robust import RobustStrategy, krum_select, weighted_median, whole
+
+
+class _Inertia(RobustStrategy):
+    def __init__(self, inertia_s: dict[str, float], **params: float):
+        if any(h <= 0 for h in inertia_s.values()):
+            raise ValueError("inertia constants must be positive")
+        self.inertia_s = dict(inertia_s)
+
+    @classmethod
+    def build(cls, context: Context, **params: float):
+        return cls({g: context.inertia_s[g] for g in context.clients}, **params)
+
+    def h(self, updates) -> np.ndarray:
+        return np.array([self.inertia_s[u.client] for u in updates])
+
+
+class IIWMedian(_Inertia):
+    name = "iiw_median"
+    summary = "coordinate-wise median weighted by inertia (robust while liars hold < half of sum H)"
+
+    def rule(self, X, updates, current):
+        return weighted_median(X, self.h(updates))
+
+
+class IIWMultiKrum(_Inertia):
+    name = "iiw_multikrum"
+    summary = "IIWFedAvg over the n - f updates of best Krum score (n > 2f + 2)"
+    parameters = {"f": F_PARAM}
+
+    def __init__(self, inertia_s: dict[str, float], f: float = 1.0):
+        super().__init__(inertia_s)
+        self.f = whole(f, "f")
+
+    def needs(self, n):
+        return None if n > 2 * self.f + 2 else f"Krum needs n > 2f + 2 = {2 * self.f + 2}"
+
+    def rule(self, X, updates, current):
+        sel = np.sort(krum_select(X, self.f, len(X) - self.f))
+        w = np.zeros(len(X))
+        w[sel] = self.h(updates)[sel]
+        w /= w.sum()
+        return w @ X, w
+
+
+class IIWClip(_Inertia):
+    name = "iiw_clip"
+    summary = "IIWFedAvg over the updates' changes, each clipped to norm tau (0: the round's median)"
+    parameters = {"tau": TAU}
+
+    def __init__(self, inertia_s: dict[str, float], tau: float = 0.0):
+        super().__init__(inertia_s)
+        self.tau = tau
+
+    def rule(self, X, updates, current):
+        D, c = clipped_changes(X, current, self.tau)
+        w = self.h(updates) / self.h(updates).sum()
+        share = w * c
+        return current + w @ D, share / share.sum()
