@@ -30,6 +30,7 @@ from fedgrid.plant.atomic_file import atomic_path
 from fedgrid.plant.network import case_files
 from fedgrid.server.strategies import REGISTRY as STRATEGIES
 from fedgrid.server.strategies import resolve as resolve_strategy
+from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.names import Phase
 from fedgrid.testbed.contracts.rundir import MODEL_FILE, ROUNDS_FILE
 from fedgrid.testbed.contracts.scenario import Scenario
@@ -46,6 +47,9 @@ def key_material(scenario: Scenario) -> dict:
     fl_faults = [raw for f, raw in zip(scenario.network, td.get("network", [])) if f.rounds is not None]
     if fl_faults:
         out["fl_network"] = fl_faults
+    liars = [raw for a, raw in zip(scenario.adversaries, td.get("adversaries", [])) if a.stage == TRAINING]
+    if liars:  # a Byzantine client decides the model too
+        out["adversaries"] = liars
     if scenario.federation.strategy not in STRATEGIES:  # a user's class: its code decides the model too
         source = inspect.getsource(sys.modules[resolve_strategy(scenario.federation.strategy).__module__])
         out["strategy_source_sha256"] = hashlib.sha256(source.encode()).hexdigest()

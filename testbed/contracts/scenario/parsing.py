@@ -17,6 +17,7 @@ from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import Case
 from fedgrid.server.strategies import Context, make_strategy
 from fedgrid.server.strategies import resolve as resolve_strategy
+from fedgrid.testbed.contracts.adversaries import ATTACKS, MEASUREMENT, TRAINING, Adversary
 from fedgrid.testbed.contracts.controllers import CONTROLLERS, FALLBACK_MODES, MODEL_FREE_MODES
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT
 from fedgrid.testbed.contracts.netem import FIELD_KINDS, LinkFault, parse_link
@@ -31,6 +32,8 @@ from fedgrid.testbed.contracts.scenario.fields import (
     parse_mapping,
 )
 from fedgrid.testbed.contracts.scenario.schema import (
+    ADVERSARY_FIELDS,
+    ADVERSARY_PARAMS,
     BALANCE_FIELDS,
     ESS_RATING_FIELDS,
     EVENT_KINDS,
@@ -105,6 +108,7 @@ def parse_scenario(raw: Any, source: str = "scenario", base: Path | None = None)
             problems.append(Problem("runtime.fallback", " | ".join(m for m in FALLBACK_MODES if m in MODEL_FREE_MODES) + f" ('{fallback}' needs a training section)", describe(fallback)))
     network = _parse_network(top["network"], plant, runtime, federation, gens, agents, problems)
     outages = _parse_outages(top["outages"], plant, federation, agents, problems)
+    adversaries = _parse_adversaries(top["adversaries"], plant, federation, gens, agents, problems)
     ess = _parse_ess(top["ess"], gens, problems)
     if problems:
         raise ScenarioError(problems, source)
@@ -112,7 +116,7 @@ def parse_scenario(raw: Any, source: str = "scenario", base: Path | None = None)
         runtime["fallback"] = (Mode.NN if training is not None else Mode.DPFL).value  # plain: written as YAML
     return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
                     deployment, RuntimeSettings(**runtime), training, federation, network, outages, case_name, gens,
-                    reference, ess)
+                    reference, ess, adversaries)
 
 
 def _parse_ess(raw: Any, gens: tuple[str, ...], problems: list) -> EssSettings | None:
@@ -232,6 +236,67 @@ def _parse_outages(raw: Any, plant: PlantSettings | None, fed: FederationSetting
         if len(problems) == n:
             out.append(Outage(**o))
     return tuple(out)
+
+
+def _parse_adversaries(raw: Any, plant: PlantSettings | None, fed: FederationSettings | None, gens: tuple[str, ...],
+                       agents: tuple[str, ...], problems: list) -> tuple[Adversary, ...]:
+    out: list[Adversary] = []
+    for path, a in list_entries(raw, "adversaries", ADVERSARY_FIELDS, problems):
+        n = len(problems)
+        stage, defaults = ATTACKS[a["attack"]]
+        hosts = fed.clients if stage == TRAINING and fed is not None else agents
+        for g in a["gen"]:
+            if g not in hosts:
+                problems.append(Problem(f"{path}.gen", f"{'a client of the federation' if stage == TRAINING else 'a generator with an agent'} "
+                                        f"({span(hosts)})", describe(g)))
+        if stage == TRAINING:
+            if fed is None:
+                problems.append(Problem(f"{path}.attack", "a measurement or set-point attack (a training attack needs a training section)", describe(a["attack"])))
+            elif a["rounds"] is not None and a["rounds"][0] > fed.rounds:
+                problems.append(Problem(f"{path}.rounds", f"rounds within federation.rounds ({fed.rounds})", describe(list(a["rounds"]))))
+            if a["window"] is not None:
+                problems.append(Problem(f"{path}.window", "rounds (a training attack acts in rounds)", describe(list(a["window"]))))
+        else:
+            if a["rounds"] is not None:
+                problems.append(Problem(f"{path}.rounds", "a window (an execution attack acts in simulated seconds)", describe(list(a["rounds"]))))
+            if a["window"] is not None and plant is not None and a["window"][0] >= plant.horizon:
+                problems.append(Problem(f"{path}.window", f"a window that starts before the horizon ({plant.horizon:g} s)", describe(list(a["window"]))))
+        if stage != MEASUREMENT:
+            for key in ("target", "signal"):
+                if a[key] != ADVERSARY_FIELDS[key].default:
+                    problems.append(Problem(f"{path}.{key}", f"nothing ({a['attack']} is not a measurement attack)", describe(a[key])))
+        if a["attack"] == "replay":
+            if a["record"] is None:
+                problems.append(Problem(f"{path}.record", "the window of frames to play back ([r0, r1] s)", "nothing"))
+            elif a["window"] is None or a["record"][1] > a["window"][0] + 1e-9:
+                problems.append(Problem(f"{path}.record", "a window that ends before the attack's window starts (the frames must be recorded first)",
+                                        describe(list(a["record"]))))
+        elif a["record"] is not None:
+            problems.append(Problem(f"{path}.record", "nothing (record is replay's)", describe(list(a["record"]))))
+        for key in ADVERSARY_PARAMS:
+            if a[key] is not None and key not in defaults:
+                allowed = ", ".join(defaults) or "none"
+                problems.append(Problem(f"{path}.{key}", f"nothing ({a['attack']} takes {allowed})", describe(a[key])))
+        if len(problems) == n:
+            params = tuple((k, float(a[k] if a[k] is not None else d)) for k, d in defaults.items()
+                           if a[k] is not None or d is not None)
+            adv = Adversary(tuple(a["gen"]), a["attack"], a["rounds"], a["window"], a["target"], a["signal"], a["record"],
+                            params)
+            clash = next((o for o in out if o.stage == adv.stage and set(o.gens) & set(adv.gens) and _overlap(o, adv)), None)
+            if clash is not None:
+                problems.append(Problem(f"{path}", f"one {adv.stage} attack per host at a time", f"it overlaps {clash.describe()}"))
+                continue
+            out.append(adv)
+    return tuple(out)
+
+
+def _overlap(a: Adversary, b: Adversary) -> bool:
+    """Whether two attacks of one stage are active at once (in rounds, or simulated time)."""
+    if a.stage == TRAINING:
+        ra, rb = a.rounds or (1, 10**9), b.rounds or (1, 10**9)
+        return ra[0] <= rb[1] and rb[0] <= ra[1]
+    wa, wb = a.window or (0.0, math.inf), b.window or (0.0, math.inf)
+    return wa[0] < wb[1] and wb[0] < wa[1]
 
 
 def _parse_learning(tr_raw: Any, fed_raw: Any, case: Case, agents: tuple[str, ...], plant: PlantSettings | None,

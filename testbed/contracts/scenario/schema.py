@@ -15,6 +15,7 @@ from fedgrid.plant.network import DEFAULT_CASE, Case
 from fedgrid.server.strategies import REGISTRY as STRATEGIES
 from fedgrid.server.strategies import StrategyError
 from fedgrid.server.strategies import resolve as resolve_strategy
+from fedgrid.testbed.contracts.adversaries import ATTACKS, FDI_TARGETS, SIGNALS
 from fedgrid.testbed.contracts.controllers import FALLBACK_MODES, MODES, REFERENCE_MODES
 from fedgrid.testbed.contracts.netem import FAULT_KINDS, FIELD_KINDS
 from fedgrid.testbed.contracts.outages import ACTIONS
@@ -163,6 +164,7 @@ SCENARIO_FIELDS = {
     "federation": Field(as_is, None, "", "federated rounds (see FEDERATION_FIELDS)"),
     "network": Field(as_is, [], "", "emulated link faults (see NETWORK_FIELDS)"),
     "outages": Field(as_is, [], "", "scripted process outages under testbed up (see OUTAGE_FIELDS)"),
+    "adversaries": Field(as_is, [], "", "compromised hosts and what they send (see ADVERSARY_FIELDS)"),
     "ess": Field(as_is, None, "", "ESS ratings applied by the plant (see ess_fields); absent: unlimited"),
 }
 
@@ -287,6 +289,39 @@ OUTAGE_FIELDS = {
     "back_at": Field(number(0.0, what="a time >= 0 in seconds"), None, "s", "simulated time it comes back (with at)"),
     "back_after_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), None, "wall s", "it comes back this long after the outage began; neither back_at nor this: it stays down"),
 }
+
+
+def gen_or_gens(v, path, problems):
+    """One generator name or a non-empty list of distinct ones (checked against the case by
+    ``parsing._parse_adversaries``)."""
+    if isinstance(v, str) and v:
+        return (v,)
+    return generators(v, path, problems)
+
+
+def _by_stage(stage: str) -> str:
+    return " | ".join(a for a, (s, _) in ATTACKS.items() if s == stage)
+
+
+_FINITE = number(what="a finite number")
+ADVERSARY_FIELDS = {
+    "gen": Field(gen_or_gens, REQUIRED, "", "the compromised generator's host (an agent, G2..G10 on IEEE 39), or a list of colluders"),
+    "attack": Field(choice(*ATTACKS), REQUIRED, "", f"training: {_by_stage('training')}; measurement: {_by_stage('measurement')}; set-point: {_by_stage('setpoint')}"),
+    "rounds": Field(interval(1, "[r0, r1], whole rounds, 1 <= r0 <= r1", integral=True), None, "rounds", "training attacks: active in rounds r0..r1 (absent: every round)"),
+    "window": Field(interval(0.0, "[t0, t1] in simulated seconds, 0 <= t0 < t1"), None, "s", "measurement and set-point attacks: active for t0 <= t < t1 of the execution (absent: the whole run)"),
+    "target": Field(choice(*FDI_TARGETS), "local_pmu", "", "measurement attacks: the agent's own PMU, or the generator's entry of the center's PDC feed"),
+    "signal": Field(choice(*SIGNALS), "omega", "", "measurement attacks: the speed deviation (rad/s) or the rotor angle (rad)"),
+    "record": Field(interval(0.0, "[r0, r1] in simulated seconds, 0 <= r0 < r1"), None, "s", "replay: the window whose frames are played back (it must end before the attack's window starts)"),
+    "factor": Field(_FINITE, None, "x", "scale: the update's change times this (default 10); step: the signal times this (default 2)"),
+    "sigma": Field(number(0.0, lo_open=True, what="a positive number"), None, "", "gaussian: parameter noise (default 1.0); noise: signal noise (default 0.05)"),
+    "z": Field(_FINITE, None, "std", "alie: how many standard deviations below the mean (absent: Baruch et al.'s quantile)"),
+    "epsilon": Field(_FINITE, None, "x", "ipm: the colluders send -epsilon times their mean change (default 0.5)"),
+    "lag": Field(integer(1, "a whole number >= 1"), None, "", "stale: rounds back (default 1); delay: steps back (default 10)"),
+    "value": Field(_FINITE, None, "", "bias: added to the signal (default 0.1, rad/s or rad); saturate: the set-point (pu, default 4); random: the amplitude (pu, default 4)"),
+    "rate": Field(_FINITE, None, "per s", "ramp: the signal's drift per simulated second (default 0.05)"),
+    "copies": Field(integer(1, "a whole number >= 1"), None, "messages", "flood: stale copies sent per step beside the action (default 100)"),
+}
+ADVERSARY_PARAMS = ("factor", "sigma", "z", "epsilon", "lag", "value", "rate", "copies")
 
 
 def optional_number(lo: float, lo_open: bool, what: str) -> Parser:

@@ -20,6 +20,7 @@ from fedgrid.plant.faults import FaultSpec, GridEvent, contingency_events
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import DEFAULT_CASE
 from fedgrid.plant.trajectory import step_index
+from fedgrid.testbed.contracts.adversaries import Adversary
 from fedgrid.testbed.contracts.netem import FIELD_KINDS, LinkFault
 from fedgrid.testbed.contracts.outages import Outage
 from fedgrid.testbed.contracts.scenario.schema import (
@@ -161,6 +162,7 @@ class Scenario:
     generators: tuple[str, ...] = ()  # the case's generators in its order: the columns of every per-generator array
     reference: str = DEFAULT_REFERENCE  # grid.reference: the machine without an agent (the plant drives it)
     ess: EssSettings | None = None  # ESS ratings applied by the plant; None: unlimited (the paper's plant)
+    adversaries: tuple[Adversary, ...] = ()  # compromised hosts (testbed.contracts.adversaries)
 
     @property
     def ess_ratings(self) -> EssRatings | None:
@@ -251,6 +253,8 @@ class Scenario:
             out["network"] = [_link_fault_out(f) for f in self.network]
         if self.outages:
             out["outages"] = [{k: v for k, v in asdict(o).items() if v is not None} for o in self.outages]
+        if self.adversaries:
+            out["adversaries"] = [a.to_dict() for a in self.adversaries]
         return out
 
 
