@@ -28,7 +28,7 @@ local control laws are a table by mode (``LAWS``).
 
 from __future__ import annotations
 
-from fedgrid.agents import policy
+from fedgrid.agents import attacks, policy
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.roles.commands import CenterCommands
 from fedgrid.agents.roles.model_fetch import ModelFetch
@@ -36,6 +36,7 @@ from fedgrid.agents.roles.own_pmu import OwnPmu
 from fedgrid.agents.roles.recording import Recording
 from fedgrid.plant.laws import dpfl, feedback_linearizing
 from fedgrid.plant.modes import Mode, Source
+from fedgrid.testbed.contracts.adversaries import MEASUREMENT, SETPOINT, of_stage
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT, agent_role
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario
@@ -64,6 +65,12 @@ class AgentRole(Role):
         self.fallbacks = 0
         self.grid_query_at: float | None = None
         self.unready_steps = 0  # steps acted none after a restart, before delta* and the model were in
+        # a compromised host (scenario.adversaries): false data on its own PMU, a false set-point
+        own_pmu = tuple(a for a in of_stage(scenario.adversaries, MEASUREMENT, gen) if a.target == "local_pmu")
+        self.fdi = attacks.Measurements(own_pmu, scenario.seed, self.pmu.index, ps.dt) if own_pmu else None
+        self.setpoint_attacks = of_stage(scenario.adversaries, SETPOINT, gen)
+        self.seed = scenario.seed
+        self.lies = 0  # set-points sent false
 
     # --- the global model -------------------------------------------------------------------
 
@@ -77,7 +84,24 @@ class AgentRole(Role):
     def on_message(self, topic, msg, now):
         if msg.kind == "sync" and self.needs_model and self.model.policy is None:
             return []  # not ready before the model is in place
-        return super().on_message(topic, msg, now)
+        outs = super().on_message(topic, msg, now)
+        return self._lie(outs) if self.setpoint_attacks and outs else outs
+
+    def _lie(self, outs: list[Out]) -> list[Out]:
+        """A compromised agent's set-point attack on the actions it sends (agents.attacks)."""
+        out = []
+        for o in outs:
+            adv = next((a for a in self.setpoint_attacks if a.active_at(o.t)), None) if o.kind == "act" else None
+            if adv is None:
+                out.append(o)
+                continue
+            self.lies += 1
+            gen = attacks.rng(self.seed, self.pmu.index, o.step, adv.attack) if adv.attack == "random" else None
+            out.append(o._replace(body={**o.body, "p_u": attacks.setpoint(adv, o.body["p_u"], gen)}))
+            if adv.attack == "flood":  # stale copies: the step before, which the plant has closed
+                stale = o._replace(step=max(o.step - 1, 0))
+                out += [stale] * int(adv.param("copies"))
+        return out
 
     def _on_model(self, msg) -> list[Out]:
         if self.model.policy is not None or self.model.spec is None:
@@ -136,7 +160,10 @@ class AgentRole(Role):
             self.rejected += 1  # late or duplicate
             return []
         out = self._fallback() if c.waiting else []
-        self.pmu.take(k, msg.body["delta"], msg.body["omega"])
+        delta, omega = msg.body["delta"], msg.body["omega"]
+        if self.fdi is not None:  # the host lies to its own controller
+            delta, omega = self.fdi.take(k, k * self.pmu.dt, delta, omega)
+        self.pmu.take(k, delta, omega)
         if c.step == k:
             self.recording.keep(self.pmu, c.label)
         if k < self.pmu.k_act or self.mode == Mode.NONE:

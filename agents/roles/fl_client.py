@@ -27,13 +27,14 @@ the model it answers, so the aggregator can tell its fate on ``Gi->aggregator``.
 
 from __future__ import annotations
 
-from fedgrid.agents import training
+from fedgrid.agents import attacks, training
 from fedgrid.agents.balance import balanced_index
 from fedgrid.agents.model_set import ModelSet
 from fedgrid.agents.policy import ModelSpec
 from fedgrid.agents.targets import with_target
 from fedgrid.agents.training import LocalData, TrainSettings, ditto_update, local_update, round_seed
 from fedgrid.server.strategies import local_plan
+from fedgrid.testbed.contracts.adversaries import TRAINING, of_stage
 from fedgrid.testbed.contracts.names import AGGREGATOR, agent_role
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
@@ -43,7 +44,7 @@ MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arriv
 
 
 class FLClientRole(Role):
-    def __init__(self, gen: str, scenario: Scenario, data: LocalData):
+    def __init__(self, gen: str, scenario: Scenario, data: LocalData, peers: dict[str, LocalData] | None = None):
         super().__init__()
         if scenario.training is None:
             raise ValueError(f"{scenario.name} has no training section")
@@ -55,12 +56,17 @@ class FLClientRole(Role):
         self.name = agent_role(gen)
         self.subscriptions = ("fl/global",)
         self.seed = scenario.seed
+        self.scenario_gens = scenario.generators
         self.spec = ModelSpec.from_training(tr)
         self.settings = TrainSettings(tr.epochs, tr.batch_size, tr.learning_rate, tr.fedprox_mu)
-        data = with_target(data, tr.target)  # training.target: the recorded label, or its transient part
-        if tr.balance is not None:  # training.balance: the transient whole, the settled tail subsampled
-            data = data.subset(balanced_index(data.t, tr.balance))
-        self.x, self.y = data.xy(self.spec.use_rocof, self.spec.scaling)
+        self.x, self.y = self._xy(data, tr)
+        # a Byzantine client (scenario.adversaries): its attacks, and its colluders' data (alie, ipm:
+        # ``peers``, shared with it on a side channel), to compute their honest updates too
+        self.attacks = of_stage(scenario.adversaries, TRAINING, gen)
+        self.colluders = {g: self._xy(peers[g], tr) for a in self.attacks if a.attack in ("alie", "ipm")
+                          for g in a.gens if g != gen}
+        self.honest_updates: dict[int, dict] = {}  # stale: its own honest updates by round
+        self.poisoned = 0  # updates sent false
         self._ahead: tuple | None = None  # (params, seed, local_update's result) computed by the shell
         self.trained_round = 0
         self.last_update: Out | None = None
@@ -75,6 +81,16 @@ class FLClientRole(Role):
         self.clients = tuple(fed.clients)
         self.plan = local_plan(fed.strategy, fed.strategy_params)
         self.model_entry = -1  # the index of the model it last trained from in the round's set; -1 the global one
+
+    def _xy(self, data: LocalData, tr) -> tuple:
+        data = with_target(data, tr.target)  # training.target: the recorded label, or its transient part
+        if tr.balance is not None:  # training.balance: the transient whole, the settled tail subsampled
+            data = data.subset(balanced_index(data.t, tr.balance))
+        return data.xy(self.spec.use_rocof, self.spec.scaling)
+
+    def attack_in(self, r: int):
+        """The training attack this client carries out in round ``r``, or None."""
+        return next((a for a in self.attacks if a.active_round(r)), None)
 
     def start(self, now):
         return self._ask(now)
@@ -118,10 +134,34 @@ class FLClientRole(Role):
         """The local training a round's models ask for: (function, args)."""
         seed = round_seed(self.seed, self.gen_index, r)
         lam = self.plan.personal_lambda
+        adv = self.attack_in(r)
+        y = attacks.flip_labels(self.y) if adv is not None and adv.attack == "label_flip" else self.y
         if lam is not None:
-            return ditto_update, (self.spec, self.settings, self.x, self.y, models.params, models.for_client(self.gen),
+            return ditto_update, (self.spec, self.settings, self.x, y, models.params, models.for_client(self.gen),
                                   lam, seed)
-        return local_update, (self.spec, self.settings, self.x, self.y, models.for_client(self.gen), seed)
+        return local_update, (self.spec, self.settings, self.x, y, models.for_client(self.gen), seed)
+
+    def _lie(self, honest: dict, models: ModelSet, r: int) -> dict:
+        """What this client sends in round ``r``: ``honest``, or what its attack makes of it."""
+        adv = self.attack_in(r)
+        if any(a.attack == "stale" for a in self.attacks):
+            self.honest_updates[r] = honest
+        if adv is None:
+            return honest
+        group = None
+        if adv.attack in ("alie", "ipm"):  # every colluder's honest update of this round, in the attack's order
+            group = []
+            for g in adv.gens:
+                if g == self.gen:
+                    group.append(honest)
+                else:
+                    x, y = self.colluders[g]
+                    seed = round_seed(self.seed, self.scenario_gens.index(g), r)
+                    group.append(local_update(self.spec, self.settings, x, y, models.for_client(g), seed, self.pulse)[0])
+        self.poisoned += 1
+        return attacks.poison(adv, honest, models.for_client(self.gen), n_clients=len(self.clients), colluders=group,
+                              history=self.honest_updates, round_=r,
+                              generator=attacks.rng(self.seed, self.gen_index, r, adv.attack))
 
     def handle(self, topic, msg, now):
         if msg.kind != "fl_global" or msg.src != AGGREGATOR:
@@ -151,6 +191,7 @@ class FLClientRole(Role):
         else:
             result = fn(*args, self.pulse)
         new_params, self.last_loss, train_s = result[:3]
+        new_params = self._lie(new_params, models, r)
         self.train_s += train_s
         self.trained_round = r
         self.model_entry = models.entry(self.gen)
@@ -180,7 +221,7 @@ class FLClientRole(Role):
     def stats(self) -> dict:
         return {"trained_round": self.trained_round, "loss": self.last_loss, "samples": len(self.x), "train_s": self.train_s,
                 "final_round": self.final_round, "rejected": self.rejected, "problem": self.problem,
-                "model_entry": self.model_entry,
+                "model_entry": self.model_entry, "poisoned": self.poisoned,
                 **self.links.stats()}
 
 

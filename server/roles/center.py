@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from fedgrid.agents.attacks import Measurements
 from fedgrid.plant import control
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.reduction import Topology
+from fedgrid.testbed.contracts.adversaries import MEASUREMENT
 from fedgrid.testbed.contracts.names import CENTER, PLANT
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario, check_model
@@ -67,6 +69,12 @@ class CenterRole(Role):
         # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
         self.cmd_to = [i for i, g in enumerate(self.gens) if scenario.deployment.get(g) == Mode.CPFL]
         control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
+        # false data on the PDC feed (scenario.adversaries, target pdc): the entries as they come in
+        self.fdi: dict[int, Measurements] = {}
+        for g in self.gens:
+            on_feed = tuple(a for a in scenario.adversaries if a.stage == MEASUREMENT and a.target == "pdc" and g in a.gens)
+            if on_feed:
+                self.fdi[self.gens.index(g)] = Measurements(on_feed, scenario.seed, self.gens.index(g), self.dt)
 
     def start(self, now):
         return [Out("grid", "get", {})]
@@ -129,6 +137,10 @@ class CenterRole(Role):
         self.k = msg.step
         self.delta[valid] = msg.body["delta"][valid]
         self.omega[valid] = msg.body["omega"][valid]
+        for i, fdi in self.fdi.items():  # a compromised feed: what the center takes in is false
+            if valid[i]:
+                self.delta[i], self.omega[i] = fdi.take(int(measured[i]), measured[i] * self.dt, float(self.delta[i]),
+                                                        float(self.omega[i]))
         self.measured_step[valid] = measured[valid]
         if msg.body["topo"] > self.version:
             self.waiting_topo = msg.body["topo"]

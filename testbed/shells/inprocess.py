@@ -18,7 +18,7 @@ from collections import deque
 from fedgrid.agents.features import LocalData
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts import wire as wire_format
-from fedgrid.testbed.contracts.names import PLANT, Phase, gen_of
+from fedgrid.testbed.contracts.names import PLANT, Phase
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, topic_matches
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.contracts.wire import Message
@@ -139,8 +139,7 @@ def run_phase(scenario: Scenario, phase: str = Phase.EXECUTE, model: GridModel |
     ``training_run``: which training run a collect phase runs (0-based)."""
     model = model or grid_model(scenario)
     data = data or {}
-    roles = [build_role(name, scenario, model, phase=phase, workdir=workdir, data=data.get(gen_of(name)),
-                        training_run=training_run)
+    roles = [build_role(name, scenario, model, phase=phase, workdir=workdir, data=data, training_run=training_run)
              for name in phase_roles(phase, scenario)]
     shell = InProcessShell(roles, wire=wire, gens=scenario.generators, pool=pool)
     shell.run(roles[0])

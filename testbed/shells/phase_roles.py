@@ -54,11 +54,13 @@ def data_path(workdir: Path, gen: str) -> Path:
 
 
 def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | None = None, phase: str = Phase.EXECUTE,
-               workdir: Path | None = None, resume: bool = False, data: LocalData | None = None,
+               workdir: Path | None = None, resume: bool = False, data: dict[str, LocalData] | None = None,
                training_run: int = 0) -> Role:
     """One role of a phase by its name: plant, center, aggregator or agent/<Gi>. An FL
-    client trains on ``data`` if given, else on its recording in ``workdir``. In collect the
-    roles run training run ``training_run`` (0-based, of ``training.runs``)."""
+    client trains on its own entry of ``data`` (recordings by generator) if given, else on
+    its recording in ``workdir``; a colluding Byzantine client also gets its colluders'
+    (``scenario.adversaries``). In collect the roles run training run ``training_run``
+    (0-based, of ``training.runs``)."""
     names = phase_roles(phase, scenario)
     if name not in names:
         raise ValueError(f"unknown role {name!r} for phase {phase} (known: {', '.join(names)})")
@@ -75,6 +77,10 @@ def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | Non
     if phase == Phase.TRAIN:
         from fedgrid.agents.roles.fl_client import FLClientRole
 
-        return FLClientRole(gen, scenario, data if data is not None else LocalData.load(data_path(workdir or Path("."), gen)))
+        def recording(g: str) -> LocalData:
+            return data[g] if data and g in data else LocalData.load(data_path(workdir or Path("."), g))
+
+        colluders = {g for a in scenario.adversaries if gen in a.gens and a.attack in ("alie", "ipm") for g in a.gens}
+        return FLClientRole(gen, scenario, recording(gen), {g: recording(g) for g in colluders - {gen}})
 
     return AgentRole(gen, grid, record=phase == Phase.COLLECT)
