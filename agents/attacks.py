@@ -122,7 +122,7 @@ class Measurements:
             self.lied += 1
         return delta, omega
 
-    def _lie(self, i: int, a: Adversary, k: int, t: float, delta: float, omega: float) -> tuple[float, float]:
+    def _lie(self, i: int, a, k: int, t: float, delta: float, omega: float) -> tuple[float, float]:
         p = dict(a.params)
         sig = 1 if a.signal == "omega" else 0
         vals = [delta, omega]
