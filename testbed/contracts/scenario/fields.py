@@ -48,8 +48,9 @@ def describe(value: Any) -> str:
         return f"{str(value).lower()} (a boolean)"
     if isinstance(value, (int, float)):
         return repr(value)
-    if isinstance(value, str):
-        return f"'{value}' (text)" if len(value) < 40 else f"'{value[:37]}...' (text)"
+    if isinstance(value, str):  # control characters escaped: a problem stays one line
+        shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in value)
+        return f"'{shown}' (text)" if len(shown) < 40 else f"'{shown[:37]}...' (text)"
     if isinstance(value, list):
         return f"a list of {len(value)}"
     if isinstance(value, dict):
