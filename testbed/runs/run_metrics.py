@@ -22,6 +22,7 @@ from fedgrid.testbed.contracts.rundir import (
 )
 from fedgrid.testbed.contracts.scenario import Scenario, span
 from fedgrid.testbed.runs.accounting import communication, control_steps
+from fedgrid.testbed.runs.attack_metrics import adversary_metrics
 from fedgrid.testbed.runs.provenance import provenance
 
 
@@ -168,6 +169,8 @@ def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[s
     entries = deployed_models(stats or {}, scenario.generators)
     if entries:
         metrics["models"] = entries
+    if scenario.adversaries:  # absent without: a clean run's metrics.json stays what it was
+        metrics["adversaries"] = adversary_metrics(scenario, path, metrics, read_rounds_if_any(path))
     write_metrics(path, metrics)
     write_events(path / EVENTS_FILE, sorted(events, key=lambda e: e.get("t") or 0.0))
     write_provenance(path, provenance())
