@@ -301,7 +301,7 @@ class AggregatorRole(Role):
         out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
                "partial_rounds": self.partial_rounds, "absent": len(self.absent_reported), **self.links.stats()}
         if r is not None:
-            out.update(round=r.completed, rounds=r.rounds, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
+            out.update(round=r.completed, rounds=r.rounds, strategy=self.strategy.name, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
                        last_loss=r.history[-1].mean_local_loss if r.history else None)
             if r.models.per_client:
                 out["models"] = len(r.models.models)  # the distinct per-client (or per-group) models
@@ -309,4 +309,5 @@ class AggregatorRole(Role):
                 last = r.history[-1]
                 out["participants"] = len(last.participants)
                 out.update({f"weight:{g}": w for g, w in last.weights.items()})
+                out["excluded"] = ", ".join(last.excluded)  # the clients the strategy left out (robust rules)
         return out

@@ -53,7 +53,7 @@ SOURCE_LABEL = {s: s.upper() if s in (Source.CPFL, Source.NN, Source.DPFL) else 
 PHASE_LABEL = {Phase.COLLECT: "data collection", Phase.TRAIN: "federated training", Phase.EXECUTE: "execution"}
 END_LINGER_S = 1.5
 SILENT_S = 4.0  # wall s without telemetry (sent every 0.5 s) before the view says the run is gone; + a frame: within 5 s
-TEXT_KEYS = ("state", "phase", "reference")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+TEXT_KEYS = ("strategy", "excluded", "state", "phase", "reference")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
 MAX_GENERATORS = 64  # learned from telemetry: a foreign publisher cannot grow the table without bound
 
 
@@ -64,7 +64,7 @@ def readable(stats: dict) -> dict:
     for k, v in stats.items():
         if k in TEXT_KEYS or k.startswith(("src:", "wan:")):
             if isinstance(v, str):
-                out[k] = v[:20]
+                out[k] = v[:60 if k == "excluded" else 20]
         elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
             out[k] = v
     return out
@@ -219,6 +219,9 @@ def render(state: MonitorState, now: float, hint: str = "q or Ctrl-C: leave (the
         parts.append(Text(f"FL: round {a.get('round', 0)} / {a.get('rounds', '?')} done, participants "
                           f"{a.get('participants', '-')}, updates in {a.get('updates_in', 0)}, mean local loss "
                           f"{'-' if loss is None else f'{loss:.3e}'}" + (f"\n    weights: {weights}" if weights else "")))
+        if a.get("excluded"):  # a robust rule left a client out of the last round: flagged
+            parts.append(Text(f"    flagged (excluded by {a.get('strategy', 'the strategy')} in round {a.get('round')}): "
+                              f"{a['excluded']}", style="bold red"))
     events = list(state.events)  # one copy: under testbed up, Zenoh threads append while this draws
     parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in events) or "  (none yet)")))
     parts.append(Text(hint, style="dim"))

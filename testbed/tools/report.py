@@ -7,10 +7,12 @@ Figures (``FIGURE_PX`` pixels each, under ``RUN_DIR/figures/``):
 | ``omega.png`` | speed deviation omega_i (rad/s) of every generator, whole run and the first seconds (the paper's Fig. 3 panels) |
 | ``delta.png`` | rotor angle relative to the centre of inertia, delta_i - delta_COI (rad), likewise |
 | ``p_u.png`` | ESS set-points P_u,i (pu) |
-| ``sources.png`` | the control source of every generator over time (none, DPFL, CPFL, NN, missing) with the grid events, emulated link faults and process outages of the run |
+| ``sources.png`` | the control source of every generator over time (none, DPFL, CPFL, NN, missing) with the grid events, emulated link faults, process outages and attack windows (hatched red) of the run |
 | ``fl_loss.png`` | mean local loss and participants per federated round (runs that trained) |
 
-``report.md`` has the scenario, the metrics table, the communication summary and the
+The trajectory figures shade the windows of the run's execution attacks (``adversaries``)
+red. ``report.md`` has the scenario, the metrics table, the communication summary, the
+adversaries and what the defences made of them (``metrics.json``'s ``adversaries``) and the
 figures. Trajectories are drawn from at most ``MAX_POINTS`` samples per line (every n-th
 sample), which keeps a report of a 300 s run around a second.
 """
@@ -23,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from fedgrid.plant.modes import Source
+from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.rundir import SCENARIO_FILE, RunDirError, read_rounds, read_run_dir
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario, span
 from fedgrid.testbed.runs.run_metrics import slip_text
@@ -58,7 +61,8 @@ def _thin(t: np.ndarray) -> slice:
     return slice(None, None, max(1, math.ceil(len(t) / MAX_POINTS)))
 
 
-def _trajectory_figure(path: Path, t, y, gens, ylabel: str, title: str) -> None:
+def _trajectory_figure(path: Path, t, y, gens, ylabel: str, title: str, attacks=()) -> None:
+    """``attacks``: (t0, t1) windows of the run's execution attacks, shaded red."""
     plt, fig, (full, zoom) = _figure(2)
     s = _thin(t)
     n_zoom = int(np.searchsorted(t, min(ZOOM_S, t[-1]), side="right"))
@@ -67,10 +71,18 @@ def _trajectory_figure(path: Path, t, y, gens, ylabel: str, title: str) -> None:
         zoom.plot(t[:n_zoom], y[:n_zoom, i], lw=0.8, label=g)
     full.set(xlabel="t (s)", ylabel=ylabel, title=title)
     zoom.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}, first {t[n_zoom - 1]:g} s")
+    for ax in (full, zoom):
+        for i, (t0, t1) in enumerate(attacks):
+            ax.axvspan(t0, min(t1, t[-1]), color="red", alpha=0.12, label="attack" if i == 0 and ax is zoom else None)
     zoom.legend(ncol=2, fontsize=7, loc="best")
     for ax in (full, zoom):
         ax.grid(alpha=0.3)
     _save(plt, fig, path)
+
+
+def attack_windows(scenario, t_end: float) -> list[tuple[float, float]]:
+    """The simulated windows of the scenario's execution attacks (measurement, set-point)."""
+    return [a.window or (0.0, t_end) for a in scenario.adversaries if a.stage != TRAINING]
 
 
 def coi_angles(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
@@ -78,7 +90,7 @@ def coi_angles(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
     return delta - (delta @ inertia / inertia.sum())[:, None]
 
 
-def _sources_figure(path: Path, t, source, gens, events: list[dict]) -> None:
+def _sources_figure(path: Path, t, source, gens, events: list[dict], attacks=()) -> None:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
@@ -99,8 +111,12 @@ def _sources_figure(path: Path, t, source, gens, events: list[dict]) -> None:
             ax.axvspan(opened.pop(ev["what"].removesuffix(" ends")), ev["t"], color="yellow", alpha=0.25)
     for t0 in opened.values():
         ax.axvspan(t0, t[-1], color="yellow", alpha=0.25)
+    for t0, t1 in attacks:
+        ax.axvspan(t0, min(t1, t[-1]), facecolor="none", edgecolor="red", hatch="//", lw=0.0)
     handles = [Patch(color=c, label=n) for n, c in zip(SOURCE_NAMES, SOURCE_COLORS)]
     handles += [Patch(color="yellow", alpha=0.25, label="link fault")]
+    if attacks:
+        handles += [Patch(facecolor="none", edgecolor="red", hatch="//", label="attack")]
     ax.legend(handles=handles, ncol=6, fontsize=8, loc="upper right")
     ax.set(xlabel="t (s)", title="control source per generator; dashed: grid events (red fault, green clear, orange trip), "
            "outages (black kill, purple pause, gray back)")
@@ -149,6 +165,28 @@ def _ess_lines(m: dict, gens: list[str], scenario) -> list[str]:
     return lines
 
 
+def _adversary_lines(adv: dict | None) -> list[str]:
+    """The report's adversaries section (``metrics.json``'s ``adversaries``): the attacks, and
+    what the defences made of them."""
+    if not adv:
+        return []
+    lines = ["", "## Adversaries", ""] + [f"- {a}" for a in adv["attacks"]]
+    det = adv.get("detection")
+    if det is not None:
+        lines += ["", f"Detection by the strategy's exclusions: {det['true_positives']} liars excluded, "
+                  f"{det['false_negatives']} kept, {det['false_positives']} honest clients excluded "
+                  f"(precision {_fmt(det['precision'])}, recall {_fmt(det['recall'])}); distance of the global model "
+                  f"from the clean one: {_fmt(adv.get('model_distance'))} (relative L2)."]
+        lines += ["", "| round | liars | excluded |", "| --- | --- | --- |"]
+        lines += [f"| {r['round']} | {', '.join(r['liars']) or '-'} | {', '.join(r['excluded']) or '-'} |"
+                  for r in det["rounds"]]
+    if adv.get("attacked"):
+        lines += ["", "| attacked generator | ESS energy (pu s) | peak set-point (pu) | pole slips |", "| --- | --- | --- | --- |"]
+        lines += [f"| {g} | {_fmt(r['ess_energy_pu_s'])} | {_fmt(r['ess_peak_pu'])} | {r['pole_slips']} |"
+                  for g, r in adv["attacked"].items()]
+    return lines
+
+
 def make_report(run_dir: Path) -> Path:
     """Write ``report.md`` and ``figures/*.png`` into ``run_dir``; returns the report's path."""
 
@@ -164,11 +202,12 @@ def make_report(run_dir: Path) -> Path:
     figs.mkdir(exist_ok=True)
     t = tr["t"]
     inertia = np.asarray(grid_model(scenario).case.inertia_s, dtype=float)
-    _trajectory_figure(figs / "omega.png", t, tr["omega"], gens, "omega (rad/s)", "speed deviation")
+    spans = attack_windows(scenario, float(t[-1]))
+    _trajectory_figure(figs / "omega.png", t, tr["omega"], gens, "omega (rad/s)", "speed deviation", spans)
     _trajectory_figure(figs / "delta.png", t, coi_angles(tr["delta"], inertia), gens, "delta - delta_COI (rad)",
-                       "rotor angle from the centre of inertia")
-    _trajectory_figure(figs / "p_u.png", t, tr["p_u"], gens, "P_u (pu)", "ESS set-point")
-    _sources_figure(figs / "sources.png", t, tr["source"], gens, run.events)
+                       "rotor angle from the centre of inertia", spans)
+    _trajectory_figure(figs / "p_u.png", t, tr["p_u"], gens, "P_u (pu)", "ESS set-point", spans)
+    _sources_figure(figs / "sources.png", t, tr["source"], gens, run.events, spans)
     if "p_ess" in tr:  # ESS ratings: what the ESS delivered, and its charge
         _trajectory_figure(figs / "p_ess.png", t, tr["p_ess"], gens, "P_ESS (pu)", "ESS power delivered (rated)")
         _trajectory_figure(figs / "soc.png", t, tr["soc"], gens, "SOC", "ESS state of charge")
@@ -205,6 +244,7 @@ def make_report(run_dir: Path) -> Path:
         lines += ["", "## Federated training", "",
                   f"{len(rows)} rounds, final mean local loss {rows[-1]['mean_local_loss']:.3e}; "
                   f"rounds without every client: {', '.join(map(str, partial)) or 'none'}."]
+    lines += _adversary_lines(m.get("adversaries"))
     lines += ["", "## Figures", ""]
     for name in ("omega", "delta", "p_u", "p_ess", "soc", "sources", "fl_loss"):
         if (figs / f"{name}.png").exists():

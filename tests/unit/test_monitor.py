@@ -28,7 +28,10 @@ def test_the_view_from_state_alone():
     text = text_of(st, T0 + 0.5)
     assert "federated training, round 4 of 20 (3 done)" in text
     assert "participants 8" in text and "G10 0.149" in text and "aggregator killed" in text
-    assert "no telemetry" not in text and "waiting" not in text
+    assert "no telemetry" not in text and "waiting" not in text and "flagged" not in text
+    st.on_telemetry("aggregator", {"phase": "train", "round": 4, "rounds": 20, "participants": 9, "strategy": "krum",
+                                   "weight:G10": 0.0, "excluded": "G10"}, at=T0 + 1)
+    assert "flagged (excluded by krum in round 4): G10" in text_of(st, T0 + 1.5)
     assert sparkline([-3, -1, 0, 1, 3], 3.0) == "▁▃▅▆█" and sparkline([], 1.0) == ""
     assert sparkline([5.0, -5.0], 1.0) == "█▁" and sparkline([0.0], 0.0) == "▅"  # clipped; no scale: the middle
 
