@@ -276,6 +276,7 @@ class AgentRole(Role):
                 "omega": pmu.omega, "rocof": pmu.rocof, "label_p_a": self.commands.label,
                 "model_round": self.model.round, "model_entry": self.model.entry, "recorded": len(self.recording.rows),
                 "model_problem": self.model.model_problem, "unready_steps": self.unready_steps,
+                "lies": self.lies, "false_frames": self.fdi.lied if self.fdi is not None else 0,
                 **{f"steps_{s}": n for s, n in self.steps_by_source.items()}, **self.commands.links.stats()}
 
 

@@ -1,0 +1,45 @@
+"""An attacked scenario is the same under ``testbed up`` as under ``testbed run``, bit for
+bit: a Byzantine FL client (G3, sign flip in round 2), false data on G4's own PMU and a
+compromised G2 inverting its set-point, each carried out by that generator's own agent
+process, a normal one (``testbed node agent/G3`` with its own credential)."""
+
+import json
+
+import numpy as np
+
+from fedgrid.agents.policy import load_model
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.orchestrator import up
+from fedgrid.testbed.runs.pipeline import run_to_dir
+
+RAW = {"name": "attacked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"},
+       "deployment": {"default": "dpfl", "G3": "nn"},
+       "training": {"horizon": 3.0, "hidden": [4], "degree": 2, "batch_size": 64},
+       "federation": {"rounds": 2, "clients": ["G2", "G3", "G4"], "strategy": "median"},
+       "adversaries": [{"gen": "G3", "attack": "sign_flip", "rounds": [2, 2]},
+                       {"gen": "G4", "attack": "bias", "value": 0.05, "window": [0.5, 2.0]},
+                       {"gen": "G2", "attack": "invert", "window": [1.0, 2.0]}]}
+
+
+def test_an_attacked_scenario_is_the_same_under_run_and_up(tmp_path):
+    scenario = parse_scenario(RAW)
+    run_to_dir(scenario, tmp_path / "run", retrain=True, cache=tmp_path / "cache_run")
+    result = up(scenario, tmp_path / "up", retrain=True, cache=tmp_path / "cache_up")
+    assert result.code == 0, result.reason
+    with np.load(tmp_path / "run" / "trajectory.npz") as a, np.load(tmp_path / "up" / "trajectory.npz") as b:
+        for key in ("delta", "omega", "p_u", "source"):
+            assert np.array_equal(a[key], b[key]), key
+    ran, upped = (load_model(tmp_path / d / "model.npz")[1] for d in ("run", "up"))
+    assert all(np.array_equal(ran[k], upped[k]) for k in ran)
+    rounds = [json.loads(line) for line in (tmp_path / "up" / "fl_rounds.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rounds] == [1, 2]
+    metrics = json.loads((tmp_path / "up" / "metrics.json").read_text())
+    assert metrics["adversaries"]["attacks"][0] == "sign_flip by G3 in rounds 2..2"
+    assert set(metrics["adversaries"]["attacked"]) == {"G2", "G4"}
+    # the liars are the run's own agent processes (one each, started like every other), and say what they did
+    pids = json.loads((tmp_path / "up" / "processes.json").read_text())["pids"]
+    assert {"agent/G2", "agent/G3", "agent/G4"} <= set(pids) and len(set(pids.values())) == len(pids)
+    stats = json.loads((tmp_path / "up" / "telemetry.json").read_text())
+    assert stats["agent/G2"]["lies"] == 100 and stats["agent/G2"]["mode"] == "dpfl"
+    assert stats["agent/G4"]["false_frames"] == 150 and stats["agent/G5"]["lies"] == 0
+    assert stats["train/agent/G3"]["poisoned"] == 1 and stats["train/agent/G2"]["poisoned"] == 0
