@@ -56,12 +56,13 @@ def model_distance(model: Path, clean: Path) -> float:
     return diff / np.sqrt(sum(float(np.sum(b[k] ** 2)) for k in b))
 
 
-def adversary_metrics(scenario: Scenario, run_dir: Path, metrics: dict, rounds: list[dict] | None) -> dict:
+def adversary_metrics(scenario: Scenario, run_dir: Path, metrics: dict, rounds: list[dict] | None,
+                      cache: Path | None = None) -> dict:
     out: dict = {"attacks": [a.describe() for a in scenario.adversaries]}
     if any(a.stage == TRAINING for a in scenario.adversaries):
         out["detection"] = detection(scenario, rounds or [])
         model = Path(run_dir) / model_cache.MODEL_FILE
-        clean = clean_model(scenario, model_cache.cache_root(run_dir))
+        clean = clean_model(scenario, cache or model_cache.cache_root(run_dir))
         out["model_distance"] = model_distance(model, clean) if clean is not None and model.exists() else None
     liars = sorted({g for a in scenario.adversaries if a.stage != TRAINING for g in a.gens},
                    key=scenario.generators.index)

@@ -344,7 +344,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
     result.steps_per_s = _steps_per_s(telemetry.get(PLANT, {}))
     if result.code == 0:
         result.metrics = finish_run_dir(out, scenario, grid_model(scenario).case, take_run_events(out, run.events),
-                                        telemetry)
+                                        telemetry, cache)
     return result
 
 

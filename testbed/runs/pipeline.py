@@ -103,4 +103,4 @@ def run_to_dir(scenario: Scenario, out: Path, model: GridModel | None = None, re
     write_scenario(out, scenario.to_dict())
     events: list[Event] = []
     result = run_pipeline(scenario, out, model, retrain=retrain, say=say, cache=cache, events=events)
-    return finish_run_dir(out, scenario, model.case, take_run_events(out, events), result.stats)
+    return finish_run_dir(out, scenario, model.case, take_run_events(out, events), result.stats, cache)

@@ -154,10 +154,13 @@ def deployed_models(stats: dict[str, dict], gens) -> dict[str, int]:
     return {g: entries[g] for g in gens if g in entries} if any(e >= 0 for e in entries.values()) else {}
 
 
-def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None) -> dict:
+def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[str, dict] | None = None,
+                   cache: Path | None = None) -> dict:
     """Compute the metrics from the stored trajectory (with ``communication``, from the
-    processes' counters ``stats``, see ``accounting``); write ``metrics.json`` and
-    ``events.jsonl`` (events sorted by simulated time). Returns the metrics."""
+    processes' counters ``stats``, see ``accounting``; with ``adversaries``, the clean model
+    looked up in the model cache ``cache``, default the run directory's); write
+    ``metrics.json`` and ``events.jsonl`` (events sorted by simulated time). Returns the
+    metrics."""
 
     traj = read_trajectory(path)
     metrics = run_metrics(traj["t"], traj["delta"], traj["omega"], traj["p_u"], scenario, case, traj.get("p_ess"),
@@ -170,7 +173,7 @@ def finish_run_dir(path: Path, scenario, case, events: list[dict], stats: dict[s
     if entries:
         metrics["models"] = entries
     if scenario.adversaries:  # absent without: a clean run's metrics.json stays what it was
-        metrics["adversaries"] = adversary_metrics(scenario, path, metrics, read_rounds_if_any(path))
+        metrics["adversaries"] = adversary_metrics(scenario, path, metrics, read_rounds_if_any(path), cache)
     write_metrics(path, metrics)
     write_events(path / EVENTS_FILE, sorted(events, key=lambda e: e.get("t") or 0.0))
     write_provenance(path, provenance())

@@ -18,6 +18,7 @@ An experiment file defines a grid of scenario variants and the tables to make of
         value: average_stability_time_s   # a path into metrics.json, {row} and {col} filled in;
                                           # top.<field>.<n>: the n-th generator by that field
         paper: {F2: [11.5, 87.9, ...]}    # optional: the paper's numbers, per row in column order
+        where: {fault: F2}                # optional: the axes that are neither rows nor columns, each at one label
 
 Each variant is the base deep-merged with its labels' overrides (``null`` removes a key); an
 override may be the path of a scenario file (relative to the experiment file), whose mapping
@@ -135,6 +136,17 @@ def label(v, path, problems):
     return INVALID
 
 
+def where_labels(v, path, problems):
+    """A mapping of axes to one label each (checked against the axes by ``_tables``)."""
+    if isinstance(v, dict) and v and all(isinstance(k, str) for k in v):
+        out = {}
+        for k, x in v.items():
+            out[k] = label(x, f"{path}.{k}", problems)
+        return INVALID if INVALID in out.values() else out
+    problems.append(Problem(path, "a mapping of axes to one label each", describe(v)))
+    return INVALID
+
+
 def value_path(v, path, problems):
     """A path into metrics.json (or a summary figure), ``{row}`` and ``{col}`` filled in."""
     if isinstance(v, str) and v.strip():
@@ -183,6 +195,7 @@ TABLE_FIELDS = {
                    "the n-th generator by that field; or a summary figure"),
     "paper": Field(paper_values, None, "", "the paper's values: {row label: [value per column]}; a cell shows here / paper"),
     "digits": Field(DIGITS, 1, "", "decimals of the cells"),
+    "where": Field(where_labels, None, "", "the other axes, each held at one label: {axis: label}"),
 }
 
 COMPARISON_FIELDS = {
@@ -208,6 +221,7 @@ class Table:
     value: str
     paper: dict | None
     digits: int
+    where: dict[str, str] = field(default_factory=dict)  # the other axes, each at one label
 
 
 @dataclass(frozen=True)
@@ -339,12 +353,20 @@ def _tables(raw: Any, axes: dict[str, list[str]], problems: list) -> list[Table]
             if isinstance(t[key], str) and t[key] not in axes:
                 problems.append(Problem(f"{path}.{key}", "an axis (" + (", ".join(map(str, axes)) or "none") + ") or a "
                                         "list of labels", describe(t[key])))
-        named = {t[key] for key in ("rows", "columns") if isinstance(t[key], str)}
+        where = t["where"] or {}
+        for axis, lab in where.items():
+            if axis not in axes or axis in (t["rows"], t["columns"]):
+                problems.append(Problem(f"{path}.where.{axis}", "an axis that is neither the rows nor the columns ("
+                                        + ", ".join(map(str, axes)) + ")", describe(axis)))
+            elif lab not in axes[axis]:
+                problems.append(Problem(f"{path}.where.{axis}", "one of " + ", ".join(axes[axis]), describe(lab)))
+        named = {t[key] for key in ("rows", "columns") if isinstance(t[key], str)} | set(where)
         if len(problems) == n and named != set(axes):
-            problems.append(Problem(path, f"rows and columns that between them name every axis ({', '.join(map(str, axes))})",
+            problems.append(Problem(path, f"rows, columns and where that between them name every axis ({', '.join(map(str, axes))})",
                                     "neither naming " + ", ".join(str(a) for a in axes if a not in named)))
         if len(problems) == n:
-            out.append(Table(t["title"] or t["value"], t["rows"], t["columns"], t["value"], t["paper"], t["digits"]))
+            out.append(Table(t["title"] or t["value"], t["rows"], t["columns"], t["value"], t["paper"], t["digits"],
+                             dict(where)))
     return out
 
 

@@ -3,7 +3,8 @@ scenarios and tabulate them.
 
 The target is an experiment file (a mapping with ``experiment:``, ``file_format``), one
 scenario file, or a directory of scenario files (``*.yaml``, in name order). Every file is
-validated before anything runs. Each scenario runs, one after another (``_run_serial``; or
+validated before anything runs. Each scenario runs, one after another (``_run_serial``; the
+cells without a Byzantine FL client first, ``clean_first``; or
 ``--jobs N`` at once, each a job process: ``_run_parallel``, ``testbed.tools.jobs``; or
 ``--ray ADDRESS``, each a task on a Ray cluster: ``_run_on_ray``, ``testbed.tools.ray_sweep``),
 into ``DIR/<scenario name>/`` (a complete run directory): with ``testbed up`` when it scripts
@@ -25,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.rundir import default_run_dir, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.runs import model_cache
@@ -82,10 +84,27 @@ def run_cell(sc: Scenario, run_dir: Path, cache: Path, models: dict, say=print,
     return row, metrics
 
 
+def clean_first(scenarios: list[Scenario]) -> list[int]:
+    """The order the cells run in: those without a Byzantine FL client first (their models
+    are the clean ones an attacked cell's ``model_distance`` is measured against), otherwise
+    the experiment's order."""
+    return sorted(range(len(scenarios)), key=lambda i: any(a.stage == TRAINING for a in scenarios[i].adversaries))
+
+
 def _run_serial(pairs, out: Path, cache: Path, say, rows: list, metrics_by_cell: dict) -> bool:
-    """One scenario after another; True if interrupted."""
+    """One scenario after another (``clean_first``); True if interrupted. The rows come
+    back in the experiment's order."""
+    done: list[dict] = []
+    try:
+        return _serial(pairs, out, cache, say, done, metrics_by_cell)
+    finally:
+        order = {sc.name: i for i, (_, sc) in enumerate(pairs)}
+        rows += sorted(done, key=lambda r: order[r["scenario"]])
+
+
+def _serial(pairs, out: Path, cache: Path, say, rows: list, metrics_by_cell: dict) -> bool:
     models: dict[str, object] = {}  # by case: every scenario of one case shares its grid model
-    for f, sc in pairs:
+    for f, sc in (pairs[i] for i in clean_first([sc for _, sc in pairs])):
         say(f"== {sc.name} ({f}, testbed {'up' if sc.outages else 'run'})")
         try:
             row, metrics = run_cell(sc, out / sc.name, cache, models, say)
@@ -107,7 +126,7 @@ def _run_parallel(scenarios: list[Scenario], out: Path, cache: Path, jobs: int, 
     own session, stopped by its PID); each ``up`` has its own router port and run id.
     Rows come back in the experiment's order. Ctrl-C (or SIGTERM) stops every job (SIGTERM,
     then SIGKILL after a grace period) and returns True with what finished."""
-    queue = list(scenarios)
+    queue = [scenarios[i] for i in clean_first(scenarios)]
     running: dict[str, subprocess.Popen] = {}
     by_name: dict[str, dict] = {}
     interrupted = False

@@ -207,7 +207,7 @@ def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) 
         for r in rows:
             line = []
             for j, c in enumerate(cols):
-                labels = {}
+                labels = dict(t.where)
                 if isinstance(t.rows, str):
                     labels[t.rows] = r
                 if isinstance(t.columns, str):
