@@ -114,3 +114,19 @@ def test_the_cli_exits_2_with_one_line_per_problem(tmp_path, capsys, command):
     assert main(args) == 2
     [line] = capsys.readouterr().err.strip().splitlines()
     assert "duplicate key 'seeds'" in line
+
+
+def test_a_table_holds_the_axes_it_does_not_show_at_one_label(tmp_path):
+    raw = good()
+    raw["variants"]["control"] = {"dpfl": {}, "none": {"deployment": {"default": "none"}}}
+    raw["tables"] = [{"rows": "control", "columns": ["G2"], "value": "generators.{col}.hops", "where": {"fault": "F3"}}]
+    exp = load_experiment(write(tmp_path, raw))
+    assert exp.tables[0].where == {"fault": "F3"}
+    raw["tables"] = [{"rows": "control", "columns": ["G2"], "value": "x", "where": {"fault": "F9"}},
+                     {"rows": "control", "columns": "fault", "value": "x", "where": {"fault": "F2"}},
+                     {"rows": "control", "columns": ["G2"], "value": "x"}]
+    f = write(tmp_path, raw)
+    assert problem_lines(f) == [
+        f"{f}: tables[0].where.fault: expected one of F2, F3, found 'F9' (text)",
+        f"{f}: tables[1].where.fault: expected an axis that is neither the rows nor the columns (fault, control), found 'fault' (text)",
+        f"{f}: tables[2]: expected rows, columns and where that between them name every axis (fault, control), found neither naming fault"]

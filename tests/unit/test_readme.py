@@ -7,6 +7,7 @@ from pathlib import Path
 
 from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts.scenario import (
+    ADVERSARY_FIELDS,
     BALANCE_FIELDS,
     ESS_RATING_FIELDS,
     FEDERATION_FIELDS,
@@ -32,6 +33,7 @@ def test_the_scenario_reference_documents_every_scenario_key():
     keys += [f"training.balance.{k}" for k in BALANCE_FIELDS]
     keys += [f"network[].{k}" for k in NETWORK_FIELDS] + [f"outages[].{k}" for k in OUTAGE_FIELDS]
     keys += [f"ess.{k}" for k in ESS_RATING_FIELDS] + ["ess", "ess.G1"]
+    keys += [f"adversaries[].{k}" for k in ADVERSARY_FIELDS]
     keys += ["deployment.default", "deployment.G1", "grid.events[].t", "grid.events[].kind", "name", "seed"]
     missing = [k for k in keys if f"`{k}`" not in reference]
     assert not missing
@@ -74,7 +76,8 @@ def test_the_scenario_reference_states_the_schema_defaults_and_units():
     rows = reference_rows()
     tables = {"plant": PLANT_FIELDS, "runtime": RUNTIME_FIELDS, "training": TRAINING_FIELDS,
               "federation": FEDERATION_FIELDS, "network[]": NETWORK_FIELDS, "outages[]": OUTAGE_FIELDS,
-              "grid.fault": fault_fields(load_ieee39()), "training.balance": BALANCE_FIELDS, "ess": ESS_RATING_FIELDS}
+              "grid.fault": fault_fields(load_ieee39()), "training.balance": BALANCE_FIELDS, "ess": ESS_RATING_FIELDS,
+              "adversaries[]": ADVERSARY_FIELDS}
     wrong = []
     for prefix, fields in tables.items():
         for name, f in fields.items():

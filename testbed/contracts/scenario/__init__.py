@@ -47,6 +47,7 @@ from fedgrid.testbed.contracts.scenario.fields import (
 )
 from fedgrid.testbed.contracts.scenario.parsing import latency_steps, load_scenario, parse_scenario
 from fedgrid.testbed.contracts.scenario.schema import (
+    ADVERSARY_FIELDS,
     BALANCE_FIELDS,
     DEFAULT_REFERENCE,
     ESS_RATING_FIELDS,
@@ -90,7 +91,7 @@ from fedgrid.testbed.contracts.scenario.yaml_file import UniqueKeyLoader, read_y
 __all__ = [
     "CASE_EXPECTED", "DEFAULT_REFERENCE", "ESS_RATING_FIELDS", "EVENT_KINDS", "EssSettings", "FEDERATION_FIELDS", "GRID_FIELDS", "INVALID", "NEEDS_P",
     "NEEDS_STEPS", "NETWORK_FIELDS", "OUTAGE_FIELDS", "PLANT_FIELDS", "REQUIRED", "RUNTIME_FIELDS", "SCENARIO_FIELDS",
-    "TRAINING_FIELDS", "BALANCE_FIELDS", "FaultRef", "FederationSettings", "Field", "Parser", "PlantSettings", "Problem",
+    "TRAINING_FIELDS", "ADVERSARY_FIELDS", "BALANCE_FIELDS", "FaultRef", "FederationSettings", "Field", "Parser", "PlantSettings", "Problem",
     "RuntimeSettings", "Scenario", "ScenarioError", "TrainingSettings", "UniqueKeyLoader", "activation", "any_text",
     "as_is", "boolean", "bus_number", "check_model", "check_timeline", "choice", "deployment_fields", "describe", "ess_fields",
     "event_fields", "fault_fields", "generators", "grid_model", "impedance", "integer", "interval", "join_path",
