@@ -72,7 +72,7 @@ def test_a_bad_user_strategy_or_parameter_is_one_line_per_problem(tmp_path):
     base = {"name": "u", "training": {}, "deployment": {"default": "nn"}}
     cases = [({"strategy": "no_such_module:X"}, "federation.strategy: expected an importable module:Class"),
              ({"strategy": "json:dumps"}, "federation.strategy: expected a subclass of fedgrid.server.strategies.Strategy"),
-             ({"strategy": "median"}, f"federation.strategy: expected one of {', '.join(REGISTRY)}, or module:Class"),
+             ({"strategy": "geometric_median"}, f"federation.strategy: expected one of {', '.join(REGISTRY)}, or module:Class"),
              ({"strategy": f"{__name__}:CappedInertia", "strategy_params": {"cap": -1}},
               "federation.strategy_params.cap: expected a number >= 0"),
              ({"strategy_params": {"cap": 0.3}}, "federation.strategy_params.cap: expected a parameter of IIWFedAvg (known: none)")]
