@@ -11,6 +11,7 @@ from fedgrid.agents.policy import load_model
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
+from fedgrid.testbed.tools.report import make_report
 
 RAW = {"name": "attacked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"},
        "deployment": {"default": "dpfl", "G3": "nn"},
@@ -43,3 +44,8 @@ def test_an_attacked_scenario_is_the_same_under_run_and_up(tmp_path):
     assert stats["agent/G2"]["lies"] == 100 and stats["agent/G2"]["mode"] == "dpfl"
     assert stats["agent/G4"]["false_frames"] == 150 and stats["agent/G5"]["lies"] == 0
     assert stats["train/agent/G3"]["poisoned"] == 1 and stats["train/agent/G2"]["poisoned"] == 0
+    # the report lists the attacks and what the rule made of them, and shades their windows
+    report = make_report(tmp_path / "up").read_text()
+    assert "## Adversaries" in report and "- sign_flip by G3 in rounds 2..2" in report
+    assert "| 2 | G3 |" in report and "| G2 |" in report and "| G4 |" in report
+    assert (tmp_path / "up" / "figures" / "sources.png").stat().st_size > 10_000
