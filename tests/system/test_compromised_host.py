@@ -30,10 +30,10 @@ from tests.support import processes, session_as, start_up, stopped_at_exit, wait
 
 pytestmark = pytest.mark.system
 
-# 60 s of F2 (6000 lockstep steps): long enough that the attack, ~7 s of wall time from the
-# first step, lands while the plant steps also on a fast machine (700 steps/s); 45 s at 143
-# steps/s (this machine under a load of 9)
-HORIZON_STEPS = 6000
+# 45 s of F2 (4500 lockstep steps): long enough that the attack, ~7 s of wall time from the
+# first step (3200 steps at 700 steps/s, a fast machine; G5's own actions time out meanwhile),
+# lands while the plant steps; 31 s of stepping at 143 steps/s (this machine under a load of 9)
+HORIZON_STEPS = 4500
 RAW = {"name": "compromised", "plant": {"horizon": HORIZON_STEPS / 100}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
 LIES = ((100, 200, 1e6), (200, 300, 1.7e308))  # (first step, end step, set-point pu)
 FLOOD_FROM, FLOOD_S, MAPS = 300, 5.0, 20
