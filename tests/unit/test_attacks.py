@@ -116,6 +116,14 @@ def test_colluders_send_what_their_shared_honest_updates_give(attack):
         assert np.allclose(sent["G2"][k], want)
 
 
+def test_attacks_of_one_host_may_not_overlap_in_one_place():
+    bias = {"gen": "G5", "attack": "bias", "window": [1.0, 2.5]}
+    with pytest.raises(ScenarioError, match=r"adversaries\[1\]: expected one measurement attack per host"):
+        _execution([bias, {**bias, "attack": "ramp", "window": [2.0, 2.9]}])
+    both = _execution([bias, {**bias, "target": "pdc"}, {**bias, "window": [2.5, 3.0]}])
+    assert [a.target for a in both.adversaries] == ["local_pmu", "pdc", "local_pmu"]
+
+
 def test_alie_z_is_baruchs_quantile():
     assert attacks.alie_z(9, 2) == pytest.approx(0.4307272992954576)  # s = 3, Phi^-1(6/9)
     assert attacks.alie_z(50, 12) == pytest.approx(0.5828415072712162)  # n = 50, f = 12: s = 14, Phi^-1(36/50)

@@ -282,9 +282,11 @@ def _parse_adversaries(raw: Any, plant: PlantSettings | None, fed: FederationSet
                            if a[k] is not None or d is not None)
             adv = Adversary(tuple(a["gen"]), a["attack"], a["rounds"], a["window"], a["target"], a["signal"], a["record"],
                             params)
-            clash = next((o for o in out if o.stage == adv.stage and set(o.gens) & set(adv.gens) and _overlap(o, adv)), None)
+            clash = next((o for o in out if o.stage == adv.stage and o.target == adv.target and set(o.gens) & set(adv.gens)
+                          and _overlap(o, adv)), None)
             if clash is not None:
-                problems.append(Problem(f"{path}", f"one {adv.stage} attack per host at a time", f"it overlaps {clash.describe()}"))
+                problems.append(Problem(f"{path}", f"one {adv.stage} attack per host (and target) at a time",
+                                        f"it overlaps {clash.describe()}"))
                 continue
             out.append(adv)
     return tuple(out)
