@@ -150,8 +150,6 @@ class RobustStrategy(Strategy):
     federation when the scenario is read; a round that closes with fewer participants than it
     needs falls back to the coordinate-wise median, which needs no ``f``."""
 
-    min_clients = 1
-
     def needs(self, n: int) -> str | None:
         """Why ``n`` participants are too few for this rule, or None."""
         return None
@@ -182,5 +180,11 @@ class RobustStrategy(Strategy):
         return ModelSet(unstack(vec, updates[0].params)), {u.client: float(s) for u, s in zip(updates, share)}
 
     def aggregate(self, updates: list[ClientUpdate]) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-        models, w = self.aggregate_models(updates, ModelSet(updates[0].params))
+        """``aggregate_models`` without the model the round started from (the rounds always
+        pass it): the clipping rules then measure each change from the updates' coordinate-wise
+        median."""
+        if not updates:
+            raise ValueError("no updates to aggregate")
+        start = unstack(coordinate_median(stack([u.params for u in updates]))[0], updates[0].params)
+        models, w = self.aggregate_models(updates, ModelSet(start))
         return models.params, w
