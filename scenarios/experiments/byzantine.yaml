@@ -17,7 +17,9 @@ variants:
     IIWFedAvg: {}
     median: {federation: {strategy: median}}
     trimmed_mean: {federation: {strategy: trimmed_mean}}
+    trimmed_mean_b034: {federation: {strategy: trimmed_mean, strategy_params: {beta: 0.34}}}
     multikrum: {federation: {strategy: multikrum}}
+    bulyan: {federation: {strategy: bulyan}}
     iiw_median: {federation: {strategy: iiw_median}}
     iiw_multikrum: {federation: {strategy: iiw_multikrum}}
     iiw_clip: {federation: {strategy: iiw_clip}}
