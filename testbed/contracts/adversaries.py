@@ -61,9 +61,6 @@ ATTACKS: dict[str, tuple[str, dict[str, float | None]]] = {
     "random": (SETPOINT, {"value": 4.0}),
     "flood": (SETPOINT, {"copies": 100.0}),
 }
-PARAMETER_UNITS = {"factor": "x", "sigma": "parameter units (training) or the signal's (rad/s, rad)", "z": "std",
-                   "epsilon": "x", "lag": "rounds (stale) or steps (delay)", "value": "rad/s or rad (bias), pu (set-points)",
-                   "rate": "the signal's unit per s", "copies": "messages per step"}
 WHOLE = ("lag", "copies")  # parameters that count
 FDI_TARGETS = ("local_pmu", "pdc")  # where a measurement attack lies
 SIGNALS = ("omega", "delta")
