@@ -190,3 +190,33 @@ def test_the_monitor_says_a_run_killed_under_it_has_ended_or_died_and_leaves_on_
         assert term.raw.rstrip().endswith(b"\x1b[?25h") and term.line_discipline_restored()
     finally:
         term.close()
+
+
+def test_the_monitor_flags_the_client_a_robust_rule_excludes(tmp_path):
+    """A sign-flipping G6 under Krum, watched through a real terminal while the federation
+    trains: the monitor names it flagged, with the rule and the round. The training is long
+    (5000 small rounds, ~40 a second here) so that the monitor attaches while it runs; the
+    run is stopped with Ctrl-C once the flag is seen."""
+    raw = {"name": "flagged", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}, "deployment": {"default": "nn"},
+           "training": {"horizon": 3.0, "hidden": [4], "degree": 2, "batch_size": 64, "epochs": 1},
+           "federation": {"rounds": 5000, "clients": ["G2", "G3", "G4", "G5", "G6"], "strategy": "krum"},
+           "adversaries": [{"gen": "G6", "attack": "sign_flip", "rounds": [1, 5000]}]}
+    f = write_scenario(tmp_path / "flagged.yaml", raw)
+    logs = tmp_path / "logs"
+    up = start_up(f, logs / "flagged", "--retrain")
+    with stopped_at_exit(up):
+        wait_for(lambda: (logs / "flagged" / "processes.json").exists(), 60, "the run to start")
+        term = Terminal([cli_exe(), "monitor", "--logs", str(logs)])
+        try:
+            flag = re.compile(r"flagged \(excluded by krum in round \d+\): [G0-9, ]*\bG6\b")
+            text = term.read_until(lambda t: flag.search(t[t.rfind("fedgrid run"):]), 120)
+            frame = text[text.rfind("fedgrid run"):]
+            assert "phase: federated training" in frame and re.search(r"FL: round \d+ / 5000 done", frame)
+            term.type(b"q")
+            assert term.wait(10) == 0
+        finally:
+            term.close()
+        info = processes(logs / "flagged")
+        assert up.poll() is None  # still training: the flag was seen live
+        stop_with_sigint(up)
+    assert_group_gone(info)
