@@ -13,16 +13,20 @@ so the heaviest machine is the best place to attack from; each rule below bounds
 import numpy as np
 
 from fedgrid.server.strategies.base import Context
-from fedgrid.server.strategies.krum import F_PARAM
-from fedgrid.server.strategies.norm_clip import TAU, clipped_changes
-from fedgrid.server.strategies.robust import RobustStrategy, krum_select, weighted_median, whole
+from fedgrid.server.strategies.krum import Krum
+from fedgrid.server.strategies.norm_clip import NormClip, clipped_changes
+from fedgrid.server.strategies.robust import RobustStrategy, krum_select, weighted_median
 
 
 class _Inertia(RobustStrategy):
+    """The inertia constants H_i (s) of the clients; the rule's own parameters go to the
+    robust rule it is built on (the next class in the method order)."""
+
     def __init__(self, inertia_s: dict[str, float], **params: float):
         if any(h <= 0 for h in inertia_s.values()):
             raise ValueError("inertia constants must be positive")
         self.inertia_s = dict(inertia_s)
+        super().__init__(**params)
 
     @classmethod
     def build(cls, context: Context, **params: float):
@@ -40,17 +44,9 @@ class IIWMedian(_Inertia):
         return weighted_median(X, self.h(updates))
 
 
-class IIWMultiKrum(_Inertia):
+class IIWMultiKrum(_Inertia, Krum):
     name = "iiw_multikrum"
     summary = "IIWFedAvg over the n - f updates of best Krum score (n > 2f + 2)"
-    parameters = {"f": F_PARAM}
-
-    def __init__(self, inertia_s: dict[str, float], f: float = 1.0):
-        super().__init__(inertia_s)
-        self.f = whole(f, "f")
-
-    def needs(self, n):
-        return None if n > 2 * self.f + 2 else f"Krum needs n > 2f + 2 = {2 * self.f + 2}"
 
     def rule(self, X, updates, current):
         sel = np.sort(krum_select(X, self.f, len(X) - self.f))
@@ -60,14 +56,9 @@ class IIWMultiKrum(_Inertia):
         return w @ X, w
 
 
-class IIWClip(_Inertia):
+class IIWClip(_Inertia, NormClip):
     name = "iiw_clip"
     summary = "IIWFedAvg over the updates' changes, each clipped to norm tau (0: the round's median)"
-    parameters = {"tau": TAU}
-
-    def __init__(self, inertia_s: dict[str, float], tau: float = 0.0):
-        super().__init__(inertia_s)
-        self.tau = tau
 
     def rule(self, X, updates, current):
         D, c = clipped_changes(X, current, self.tau)
