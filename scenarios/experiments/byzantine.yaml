@@ -63,3 +63,32 @@ tables:
     value: adversaries.detection.false_positives
     digits: 0
     where: {fault: F2}
+comparisons:
+  - title: "bulyan - IIWFedAvg, distance of the global model from the clean one (relative L2)"
+    axis: method
+    a: bulyan
+    b: IIWFedAvg
+    value: adversaries.model_distance
+    digits: 3
+  - title: "iiw_clip - IIWFedAvg, distance of the global model from the clean one (relative L2)"
+    axis: method
+    a: iiw_clip
+    b: IIWFedAvg
+    value: adversaries.model_distance
+    digits: 3
+  - title: "median - FedAvg, distance of the global model from the clean one (relative L2)"
+    axis: method
+    a: median
+    b: FedAvg
+    value: adversaries.model_distance
+    digits: 3
+  - title: "bulyan - IIWFedAvg, largest angle spread (rad)"
+    axis: method
+    a: bulyan
+    b: IIWFedAvg
+    value: max_angle_spread_rad
+  - title: "iiw_clip - IIWFedAvg, largest angle spread (rad)"
+    axis: method
+    a: iiw_clip
+    b: IIWFedAvg
+    value: max_angle_spread_rad
