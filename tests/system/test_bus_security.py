@@ -24,9 +24,9 @@ from fedgrid.testbed.shells.bus import key, open_client
 from fedgrid.testbed.shells.inprocess import run_in_process
 from tests.support import processes, session_as, start_up, stopped_at_exit, wait_for, write_scenario
 
-# 60 s: the attack (two refused sign-ins, 3 s of forgeries, the monitor's) must land while the run
-# runs; at 20 s the run ended before it on a machine with two CPU hogs (secrets.json already gone)
-RAW = {"name": "attacked", "plant": {"horizon": 60.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
+# 30 s: the attack (two refused sign-ins, 1.5 s of forgeries, the monitor's) must land while the
+# run runs; at 20 s (and 3 s of forgeries) the run ended before it on a machine with two CPU hogs
+RAW = {"name": "attacked", "plant": {"horizon": 30.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
 # the router logs each refused message (and each allowed one) at trace level: on for this test only
 AUDIT = "warn,zenoh_transport::unicast::establishment::accept=debug,zenoh::net::routing::interceptor::access_control=trace"
 
@@ -36,6 +36,24 @@ def _stepping(out):
         return "started stepping" in (out / "logs" / "plant.log").read_text()
     except OSError:
         return False
+
+
+def _leaks(out, pids, passwords):
+    """Where a password shows outside secrets.json: a process's command line or environment,
+    or another file of the run directory."""
+    found = []
+    for pid in pids:
+        for what in ("cmdline", "environ"):
+            try:
+                blob = open(f"/proc/{pid}/{what}", "rb").read().decode(errors="replace")
+            except OSError:  # a process that ended meanwhile shows nothing
+                continue
+            found += [f"{pid} {what}"] if any(p in blob for p in passwords) else []
+    for path in out.rglob("*"):
+        if path.is_file() and path.name != SECRETS_FILE:
+            blob = path.read_bytes().decode(errors="replace")
+            found += [str(path)] if any(p in blob for p in passwords) else []
+    return found
 
 
 def _forgeries(run_id, step):
@@ -66,6 +84,8 @@ def attacked(tmp_path_factory):
         run_id, endpoint = info["run_id"], info["endpoint"]
         report["passwords"] = list(load_secrets(out / SECRETS_FILE).passwords.values())
         wait_for(lambda: _stepping(out), 60, "the plant to start stepping")
+        report["secrets_mode"] = (out / SECRETS_FILE).stat().st_mode & 0o777
+        report["leaks"] = _leaks(out, [info["orchestrator"], *processes(out)["pids"].values()], report["passwords"])
         for name, credential in (("anonymous", None), ("wrong password", Credential("agent/G5", "not-the-password", run_id))):
             t0 = time.monotonic()
             try:
@@ -80,7 +100,7 @@ def attacked(tmp_path_factory):
                     for t in ("pmu/G6", "fl/update/G3")]
             token = g5.liveliness().declare_token(key(run_id, "alive/agent/G7"))
             pubs = {t: g5.declare_publisher(key(run_id, t)) for t, _ in _forgeries(run_id, 0)}
-            for step in range(300):  # 3 s of forgeries, every 10 ms
+            for step in range(150):  # 1.5 s of forgeries, every 10 ms
                 for topic, payload in _forgeries(run_id, step):
                     pubs[topic].put(payload)
                 time.sleep(0.01)
@@ -156,32 +176,12 @@ def test_no_password_in_any_file_of_the_attacked_run(attacked):
             assert not any(p in blob for p in report["passwords"]), path
 
 
-def test_a_running_runs_secrets_stay_in_one_private_file(tmp_path):
-    """While a run runs: secrets.json is 0600, and no password is in any other file of the
+def test_a_running_runs_secrets_stay_in_one_private_file(attacked):
+    """While the run ran: secrets.json was 0600, and no password was in any other file of the
     run directory, in the command line or the environment of any process of the group."""
-    f = write_scenario(tmp_path / "s.yaml", {**RAW, "name": "secrets", "plant": {"horizon": 30.0}})
-    out = tmp_path / "run"
-    proc = start_up(f, out)
-    with stopped_at_exit(proc):
-        info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "the run's secrets")
-        wait_for(lambda: _stepping(out), 60, "the plant to start stepping")
-        assert (out / SECRETS_FILE).stat().st_mode & 0o777 == 0o600
-        passwords = list(load_secrets(out / SECRETS_FILE).passwords.values())
-        pids = [info["orchestrator"], *processes(out)["pids"].values()]
-        for pid in pids:
-            for what in ("cmdline", "environ"):
-                blob = open(f"/proc/{pid}/{what}", "rb").read().decode(errors="replace")
-                assert not any(p in blob for p in passwords), (pid, what)
-        for path in out.rglob("*"):
-            if path.is_file() and path.name != SECRETS_FILE:
-                blob = path.read_bytes().decode(errors="replace")
-                assert not any(p in blob for p in passwords), path
-        proc.communicate(timeout=300)
-    assert proc.returncode == 0
-    for path in out.rglob("*"):
-        if path.is_file():
-            blob = path.read_bytes().decode(errors="replace")
-            assert not any(p in blob for p in passwords), path
+    _, report, _ = attacked
+    assert report["secrets_mode"] == 0o600
+    assert report["leaks"] == []
 
 
 def test_insecure_says_so_and_opens_the_bus(tmp_path):

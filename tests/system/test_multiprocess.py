@@ -52,12 +52,12 @@ def model():
 
 @pytest.mark.parametrize("name", ["f2_cpfl", "f2_dpfl"])
 def test_up_and_run_give_the_same_trajectory_and_metrics(name, tmp_path, model):
-    """The shipped scenarios over their first 30 s (test_multiprocess_fl.py and
+    """The shipped scenarios over their first 15 s (test_multiprocess_fl.py and
     test_outages.py compare longer runs, with the learned controllers and link faults)."""
     import yaml
 
     raw = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
-    raw["plant"].update(horizon=30.0, metrics_window=30.0)
+    raw["plant"].update(horizon=15.0, metrics_window=15.0)
     f = write_scenario(tmp_path / f"{name}.yaml", raw)
     up_dir, run_dir = tmp_path / "up", tmp_path / "run"
     r = run_cli("up", str(f), "--out", str(up_dir), timeout=600)

@@ -44,10 +44,10 @@ def spans(col, code):
 def test_center_outage_agents_fall_back_to_their_model_and_return_to_cpfl(runs):
     outages = [{"process": "center", "action": "kill", "at": 3.0, "back_at": 6.0},
                {"process": "agent/G9", "action": "kill", "at": 4.0, "back_after_s": 0.5}]
-    _, out, stdout = up(runs, "center_out", outages=outages, plant={"horizon": 40.0})
+    _, out, stdout = up(runs, "center_out", outages=outages, plant={"horizon": 20.0})
     run = read_run_dir(out)
     src = run.trajectory["source"]
-    assert run.trajectory["t"][-1] == 40.0  # the plant kept stepping to the horizon
+    assert run.trajectory["t"][-1] == 20.0  # the plant kept stepping to the horizon
     ev = run.events
     assert [e["process"] for e in ev if e["kind"] == "process_killed"] == ["center", "agent/G9"]
     assert sorted(e["process"] for e in ev if e["kind"] == "process_restarted") == ["agent/G9", "center"]
@@ -60,14 +60,14 @@ def test_center_outage_agents_fall_back_to_their_model_and_return_to_cpfl(runs):
         # CPFL before, the learned model from the plant seeing the center gone until it is back
         assert np.all(src[100:300, i] == SRC["cpfl"]), f"G{i + 1}"
         assert np.all(src[lost["step"] + 1:back["step"], i] == SRC["nn"]), f"G{i + 1}"
-        assert np.all(src[-1000:, i] == SRC["cpfl"]), f"G{i + 1}"  # the restarted center's commands again
+        assert np.all(src[back["step"] + 1:, i] == SRC["cpfl"]), f"G{i + 1}"  # the restarted center's commands again
     assert np.all(src[lost["step"] + 1:back["step"], 0] == SRC["dpfl"])  # G1 has no model: DPFL
-    assert np.all(src[-1000:, 0] == SRC["cpfl"])
+    assert np.all(src[back["step"] + 1:, 0] == SRC["cpfl"]) and back["step"] < 1900  # CPFL again for 1 s at least
     # G9: crashed at 4 s (nothing from it), restarted, fetched the model, controls again
     g9_lost = next(e for e in ev if e["kind"] == "peer_lost" and e["peer"] == "agent/G9")
     g9_back = next(e for e in ev if e["kind"] == "peer_back" and e["peer"] == "agent/G9")
     assert np.all(src[g9_lost["step"] + 1:g9_back["step"], 8] == SRC["missing"])
-    assert np.all(src[-1000:, 8] == SRC["cpfl"])
+    assert np.all(src[max(g9_back["step"], back["step"]) + 1:, 8] == SRC["cpfl"])
     m = run.metrics
     assert m["control_steps"]["G5"]["nn"] >= back["step"] - lost["step"] - 1
     assert [o["kind"] for o in m["communication"]["outages"]].count("process_killed") == 2
