@@ -1,4 +1,5 @@
-"""Grid events and the fault library: the paper's F1..F5 (its Table II) and the training
+"""Grid events and fault libraries. Each case folder may hold its library (``faults.csv``,
+``parse_fault_table``); IEEE 39's holds the paper's F1..F5 (its Table II) and the training
 contingencies T1..T4 (not the paper's: other buses and lines of IEEE 39, for training on
 several faults and testing on F2..F5 that the model has not seen).
 
@@ -7,6 +8,7 @@ Buses and lines are named by MATPOWER bus numbers; times in seconds of simulated
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
 
 T_FAULT_S = 0.5  # fault inception, s
@@ -45,19 +47,36 @@ class FaultSpec:
     trip: tuple[tuple[int, int], ...]
 
 
-FAULT_LIBRARY: dict[str, FaultSpec] = {
-    "F1": FaultSpec(17, ((17, 18),)),
-    "F2": FaultSpec(11, ((10, 11),)),
-    "F3": FaultSpec(22, ((21, 22),)),
-    "F4": FaultSpec(29, ((28, 29),)),
-    "F5": FaultSpec(5, ((5, 8),)),
-    # Training contingencies (not in the paper): a bus fault cleared by tripping one adjacent
-    # line that leaves IEEE 39 connected, on buses none of F1..F5 faults.
-    "T1": FaultSpec(4, ((4, 14),)),
-    "T2": FaultSpec(16, ((16, 21),)),
-    "T3": FaultSpec(26, ((26, 27),)),
-    "T4": FaultSpec(3, ((3, 4),)),
-}
+FAULTS_FILE = "faults.csv"  # a case folder's fault library: name,bus,trip[,note]
+
+
+def parse_fault_table(text: str) -> dict[str, FaultSpec]:
+    """A case's fault library from its ``faults.csv``: one row per contingency, ``name``
+    (F1, ...), ``bus`` (the faulted bus, a MATPOWER number) and ``trip`` (the branches opened
+    at clearing, ``a-b`` pairs of bus numbers separated by ``;``; where parallel circuits join
+    a pair, one trip opens one circuit), and any other columns (``note``) ignored. ValueError
+    (one line) on a malformed table."""
+    rows = [r for r in csv.reader(text.splitlines()) if r]
+    if not rows or not {"name", "bus", "trip"} <= {h.strip() for h in rows[0]}:
+        raise ValueError(f"{FAULTS_FILE}: a header with name,bus,trip expected")
+    header = [h.strip() for h in rows[0]]
+    out: dict[str, FaultSpec] = {}
+    for n, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ValueError(f"{FAULTS_FILE} line {n}: {len(header)} values expected, found {len(row)}")
+        f = {h: v.strip() for h, v in zip(header, row)}
+        try:
+            trip = tuple(tuple(int(b) for b in pair.split("-")) for pair in f["trip"].split(";"))
+            spec = FaultSpec(int(f["bus"]), trip)
+        except ValueError:
+            raise ValueError(f"{FAULTS_FILE} line {n}: bus a whole number and trip a-b[;c-d...], "
+                             f"found {f['bus']!r}, {f['trip']!r}") from None
+        if any(len(pair) != 2 for pair in trip) or not f["name"] or f["name"] in out:
+            raise ValueError(f"{FAULTS_FILE} line {n}: a new name and pairs of buses expected")
+        out[f["name"]] = spec
+    return out
+
+
 PAPER_FAULTS = ("F1", "F2", "F3", "F4", "F5")  # the paper's Table II; the rest of the library is the testbed's
 
 

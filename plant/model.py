@@ -56,6 +56,11 @@ class GridModel:
             return topology.with_fault(idx[event.bus], event.impedance)
         if event.kind == "clear":
             return topology.without_fault(None if event.bus is None else idx[event.bus])
-        if event.kind == "trip":
-            return topology.with_trips(self.case.find_branch(a, b) for a, b in event.lines)
+        if event.kind == "trip":  # of parallel circuits, the first still closed
+            opened: list[int] = []
+            for a, b in event.lines:
+                closed = [k for k in self.case.circuits[frozenset((int(a), int(b)))]
+                          if self.case.branch_on[k] and k not in topology.tripped and k not in opened]
+                opened.append(closed[0] if closed else self.case.find_branch(a, b))
+            return topology.with_trips(opened)
         raise ValueError(f"unknown event kind {event.kind!r}")

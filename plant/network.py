@@ -1,7 +1,9 @@
 """Network cases as plain tables, and their bus admittance matrix.
 
-A case is a folder of CSV tables in MATPOWER's layout plus classical machine data (the
-shipped one: IEEE 39, ``plant/data/ieee39/``; its README describes every file and column).
+A case is a folder of CSV tables in MATPOWER's layout plus classical machine data, and
+optionally its fault library (``faults.csv``). Shipped: IEEE 39 (``plant/data/ieee39/``; its
+README describes every file and column), Kundur's two areas, IEEE 14, NPCC and WECC
+(converted from PSS/E files by ``plant/importers``; their READMEs name sources and rules).
 Units follow MATPOWER: powers in MW / Mvar in the tables, converted to per unit on
 ``base_mva`` here; impedances in pu; angles in degrees in the tables and radians in code.
 """
@@ -10,15 +12,23 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from fedgrid.plant.faults import FAULTS_FILE, FaultSpec, parse_fault_table
+
 DEFAULT_CASE = "ieee39"
-SHIPPED_CASES = {"ieee39": "fedgrid.plant.data.ieee39"}  # case name -> package holding its tables
+SHIPPED_CASES = {  # case name -> package holding its tables
+    "ieee39": "fedgrid.plant.data.ieee39",
+    "kundur": "fedgrid.plant.data.kundur",
+    "npcc": "fedgrid.plant.data.npcc",
+    "wecc": "fedgrid.plant.data.wecc",
+    "ieee14": "fedgrid.plant.data.ieee14",
+}
 DATA_PACKAGE = SHIPPED_CASES[DEFAULT_CASE]
 CASE_FILES = ("baseMVA.txt", "bus.csv", "branch.csv", "gen.csv", "gen_dynamics.csv")
 COLUMNS = {  # the columns a case's tables must have (MATPOWER's others may be there too)
@@ -41,8 +51,11 @@ def case_folder(source: str | Path):
 
 
 def case_files(source: str | Path) -> list:
-    """The data files of a case (``*.csv``, ``*.txt``), by name: what determines it."""
-    return sorted((p for p in case_folder(source).iterdir() if p.name.endswith((".csv", ".txt"))), key=lambda p: p.name)
+    """The tables that determine a case's network and machines (``CASE_FILES``), by name:
+    what the model cache hashes. The fault library (``faults.csv``) is not among them: a
+    scenario holds its faults resolved to bus and trip."""
+    folder = case_folder(source)
+    return [folder.joinpath(n) for n in CASE_FILES]
 
 
 def _read_csv(folder, name: str) -> dict[str, np.ndarray]:
@@ -75,7 +88,9 @@ class Case:
 
     Bus arrays are indexed by position (0..n_bus-1); ``bus_ids`` maps positions to MATPOWER
     bus numbers. Generator arrays are in the order of ``gen_dynamics.csv`` (``gen_names``: G1..G10 on
-    IEEE 39, the paper's numbering).
+    IEEE 39, the paper's numbering). Several branches may join one pair of buses (parallel
+    circuits, numbered by branch.csv's optional ``ckt`` column, else 1, 2, ... in file order);
+    ``find_branch`` names one of them (see there).
     """
 
     base_mva: float
@@ -101,6 +116,8 @@ class Case:
     v_set: np.ndarray  # pu [n_gen]
     inertia_s: np.ndarray  # H in s on the system base [n_gen]
     xd_prime: np.ndarray  # x'_d in pu on the system base [n_gen]
+    ckt: np.ndarray | None = None  # int [n_branch], circuit number among the branches of one bus pair (None: 1, 2, ...)
+    faults: dict[str, FaultSpec] = field(default_factory=dict)  # the fault library (faults.csv), by name
 
     @property
     def n_bus(self) -> int:
@@ -116,16 +133,48 @@ class Case:
         return {int(b): i for i, b in enumerate(self.bus_ids)}
 
     @cached_property
-    def branch_index(self) -> dict[frozenset[int], int]:
-        """Unordered pair of MATPOWER bus numbers -> branch position."""
-        return {
-            frozenset((int(self.bus_ids[f]), int(self.bus_ids[t]))): k
-            for k, (f, t) in enumerate(zip(self.f_bus, self.t_bus))
-        }
+    def circuits(self) -> dict[frozenset[int], tuple[int, ...]]:
+        """Unordered pair of MATPOWER bus numbers -> positions of the branches joining them
+        (parallel circuits: Kundur's two-area case has double and triple lines), by circuit
+        number ``ckt``; one position per pair on IEEE 39."""
+        found: dict[frozenset[int], list[int]] = {}
+        for k, (f, t) in enumerate(zip(self.f_bus, self.t_bus)):
+            found.setdefault(frozenset((int(self.bus_ids[f]), int(self.bus_ids[t]))), []).append(k)
+        numbers = self.circuit_numbers
+        return {pair: tuple(sorted(ks, key=lambda k: numbers[k])) for pair, ks in found.items()}
 
-    def find_branch(self, a: int, b: int) -> int:
-        """Position of the branch between MATPOWER buses ``a`` and ``b``; KeyError if none."""
-        return self.branch_index[frozenset((int(a), int(b)))]
+    @cached_property
+    def circuit_numbers(self) -> np.ndarray:
+        """int [n_branch]: branch.csv's ``ckt`` column, or 1, 2, ... per bus pair in file order."""
+        if self.ckt is not None:
+            return np.asarray(self.ckt, dtype=int)
+        seen: dict[frozenset[int], int] = {}
+        out = np.ones(len(self.f_bus), dtype=int)
+        for k, (f, t) in enumerate(zip(self.f_bus, self.t_bus)):
+            pair = frozenset((int(f), int(t)))
+            seen[pair] = out[k] = seen.get(pair, 0) + 1
+        return out
+
+    @cached_property
+    def branch_index(self) -> dict[frozenset[int], int]:
+        """Unordered pair of MATPOWER bus numbers -> the position ``find_branch`` gives: its
+        first in-service circuit (its first circuit when none is in service)."""
+        return {pair: next((k for k in ks if self.branch_on[k]), ks[0]) for pair, ks in self.circuits.items()}
+
+    def find_branch(self, a: int, b: int, ckt: int | None = None) -> int:
+        """Position of the branch between MATPOWER buses ``a`` and ``b``; KeyError if none.
+
+        Where parallel circuits join ``a`` and ``b``, the first of them in service (lowest
+        ``ckt``), so a trip of the pair opens one circuit and leaves the others closed;
+        ``ckt`` picks a circuit by its number instead. With one branch per pair (IEEE 39)
+        this is that branch, as before."""
+        pair = frozenset((int(a), int(b)))
+        if ckt is None:
+            return self.branch_index[pair]
+        for k in self.circuits[pair]:
+            if self.circuit_numbers[k] == int(ckt):
+                return k
+        raise KeyError(f"no circuit {ckt} between buses {a} and {b}")
 
     def gen_by_name(self, name: str) -> int:
         return self.gen_names.index(name)
@@ -174,8 +223,17 @@ def load_case(source: str | Path = DEFAULT_CASE) -> Case:
         raise CaseError("bus.csv: no reference bus (type 3)")
     if np.any(dyn["H_s"] <= 0) or np.any(dyn["xd_prime_pu"] <= 0):
         raise CaseError("gen_dynamics.csv: H_s and xd_prime_pu must be positive")
+    if "ckt" in branch:  # optional: the circuit number of parallel branches (1, 2, ... per bus pair)
+        pairs = [(frozenset((int(f), int(t))), c) for f, t, c in zip(branch["fbus"], branch["tbus"], branch["ckt"])]
+        if any(c != int(c) or c < 1 for _, c in pairs) or len(set(pairs)) != len(pairs):
+            raise CaseError("branch.csv: ckt must be a whole number >= 1, different for the branches of one bus pair")
     order = [gen_buses.index(int(b)) for b in dyn["bus"]]
     ratio = branch["ratio"]
+    faults = _read_faults(folder)
+    pairs = {frozenset((int(f), int(t))) for f, t in zip(branch["fbus"], branch["tbus"])}
+    for name, spec in faults.items():
+        if spec.bus not in index or any(frozenset(line) not in pairs for line in spec.trip):
+            raise CaseError(f"{FAULTS_FILE}: fault {name}'s bus or lines are not in the case")
     return Case(
         base_mva=base,
         bus_ids=bus_ids,
@@ -200,7 +258,20 @@ def load_case(source: str | Path = DEFAULT_CASE) -> Case:
         v_set=gen["Vg"][order],
         inertia_s=dyn["H_s"],
         xd_prime=dyn["xd_prime_pu"],
+        ckt=branch["ckt"].astype(int) if "ckt" in branch else None,
+        faults=faults,
     )
+
+
+def _read_faults(folder) -> dict[str, FaultSpec]:
+    """The case's fault library (``faults.csv``), empty without one."""
+    path = folder.joinpath(FAULTS_FILE)
+    if not path.is_file():
+        return {}
+    try:
+        return parse_fault_table(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise CaseError(str(exc).split("\n")[0]) from None
 
 
 def bus_admittance(case: Case, branch_on: np.ndarray | None = None) -> np.ndarray:

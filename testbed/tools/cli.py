@@ -302,7 +302,7 @@ def cmd_bench(args) -> int:
 def cmd_topology(args) -> int:
     try:
         case = load_case(args.case)
-        t = topology_tables(case, args.case, reference_of(case, args.reference), parse_areas(args.areas, case.n_gen))
+        t = topology_tables(case, reference_of(case, args.reference), parse_areas(args.areas, case.n_gen))
     except (CaseError, PowerFlowError, ValueError) as exc:
         print(f"topology: {args.case}: {exc}", file=sys.stderr)
         return EXIT_USAGE

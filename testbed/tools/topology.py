@@ -1,7 +1,6 @@
 """``testbed topology``: the weights and groups a case's topology gives, as markdown tables:
 IIWFedAvg's weights (the paper's Table I) beside the coupling strategy's, their weight zones
-by hops to the library faults (Table IV's bottom rows; IEEE 39 only, whose buses the library
-names) and the slow-coherency areas with the slow modes' frequencies. Pure: ``topology_tables``
+by hops to the case's library faults (Table IV's bottom rows on IEEE 39) and the slow-coherency areas with the slow modes' frequencies. Pure: ``topology_tables``
 computes, ``tables_text`` formats."""
 
 from __future__ import annotations
@@ -9,22 +8,20 @@ from __future__ import annotations
 import math
 
 from fedgrid.plant import coherency
-from fedgrid.plant.faults import FAULT_LIBRARY
 from fedgrid.plant.metrics import hop_distances, weight_zones
-from fedgrid.plant.network import DEFAULT_CASE, Case
+from fedgrid.plant.network import Case
 from fedgrid.server.strategies import ClientUpdate, Context, make_strategy
-from fedgrid.testbed.contracts.scenario.schema import DEFAULT_REFERENCE
+from fedgrid.testbed.contracts.scenario.case_checks import default_reference
 
 # the strategies compared: (column title, registry name, parameters)
 COMPARED = (("IIWFedAvg", "iiwfedavg", {}), ("coupling", "coupling", {}),
             ("coupling a=1 b=1", "coupling", {"inertia_exponent": 1.0}), ("closeness", "closeness", {}))
 
 
-def topology_tables(case: Case, case_name: str, reference: str, areas: tuple[int, ...]) -> dict:
+def topology_tables(case: Case, reference: str, areas: tuple[int, ...]) -> dict:
     """Everything the command prints, for the clients of ``case`` (every generator but
     ``reference``): per-client H (s), s_i (pu/rad), Thevenin distance to the reference (pu),
-    closeness c_i (1/pu) and each compared strategy's weights; the zones per library fault (``case_name`` the
-    shipped IEEE 39 only); per area count the areas and the slow modes' frequencies (Hz)."""
+    closeness c_i (1/pu) and each compared strategy's weights; the zones per fault of the case's library; per area count the areas and the slow modes' frequencies (Hz)."""
     clients = tuple(g for g in case.gen_names if g != reference)
     inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
     net = coherency.pre_fault_network(case)
@@ -36,10 +33,9 @@ def topology_tables(case: Case, case_name: str, reference: str, areas: tuple[int
     ctx = Context(clients, inertia, case)
     weights = {title: make_strategy(name, ctx, params).weights(updates) for title, name, params in COMPARED}
     zones = {}
-    if case_name == DEFAULT_CASE:
-        for fault, spec in FAULT_LIBRARY.items():
-            hops = hop_distances(case, spec.bus)
-            zones[fault] = {title: weight_zones({g: hops[g] for g in clients}, w) for title, w in weights.items()}
+    for fault, spec in case.faults.items():
+        hops = hop_distances(case, spec.bus)
+        zones[fault] = {title: weight_zones({g: hops[g] for g in clients}, w) for title, w in weights.items()}
     lossless = coherency.lossless_part(k)
     grouping = {}
     for r in areas:
@@ -95,9 +91,9 @@ def parse_areas(text: str, n_gen: int) -> tuple[int, ...]:
 
 
 def reference_of(case: Case, reference: str | None) -> str:
-    """The reference machine: the one named, by default ``grid.reference``'s default (G1); a
-    generator of the case."""
-    reference = DEFAULT_REFERENCE if reference is None else reference
+    """The reference machine: the one named, by default ``grid.reference``'s default (the
+    machine of largest H: IEEE 39's G1); a generator of the case."""
+    reference = default_reference(case) if reference is None else reference
     if reference not in case.gen_names:
         raise ValueError(f"--reference: expected one of {', '.join(case.gen_names)}, found {reference!r}")
     return reference

@@ -3,11 +3,14 @@
 import numpy as np
 
 from fedgrid.plant.dynamics import electrical_power, swing_rhs
-from fedgrid.plant.faults import FAULT_LIBRARY, contingency_events
+from fedgrid.plant.faults import contingency_events
+from fedgrid.plant.network import load_ieee39
 from fedgrid.plant.reduction import Topology
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.plant.simulator import Plant
 from fedgrid.testbed.contracts.scenario import parse_scenario
+
+IEEE39_FAULTS = load_ieee39().faults  # F1..F5, T1..T4 (plant/data/ieee39/faults.csv)
 
 
 def test_operating_point_is_an_equilibrium(model):
@@ -40,7 +43,7 @@ def test_100_s_without_events_under_cpfl_stays_put(model):
 
 def _open_loop_state(model, dt, t_end=1.0):
     """Uncontrolled F1 trajectory (fault 0.5 s, cleared 0.75 s) evaluated at t_end."""
-    f1 = FAULT_LIBRARY["F1"]
+    f1 = IEEE39_FAULTS["F1"]
     plant = Plant(model, dt, np.full(10, 0.1), contingency_events(f1, 0.5, 0.75, None))
     for _ in range(int(round(t_end / dt))):
         plant.switch()

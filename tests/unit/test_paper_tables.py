@@ -2,9 +2,10 @@
 
 import pytest
 
-from fedgrid.plant.faults import FAULT_LIBRARY
 from fedgrid.plant.metrics import hop_distances, inertia_weights, weight_zones
 from fedgrid.plant.network import load_ieee39
+
+IEEE39_FAULTS = load_ieee39().faults  # F1..F5, T1..T4 (plant/data/ieee39/faults.csv)
 
 PAPER_WEIGHTS = {"G10": 0.1486, "G3": 0.1266, "G6": 0.1231, "G9": 0.1220, "G2": 0.1072,
                  "G4": 0.1012, "G7": 0.0934, "G5": 0.0920, "G8": 0.0860}
@@ -41,7 +42,7 @@ def test_inertia_weights(case):
 def test_hop_table_all_45_entries(case):
     checked = 0
     for j, name in enumerate(("F1", "F2", "F3", "F4", "F5")):
-        hops = hop_distances(case, FAULT_LIBRARY[name].bus)
+        hops = hop_distances(case, IEEE39_FAULTS[name].bus)
         for g, row in PAPER_HOPS.items():
             assert hops[g] == row[j], (g, name)
             checked += 1
@@ -51,7 +52,7 @@ def test_hop_table_all_45_entries(case):
 def test_weight_zones(case):
     w = inertia_weights(controlled_inertia(case))
     for j, name in enumerate(("F1", "F2", "F3", "F4", "F5")):
-        hops = hop_distances(case, FAULT_LIBRARY[name].bus)
+        hops = hop_distances(case, IEEE39_FAULTS[name].bus)
         zones = weight_zones({g: hops[g] for g in w}, w)
         for zone, row in PAPER_ZONES.items():
             assert round(100 * zones[zone], 1) == row[j], (zone, name)

@@ -19,7 +19,7 @@ TABLE_IV = {"F1": (0.0, 76.6, 23.4), "F2": (23.4, 0.0, 76.6), "F3": (21.6, 10.1,
 
 def test_the_tables_of_ieee39():
     case = load_ieee39()
-    t = topology_tables(case, "ieee39", "G1", (2, 3, 4))
+    t = topology_tables(case, "G1", (2, 3, 4))
     assert t["clients"] == tuple(f"G{i}" for i in range(2, 11))
     assert {g: round(w, 4) for g, w in t["weights"]["IIWFedAvg"].items()} == TABLE_I
     for fault, row in TABLE_IV.items():

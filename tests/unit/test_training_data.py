@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from fedgrid.agents.balance import Balance, balanced_index, run_starts
 from fedgrid.agents.features import LocalData
-from fedgrid.plant.faults import FAULT_LIBRARY, PAPER_FAULTS
+from fedgrid.plant.faults import PAPER_FAULTS
+from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts.names import Phase
 from fedgrid.testbed.contracts.rundir import TRAINING_DIR, keep_training_run, merge_training_data, training_run_dir
 from fedgrid.testbed.contracts.scenario import TRAINING_FIELDS, ScenarioError, parse_scenario
@@ -17,6 +18,8 @@ from fedgrid.testbed.runs.model_cache import key_material, model_key
 from fedgrid.testbed.runs.phases import collect
 from fedgrid.testbed.shells.phase_roles import data_path
 from tests.support import short_training
+
+IEEE39_FAULTS = load_ieee39().faults  # F1..F5, T1..T4 (plant/data/ieee39/faults.csv)
 
 DT = 0.01
 
@@ -187,12 +190,12 @@ def test_a_bad_balance_is_one_line(balance, expected):
 
 def test_the_training_contingencies_are_not_the_papers_and_keep_ieee39_connected():
     assert set(PAPER_FAULTS) == {"F1", "F2", "F3", "F4", "F5"}
-    extra = [n for n in FAULT_LIBRARY if n not in PAPER_FAULTS]
+    extra = [n for n in IEEE39_FAULTS if n not in PAPER_FAULTS]
     assert extra == ["T1", "T2", "T3", "T4"]
-    paper_buses = {FAULT_LIBRARY[n].bus for n in PAPER_FAULTS}
+    paper_buses = {IEEE39_FAULTS[n].bus for n in PAPER_FAULTS}
     for name in extra:
-        assert FAULT_LIBRARY[name].bus not in paper_buses
-        assert FAULT_LIBRARY[name].bus in FAULT_LIBRARY[name].trip[0]  # an adjacent line
+        assert IEEE39_FAULTS[name].bus not in paper_buses
+        assert IEEE39_FAULTS[name].bus in IEEE39_FAULTS[name].trip[0]  # an adjacent line
         raw = short_training(training={"fault": name})
         assert parse_scenario(raw).training.fault.name == name  # valid: no island, lines of the case
 

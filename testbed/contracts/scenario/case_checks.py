@@ -19,7 +19,6 @@ from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case,
 from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.plant.reduction import Topology
 from fedgrid.testbed.contracts.scenario.fields import Problem, describe
-from fedgrid.testbed.contracts.scenario.schema import DEFAULT_REFERENCE
 from fedgrid.testbed.contracts.scenario.settings import PlantSettings, Scenario
 
 
@@ -54,6 +53,12 @@ def _shipped_case(name: str) -> Case:
     return load_case(name)
 
 
+def default_reference(case: Case) -> str:
+    """The machine without an agent when ``grid.reference`` is not given: the one of largest
+    inertia H (the first of equals), IEEE 39's G1 (H = 500 s, the external system)."""
+    return case.gen_names[int(np.argmax(case.inertia_s))]
+
+
 def parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None, Case | None, str | None]:
     """``grid.case`` (loaded, and for a user's case its power flow and network reduction
     tried) and ``grid.reference`` (a generator of it): (case name or path, case, reference),
@@ -82,7 +87,7 @@ def parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None,
             problems.append(Problem("grid.case", "a case whose power flow converges and whose network reduces to its "
                                     "machines", f"{describe(v)}: " + " ".join(str(exc).split())))
             return None, None, None
-    reference = grid.get("reference", DEFAULT_REFERENCE)
+    reference = grid.get("reference", default_reference(case))
     if not isinstance(reference, str) or reference not in case.gen_names:
         problems.append(Problem("grid.reference", f"a generator of the case ({', '.join(case.gen_names)})",
                                 describe(reference)))
@@ -94,9 +99,10 @@ def check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], ca
     """Event times on step boundaries and inside the horizon; clears after faults; trips of
     closed lines; the network stays connected."""
 
-    graph = nx.Graph()
+    graph = nx.MultiGraph()  # parallel circuits are edges of their own: a trip opens one of them
     graph.add_nodes_from(int(b) for b in case.bus_ids)
-    graph.add_edges_from((int(case.bus_ids[f]), int(case.bus_ids[t])) for f, t in zip(case.f_bus, case.t_bus))
+    graph.add_edges_from((int(case.bus_ids[f]), int(case.bus_ids[t]))
+                         for f, t, on in zip(case.f_bus, case.t_bus, case.branch_on) if on)
     faulted: set[int] = set()
     for ev, path in events:
         steps = ev.t / plant.dt

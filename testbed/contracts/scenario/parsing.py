@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from fedgrid.agents.balance import Balance
-from fedgrid.plant.faults import FAULT_LIBRARY, FaultSpec, GridEvent, contingency_events
+from fedgrid.plant.faults import FaultSpec, GridEvent, contingency_events
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import Case
 from fedgrid.server.strategies import Context, make_strategy
@@ -401,14 +401,9 @@ def _parse_fault(raw: Any, path: str, case: Case, default_z: complex | None, pro
     f = parse_mapping(f_raw, path, fault_fields(case), problems)
     if f is None or INVALID in f.values():
         return None
-    spec = FAULT_LIBRARY.get(f["name"])
+    spec = case.faults.get(f["name"])
     bus = f["bus"] if f["bus"] is not None else (spec.bus if spec else None)
     trip = f["trip"] if f["trip"] is not None else (spec.trip if spec else None)
-    if spec is not None and (bus not in case.bus_index
-                             or any(frozenset(line) not in case.branch_index for line in trip)):
-        problems.append(Problem(f"{path}.name", "a library fault whose bus and lines the case has (F1..F5 and "
-                                "T1..T4 are IEEE 39's); on another case give bus and trip", describe(f["name"])))
-        return None
     if bus is None:
         problems.append(Problem(f"{path}.bus", "a bus number (or a library name)", "nothing"))
     if trip is None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from fedgrid.agents.targets import TARGETS
-from fedgrid.plant.faults import FAULT_LIBRARY, T_CLEAR_S, T_FAULT_S
+from fedgrid.plant.faults import T_CLEAR_S, T_FAULT_S
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import DEFAULT_CASE, Case
 from fedgrid.server.strategies import REGISTRY as STRATEGIES
@@ -138,6 +138,18 @@ def line_pair(case: Case) -> Parser:
     return parse
 
 
+def library_fault(case: Case) -> Parser:
+    """A name of the case's fault library (``faults.csv``), or None (a fault given by bus and trip)."""
+    def parse(v, path, problems):
+        if v is None:
+            return None
+        if not case.faults:
+            problems.append(Problem(path, "bus and trip (this case has no fault library: no faults.csv)", describe(v)))
+            return INVALID
+        return choice(*case.faults)(v, path, problems)
+    return parse
+
+
 def line_list(case: Case) -> Parser:
     def parse(v, path, problems):
         if not isinstance(v, list) or not v:
@@ -203,8 +215,9 @@ RUNTIME_FIELDS = {
 def fault_fields(case: Case) -> dict[str, Field]:
     return {
         # null: no library fault (as a resolved scenario writes a fault given by bus and trip)
-        "name": Field(lambda v, p, pr: None if v is None else choice(*FAULT_LIBRARY)(v, p, pr), None, "",
-                      "library fault: the paper's F1..F5 or the training contingencies T1..T4 (gives bus and trip)"),
+        "name": Field(library_fault(case), None, "",
+                      "a fault of the case's library (its faults.csv; IEEE 39: the paper's F1..F5 and the training "
+                      "contingencies T1..T4): gives bus and trip"),
         "bus": Field(bus_number(case), None, "", "faulted bus (required without name)"),
         "trip": Field(line_list(case), None, "", "lines tripped at clearing (required without name)"),
         "t_fault": Field(number(0.0, what="a time >= 0 in seconds"), T_FAULT_S, "s", "fault inception"),
