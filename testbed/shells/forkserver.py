@@ -55,6 +55,7 @@ import traceback
 import fedgrid.testbed.shells.node  # noqa: F401  what the server preloads: every role's code, numpy, numba, zenoh
 from fedgrid.agents import policy, training
 from fedgrid.testbed.contracts.names import Phase
+from fedgrid.testbed.contracts.scenario import grid_model, load_scenario
 from fedgrid.testbed.shells.procutil import die_with_parent, stop
 
 MAX_MESSAGE = 1 << 20  # bytes: an argv and an environment
@@ -81,6 +82,26 @@ def _warm_trainer() -> None:
     global _trainer_warm
     training.warm_up()
     _trainer_warm = True
+
+
+def _build_grid_model(argv: list[str]) -> None:
+    """Build the grid model of the scenario a role is started with (``--scenario PATH``) once,
+    before forking it: the roles share it instead of each solving the power flow and
+    reducing the network (46 of them on NPCC took 15 s of a 2-core machine). A scenario that
+    does not load is left to the child, which reports it."""
+    if "--scenario" not in argv[:-1]:
+        return
+    path = argv[argv.index("--scenario") + 1]
+    if path in _models_built:
+        return
+    _models_built.add(path)
+    try:
+        grid_model(load_scenario(path))
+    except Exception:  # noqa: BLE001 - the child loads it again and says what is wrong
+        pass
+
+
+_models_built: set[str] = set()
 
 
 def serve(sock: socket.socket) -> int:
@@ -120,6 +141,7 @@ def _spawn(sock: socket.socket, msg: dict, fds: list[int], children: dict[int, i
         return
     if Phase.TRAIN in argv and not _trainer_warm:  # an FL client: nine would load the training kernel
         _warm_trainer()
+    _build_grid_model(argv)
     sys.stdout.flush()
     sys.stderr.flush()
     pid = os.fork()

@@ -25,7 +25,7 @@ from fedgrid.testbed.shells.bus import add_tls_arguments, tls_from
 from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.shells.workers import train_workers
-from fedgrid.testbed.tools import bench_fl, bench_plant, bench_sweep, bench_train, bench_transport
+from fedgrid.testbed.tools import bench_fl, bench_plant, bench_sweep, bench_train, bench_transport, case_tool
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
 from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
 from fedgrid.testbed.tools.experiment.summary import SUMMARY_JSON, SUMMARY_MD
@@ -310,6 +310,19 @@ def cmd_topology(args) -> int:
     return EXIT_OK
 
 
+def cmd_case(args) -> int:
+    if args.what == "list":
+        print(case_tool.shipped_text())
+        return EXIT_OK
+    try:
+        r = case_tool.import_folder([Path(f) for f in args.files], Path(args.out), args.faults)
+    except (CaseError, PowerFlowError, OSError) as exc:
+        print(f"case import: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
+    print(case_tool.import_text(r))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="fedgrid: federated-learning grid-control testbed")
     sub = p.add_subparsers(dest="command", required=True)
@@ -399,9 +412,21 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("topology", help="the weights and slow-coherency areas a case's topology gives, beside "
                                         "IIWFedAvg's (Tables I and IV)")
     t.add_argument("case", nargs="?", default="ieee39", help="a shipped case (ieee39, the default) or a case folder")
-    t.add_argument("--reference", help="the machine without an agent, not a client (default G1)")
+    t.add_argument("--reference", help="the machine without an agent, not a client (default: the one of largest H, "
+                                       "IEEE 39's G1)")
     t.add_argument("--areas", default="2,3,4", help="comma-separated numbers of slow-coherency areas (default 2,3,4)")
     t.set_defaults(func=cmd_topology)
+    ca = sub.add_parser("case", help="import a case (PSS/E .raw + .dyr, MATPOWER .m + .dyr) as a case folder, or list "
+                                     "the shipped ones")
+    cs = ca.add_subparsers(dest="what", required=True)
+    ci = cs.add_parser("import", help="convert FILE... into the case folder --out (with a README naming sources and "
+                                      "units, and a fault library if it has none)")
+    ci.add_argument("files", nargs="+", help="one .raw (PSS/E v32/v33) or .m (MATPOWER) and its .dyr file(s)")
+    ci.add_argument("--out", required=True, help="the case folder to write (grid.case names it)")
+    ci.add_argument("--faults", type=int, default=5, help="contingencies of the fault library written when the folder "
+                                                         "has no faults.csv (default 5; 0: none)")
+    cs.add_parser("list", help="the shipped cases: buses, machines, faults, reference")
+    ca.set_defaults(func=cmd_case)
     return p
 
 

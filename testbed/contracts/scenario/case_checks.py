@@ -15,17 +15,25 @@ import numpy as np
 
 from fedgrid.plant.faults import GridEvent
 from fedgrid.plant.model import GridModel
-from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, load_case
+from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, case_files, load_case
 from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.plant.reduction import Topology
 from fedgrid.testbed.contracts.scenario.fields import Problem, describe
 from fedgrid.testbed.contracts.scenario.settings import PlantSettings, Scenario
 
+_MODELS: dict[tuple, GridModel] = {}  # one per case and version of its files, in this process
+
 
 def grid_model(scenario: Scenario) -> GridModel:
     """The grid model of the scenario's case (``grid.case``): the one place where shells,
-    runs and tools load the network they simulate."""
-    return GridModel.load(scenario.case)
+    runs and tools load the network they simulate. Built once per case in a process (a
+    model is never changed after it is built; a case folder's files changed on disk make a
+    new one): the fork server builds it before forking the roles, which share it."""
+    key = (scenario.case,) if scenario.case in SHIPPED_CASES else (
+        scenario.case, *((p.name, p.stat().st_mtime_ns, p.stat().st_size) for p in map(Path, case_files(scenario.case))))
+    if key not in _MODELS:
+        _MODELS[key] = GridModel.load(scenario.case)
+    return _MODELS[key]
 
 
 def check_model(scenario: Scenario, model: GridModel) -> None:
