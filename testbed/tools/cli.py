@@ -11,7 +11,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from fedgrid.plant.network import CaseError, load_case
+from fedgrid.plant.network import SHIPPED_CASES, CaseError, load_case
 from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.testbed.contracts.access import SECRETS_FILE, AccessError, load_credential, load_secrets
 from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
@@ -25,7 +25,15 @@ from fedgrid.testbed.shells.bus import add_tls_arguments, tls_from
 from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.shells.workers import train_workers
-from fedgrid.testbed.tools import bench_fl, bench_plant, bench_sweep, bench_train, bench_transport, case_tool
+from fedgrid.testbed.tools import (
+    bench_fl,
+    bench_plant,
+    bench_scale,
+    bench_sweep,
+    bench_train,
+    bench_transport,
+    case_tool,
+)
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
 from fedgrid.testbed.tools.experiment import ExperimentError, is_experiment_file, load_experiment, run_experiment
 from fedgrid.testbed.tools.experiment.summary import SUMMARY_JSON, SUMMARY_MD
@@ -264,7 +272,7 @@ def cmd_router_config(args) -> int:
 
 def cmd_bench(args) -> int:
     if args.what == "transport":
-        r = bench_transport.bench_transport(steps=args.steps, repeats=args.repeats or 5)
+        r = bench_transport.bench_transport(steps=args.steps or 3000, repeats=args.repeats or 5)
         print(bench_transport.results_text(r))
     if args.what == "fl":
         r = bench_fl.bench_fl(Path(args.scenario) if args.scenario else bench_fl.DEFAULT_SCENARIO)
@@ -296,6 +304,15 @@ def cmd_bench(args) -> int:
     if args.what == "plant":
         r = bench_plant.bench_plant(repeats=args.repeats or 5)
         print(bench_plant.results_text(r))
+    if args.what == "scale":
+        cases = tuple(args.cases.split(",")) if args.cases else bench_scale.CASES
+        unknown = [c for c in cases if c not in SHIPPED_CASES]
+        if unknown or (args.steps is not None and args.steps < 100):
+            print(f"--cases: shipped cases ({', '.join(SHIPPED_CASES)}), found {args.cases!r}" if unknown else
+                  f"--steps: expected 100 or more (the fault is on at 0.5 s, cleared at 0.75 s), found {args.steps}",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        print(bench_scale.results_text(bench_scale.bench_scale(args.steps or 300, cases)))
     return EXIT_OK
 
 
@@ -401,11 +418,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
     c.set_defaults(func=cmd_chaos)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant", "transport", "fl", "train", "sweep"])
+    b.add_argument("what", choices=["plant", "transport", "fl", "train", "sweep", "scale"])
     b.add_argument("--scenario", help="fl, train: the scenario (default scenarios/f2_full_decentral.yaml)")
     b.add_argument("--repeats", type=int, help="rounds of each arm (default 5; train: 1)")
     b.add_argument("--workers", type=int, help="train: training processes of the parallel arm (default: the CPUs)")
-    b.add_argument("--steps", type=int, default=3000, help="transport: lockstep steps per run")
+    b.add_argument("--steps", type=int, help="transport: lockstep steps per run (default 3000); scale: per case "
+                                             "(default 300, at least 100)")
+    b.add_argument("--cases", help="scale: comma-separated shipped cases (default kundur,ieee14,ieee39,wecc,npcc)")
     b.add_argument("--experiment", help="sweep: the experiment file (default scenarios/experiments/table3.yaml)")
     b.add_argument("--seeds", type=int, help="sweep: run it with this many seeds instead of its own")
     b.set_defaults(func=cmd_bench)

@@ -52,3 +52,19 @@ def test_bench_train_times_both_arms_and_finds_the_same_model(tmp_path):
     assert re.search(r"speed-up: train [\d.]+x, whole pipeline [\d.]+x; same model bit for bit: yes", r.stdout)
     r = run_cli("bench", "train", "--scenario", str(write_scenario(tmp_path / "plain.yaml", {"name": "p"})))
     assert r.returncode == 2 and r.stderr.startswith("bench train: ") and "no training section" in r.stderr
+
+
+def test_bench_scale_measures_each_case_it_is_given():
+    r = run_cli("bench", "scale", "--cases", "kundur,ieee14", "--steps", "100", timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = {m.group(1): m for m in re.finditer(r"^\| (\w+) \| (\d+) \| (\d+) \| ([\d.]+) \| (\d+) \| ([\d.]+) \| (\d+) \| "
+                                               r"(\d+) \| (\d+) \| (\d+) \|$", r.stdout, re.M)}
+    assert set(rows) == {"kundur", "ieee14"}, r.stdout
+    assert rows["kundur"].group(2, 3) == ("3", "8") and rows["ieee14"].group(2, 3) == ("4", "9")  # + plant, center, aggregator, router, fork server
+    for m in rows.values():  # about three messages per agent and step (pmu, cmd, act), memory measured
+        assert 2.5 * int(m.group(2)) <= int(m.group(7)) <= 6 * int(m.group(2)) + 10, m.group(0)
+        assert int(m.group(8)) > 50 and int(m.group(9)) > 20 and float(m.group(5)) > 0
+    r = run_cli("bench", "scale", "--cases", "nowhere")
+    assert r.returncode == 2 and r.stderr.startswith("--cases: shipped cases")
+    r = run_cli("bench", "scale", "--steps", "50")
+    assert r.returncode == 2 and r.stderr.startswith("--steps: expected 100 or more")
