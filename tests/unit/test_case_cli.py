@@ -8,7 +8,7 @@ import pytest
 
 from fedgrid.plant.importers.fault_library import heaviest_line_faults
 from fedgrid.plant.network import load_case
-from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.contracts.scenario import ScenarioError, parse_scenario
 from fedgrid.testbed.tools.cli import main
 
 KUNDUR = resources.files("fedgrid.plant.data.kundur") / "source"
@@ -60,3 +60,26 @@ def test_list_names_every_shipped_case(capsys):
     text = capsys.readouterr().out
     assert "| kundur | 10 | 4 | F1, F2, F3, F4, F5 | G1 |" in text
     assert "| npcc | 140 | 46 |" in text and "| ieee39 | 39 | 10 | F1, F2, F3, F4, F5, T1, T2, T3, T4 | G1 |" in text
+
+
+def test_grid_case_may_name_the_source_files(tmp_path, monkeypatch):
+    """``grid.case: [kundur.raw, kundur_full.dyr]`` (relative to the scenario file): converted
+    once into a cached folder (by the files' contents), which the resolved scenario names."""
+    import shutil
+
+    from fedgrid.testbed.contracts.scenario import load_scenario
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    for f in ("kundur.raw", "kundur_full.dyr"):
+        shutil.copyfile(KUNDUR / f, tmp_path / f)
+    (tmp_path / "s.yaml").write_text("name: k\ngrid: {case: [kundur.raw, kundur_full.dyr], fault: F1}\n")
+    sc = load_scenario(tmp_path / "s.yaml")
+    folder = tmp_path / "cache" / "fedgrid" / "cases"
+    [converted] = list(folder.iterdir())
+    assert sc.case == str(converted) and converted.name.startswith("kundur-")
+    assert load_case(converted).inertia_s.tolist() == load_case("kundur").inertia_s.tolist()
+    assert sc.generators == ("G1", "G2", "G3", "G4") and sc.fault.bus == 6  # F1 of the heaviest-line rule
+    assert load_scenario(tmp_path / "s.yaml").case == sc.case and len(list(folder.iterdir())) == 1  # made once
+    (tmp_path / "t.yaml").write_text("name: k\ngrid: {case: [kundur.raw], fault: F1}\n")
+    with pytest.raises(ScenarioError, match="grid.case: expected .*power-flow data hold no machine data"):
+        load_scenario(tmp_path / "t.yaml")

@@ -7,13 +7,16 @@ the one place a scenario's grid model is loaded (``grid_model``) and checked
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
 import networkx as nx
 import numpy as np
 
-from fedgrid.plant.faults import GridEvent
+from fedgrid.plant.faults import FAULTS_FILE, GridEvent
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, case_files, load_case
 from fedgrid.plant.powerflow import PowerFlowError
@@ -44,15 +47,58 @@ def check_model(scenario: Scenario, model: GridModel) -> None:
 
 
 CASE_EXPECTED = (" or ".join(f"'{n}'" for n in SHIPPED_CASES) + " or a case folder with " + ", ".join(CASE_FILES)
-                 + " (as plant/data/ieee39/)")
+                 + " (as plant/data/ieee39/), or its source files ([case.raw, case.dyr] or [case.m, case.dyr])")
+SOURCE_SUFFIXES = (".raw", ".m", ".dyr")  # files grid.case may name: converted once into a cached folder
+IMPORT_FORMAT = 1  # bump when the importers' output changes: the cached folders are made again
 
 
-def _case_path(v: str, base: Path | None) -> str:
-    """A shipped case's name as it is; a folder as an absolute path (relative to ``base``)."""
-    if v in SHIPPED_CASES:
+def cases_cache() -> Path:
+    """Where case folders converted from source files are kept: ``$XDG_CACHE_HOME/fedgrid/cases``
+    (``~/.cache/fedgrid/cases``), one folder per set of source files by their contents."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fedgrid" / "cases"
+
+
+def converted_case(paths: list[Path]) -> Path:
+    """The case folder of the source files ``paths`` (``testbed case import``'s conversion,
+    fault library included), made once and kept in ``cases_cache()`` under the sha256 of the
+    files' names and bytes; CaseError (one line) when they cannot be converted."""
+    from fedgrid.plant.importers.fault_library import branch_flows_pu, fault_table, heaviest_line_faults
+    from fedgrid.plant.importers.folder import convert
+
+    digest = hashlib.sha256(f"format {IMPORT_FORMAT}".encode())
+    for p in sorted(paths, key=lambda p: p.name):
+        try:
+            digest.update(p.name.encode() + b"\0" + p.read_bytes())
+        except OSError as exc:
+            raise CaseError(f"{p}: {exc.strerror or exc}") from None
+    folder = cases_cache() / f"{paths[0].stem}-{digest.hexdigest()[:16]}"
+    if not (folder / "gen_dynamics.csv").exists():
+        work = folder.with_name(f"{folder.name}.{os.getpid()}.tmp")
+        shutil.rmtree(work, ignore_errors=True)
+        convert(paths, work)
+        case = load_case(work)
+        found = heaviest_line_faults(case)
+        flows = branch_flows_pu(case)
+        (work / FAULTS_FILE).write_text(fault_table(found, {k: flows[case.find_branch(*f.trip[0])] * case.base_mva
+                                                            for k, f in found.items()}))
+        try:
+            work.rename(folder)  # atomic: a process converting the same files at once keeps its own
+        except OSError:
+            shutil.rmtree(work, ignore_errors=True)
+    return folder
+
+
+def _case_path(v: str | list, base: Path | None) -> str:
+    """A shipped case's name as it is; a folder as an absolute path (relative to ``base``);
+    source files (a ``.raw`` or ``.m`` and its ``.dyr``) as the absolute path of their
+    converted folder."""
+    if isinstance(v, str) and v in SHIPPED_CASES:
         return v
-    p = Path(v).expanduser()
-    return str((p if p.is_absolute() else Path(base if base is not None else Path.cwd()) / p).resolve())
+    paths = [Path(x).expanduser() for x in ([v] if isinstance(v, str) else v)]
+    paths = [(p if p.is_absolute() else Path(base if base is not None else Path.cwd()) / p).resolve() for p in paths]
+    if isinstance(v, list) or paths[0].suffix.lower() in SOURCE_SUFFIXES:
+        return str(converted_case(paths))
+    return str(paths[0])
 
 
 @functools.cache
@@ -73,7 +119,8 @@ def parse_case(raw: Any, base: Path | None, problems: list) -> tuple[str | None,
     the case None after a problem."""
     grid = raw if isinstance(raw, dict) else {}
     v = grid.get("case", DEFAULT_CASE)
-    if not isinstance(v, str) or not v.strip():
+    files = isinstance(v, list) and v and all(isinstance(x, str) and x.strip() for x in v)
+    if not files and (not isinstance(v, str) or not v.strip()):
         problems.append(Problem("grid.case", CASE_EXPECTED, describe(v)))
         return None, None, None
     try:
