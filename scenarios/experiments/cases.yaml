@@ -1,7 +1,8 @@
 # The shipped cases beyond IEEE 39 under the paper's laws (issue 24): Kundur's two areas, NPCC
 # (46 machines) and WECC (29), each fault of the case's library (F1..F5) with the paper's
-# timing (bolted, on at 0.5 s, cleared at 0.75 s by the trip), open loop, DPFL at every agent
-# and CPFL at every generator, 100 s. No learning: one run per cell (deterministic).
+# timing (bolted, on at 0.5 s, cleared at 0.75 s by the trip), open loop (every machine, the
+# reference too), DPFL at every agent (the reference under CPFL) and CPFL at every generator,
+# 100 s. No learning: one run per cell (deterministic).
 experiment: cases
 description: Kundur, NPCC, WECC x their faults F1..F5 x open loop, DPFL, CPFL, 100 s
 base: {name: cases, plant: {horizon: 100.0, metrics_window: 100.0}}
@@ -17,7 +18,7 @@ variants:
     F4: {grid: {fault: F4}}
     F5: {grid: {fault: F5}}
   method:
-    open_loop: {deployment: {default: none}}
+    open_loop: {deployment: {default: none, reference: none}}
     DPFL: {deployment: {default: dpfl}}
     CPFL: {deployment: {default: cpfl}}
 tables:

@@ -2,6 +2,7 @@
 handler survives random and mutated messages; a message a role rejects changes nothing."""
 
 import copy
+import functools
 import math
 
 import msgpack
@@ -222,7 +223,9 @@ def primed(tmp_path_factory):
 # counters, logs and diagnostics of what was turned away (also the round's record of rejected
 # updates), the link ledger (it counts what the network delivered, including what the role
 # then rejects) and its memo of pure fates
-EXCLUDED = {"rejected", "notes", "late_actions", "problem", "model_problem", "links", "_cmd_fates"}
+# counters and logs of what was rejected, and GridModel's memo of the coupling per topology
+# (a message rejected after its topology was looked up leaves that memo filled: same model)
+EXCLUDED = {"rejected", "notes", "late_actions", "problem", "model_problem", "links", "_cmd_fates", "_cache"}
 
 
 def same(a, b, depth=0) -> bool:
@@ -250,7 +253,11 @@ def same(a, b, depth=0) -> bool:
 
 
 def state(role) -> dict:
-    return {k: v for k, v in vars(role).items() if k not in EXCLUDED}
+    """What an object holds, without its counters of rejections and its memos (``EXCLUDED``,
+    and ``functools.cached_property`` values, e.g. a case's index of its circuits: computed on
+    first use, the same whenever computed)."""
+    return {k: v for k, v in vars(role).items()
+            if k not in EXCLUDED and not isinstance(getattr(type(role), k, None), functools.cached_property)}
 
 
 @pytest.mark.parametrize("name", ["plant", "collect plant", "center", "agent/G3", "agent/G4", "agent/G5",

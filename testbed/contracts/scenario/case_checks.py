@@ -17,6 +17,8 @@ import networkx as nx
 import numpy as np
 
 from fedgrid.plant.faults import FAULTS_FILE, GridEvent
+from fedgrid.plant.importers.fault_library import branch_flows_pu, fault_table, heaviest_line_faults
+from fedgrid.plant.importers.folder import convert
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, case_files, load_case
 from fedgrid.plant.powerflow import PowerFlowError
@@ -62,9 +64,6 @@ def converted_case(paths: list[Path]) -> Path:
     """The case folder of the source files ``paths`` (``testbed case import``'s conversion,
     fault library included), made once and kept in ``cases_cache()`` under the sha256 of the
     files' names and bytes; CaseError (one line) when they cannot be converted."""
-    from fedgrid.plant.importers.fault_library import branch_flows_pu, fault_table, heaviest_line_faults
-    from fedgrid.plant.importers.folder import convert
-
     digest = hashlib.sha256(f"format {IMPORT_FORMAT}".encode())
     for p in sorted(paths, key=lambda p: p.name):
         try:

@@ -467,4 +467,4 @@ def _parse_deployment(raw: Any, gens: tuple[str, ...], reference: str, problems:
     d = parse_mapping(raw, "deployment", deployment_fields(gens, reference), problems)
     if d is None or INVALID in d.values():
         return {}
-    return {g: d[g] if g == reference else (d[g] or d["default"]) for g in gens}
+    return {g: (d[g] or d["reference"]) if g == reference else (d[g] or d["default"]) for g in gens}

@@ -371,7 +371,10 @@ def deployment_fields(generators: tuple[str, ...], reference: str) -> dict[str, 
     (``grid.reference``, G1 on IEEE 39), then the others in the case's order."""
     modes = choice(*MODES)  # a mode that needs a model needs a training section: see parse_scenario
     fields = {"default": Field(modes, Mode.CPFL.value, "", "mode of the generators with an agent not listed (G2..G10 on IEEE 39)")}
-    fields[reference] = Field(choice(*REFERENCE_MODES), Mode.CPFL.value, "", "the reference machine keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
+    fields["reference"] = Field(choice(*REFERENCE_MODES), Mode.CPFL.value, "",
+                                "the reference machine's mode, whichever machine it is (experiments over several cases); "
+                                "it keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
+    fields[reference] = Field(choice(*REFERENCE_MODES), None, "", "the reference machine by its name (wins over deployment.reference)")
     for g in (g for g in generators if g != reference):
         fields[g] = Field(modes, None, "", "default: deployment.default")
     return fields
