@@ -166,10 +166,22 @@ class AssignField:
 
 
 class StatsField:
-    """A small map of names to scalars (telemetry counters)."""
+    """A small map of names to scalars (telemetry counters), at most ``MAX_ENTRIES``.
+
+    The cap follows the largest telemetry a run makes, the plant's: per generator its
+    snapshot (5: ``w:``, ``dev:``, ``pu:``, ``src:``, ``wan:``), the receive and malformed
+    counters of its ``act/<gen>`` topic (2), and with link faults on every WAN link up to 5
+    outcome counters on each of its two emulated links (``<gen>->center`` pmu,
+    ``center-><gen>`` cmd): 17, plus ~20 of the plant and its node. That is 187 entries on IEEE
+    39, 799 on NPCC (46 machines), 2193 at 128 machines (56 kB, within telemetry's 64 kB
+    ``MAX_BYTES``). The former cap of 512 refused the plant's telemetry from 29 machines on
+    with every WAN link faulty (NPCC's measured: 520 after 1 s), and telemetry is the
+    heartbeat the watchdog judges hangs by."""
+
+    MAX_ENTRIES = 2560
 
     def check(self, v):
-        if not isinstance(v, dict) or len(v) > 512:
+        if not isinstance(v, dict) or len(v) > self.MAX_ENTRIES:
             raise DecodeError("wrong_type", "stats must be a small map")
         for key, val in v.items():
             if not isinstance(key, str) or not (val is None or isinstance(val, (int, float, str, bool))):
@@ -237,7 +249,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 # valid credential cannot make a receiver unpack a 4 MiB map on a control topic. Frames with one
 # entry per generator (pdc ~25 bytes per generator, grid's delta*): 64 kB, about 2000 machines.
 # Blocks of collection (``BLOCK_STEPS`` = 250 steps x 2 x 8 bytes per generator): 1 MiB,
-# about 250 machines. Telemetry (up to 512 scalars): 64 kB. Models: the 4 MiB cap.
+# about 250 machines. Telemetry (up to ``StatsField.MAX_ENTRIES`` scalars; the plant's, the
+# largest, is ~20 kB on NPCC's 46 machines with every WAN link faulty): 64 kB. Models: the 4 MiB
+# cap (a per-client model set of NPCC's 45 clients, ~27 kB each with the default ChebyKAN, is ~1.2 MB).
 _SMALL, _FRAME, _BLOCK = 1024, 64 * 1024, 1024 * 1024
 MAX_BYTES: dict[str, int] = {
     "sync": _SMALL, "ready": _SMALL, "pmu": _SMALL, "cmd": _SMALL, "act": _SMALL, "ack": _SMALL, "end": _SMALL,

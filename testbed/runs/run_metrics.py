@@ -20,7 +20,7 @@ from fedgrid.testbed.contracts.rundir import (
     write_metrics,
     write_provenance,
 )
-from fedgrid.testbed.contracts.scenario import Scenario, span
+from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.accounting import communication, control_steps
 from fedgrid.testbed.runs.attack_metrics import adversary_metrics
 from fedgrid.testbed.runs.provenance import provenance
@@ -77,7 +77,7 @@ def run_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_u: np.nda
                   "nadir": "rad/s", "stability_time_s": "s", "df_percent": "%", "hops": "lines",
                   "pole_slips": f"times delta_i - delta_{scenario.reference} reached the next whole turn (within 1 rad) from the pole it was at; synchronous: none",
                   "max_angle_spread_rad": "rad, max over t and i of |delta_i - delta_COI|",
-                  "weight_zones_percent": f"% of the IIWFedAvg weight of {span(controlled_gens)} within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
+                  "weight_zones_percent": f"% of the IIWFedAvg weight of {generator_runs(controlled_gens, gens)} within 2 hops (W_close), 3-4 (W_mod), 5 or more (W_far) of the fault bus"},
     }
     out["trajectory_complete"] = complete
     extra = ess_metrics(t, delta, omega, p_u if p_ess is None else p_ess[:n], None if soc is None else soc[:n],
@@ -100,6 +100,7 @@ def ess_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_applied: 
     energies and the largest peak over the generators with an agent, the time to synchronism
     (the largest of theirs), whether ratings applied."""
     ps, gens, ref = scenario.plant, scenario.generators, scenario.reference_index
+    agents = generator_runs(scenario.agents, gens)  # G2..G10 on IEEE 39; G1..G24, G26..G46 on NPCC
     held = p_applied[:-1]
     energy = metrics.ess_energy(held, ps.dt)
     mwh = metrics.pu_s_to_mwh(energy, case.base_mva)
@@ -122,16 +123,35 @@ def ess_metrics(t: np.ndarray, delta: np.ndarray, omega: np.ndarray, p_applied: 
         "ess_steady_pu": float(steady[controlled].max()),
         "time_to_synchronism_s": float(sync[controlled].max()),
         "units": {"ess_energy_pu_s": "pu s, integral of |P_ESS| dt over the window (system: sum over "
-                                     f"{span(scenario.agents)})",
+                                     f"{agents})",
                   "ess_energy_mwh": f"MWh, ess_energy_pu_s x {case.base_mva:g} MVA / 3600",
-                  "ess_peak_pu": f"pu, max |P_ESS| over the window (system: max over {span(scenario.agents)})",
+                  "ess_peak_pu": f"pu, max |P_ESS| over the window (system: max over {agents})",
                   "ess_steady_pu": f"pu, mean |P_ESS| over the last {tail:g} s of the window (system: max over "
-                                   f"{span(scenario.agents)})",
+                                   f"{agents})",
                   "ess_soc_end": "fraction of the energy capacity at the window's end (null: unlimited)",
                   "sync_time_s": f"s from activation until |omega_i - omega_{scenario.reference}| stays within "
                                  f"{ps.stability_band:g} rad/s and no more pole slips (system: max over "
-                                 f"{span(scenario.agents)}, time_to_synchronism_s)"},
+                                 f"{agents}, time_to_synchronism_s)"},
     }
+
+
+def generator_runs(names, order=None) -> str:
+    """Generator names as runs of neighbours in ``order`` (the case's generators; default
+    ``names`` themselves): ``G2..G10`` for IEEE 39's agents, ``G1..G24, G26..G46`` for NPCC's
+    (G25 the reference), ``G1, G3..G5``; a name alone where its neighbours are not among them.
+    The same text as ``span`` wherever the names are one run."""
+    names = list(names)
+    order = list(names if order is None else order)
+    index = {g: i for i, g in enumerate(order)}
+    if not names or any(g not in index for g in names):
+        return ", ".join(names)
+    runs: list[list[str]] = []
+    for g in sorted(dict.fromkeys(names), key=index.__getitem__):
+        if runs and index[g] == index[runs[-1][-1]] + 1:
+            runs[-1].append(g)
+        else:
+            runs.append([g])
+    return ", ".join(r[0] if len(r) == 1 else f"{r[0]}..{r[-1]}" for r in runs)
 
 
 def slip_text(metrics: dict) -> str:

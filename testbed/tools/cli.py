@@ -16,11 +16,11 @@ from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.testbed.contracts.access import SECRETS_FILE, AccessError, load_credential, load_secrets
 from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
 from fedgrid.testbed.contracts.rundir import RunDirError, default_run_dir
-from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario, span
+from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
-from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.runs.run_metrics import generator_runs, slip_text
 from fedgrid.testbed.shells.bus import add_tls_arguments, tls_from
 from fedgrid.testbed.shells.node import main as node_main
 from fedgrid.testbed.shells.phase_roles import role_names
@@ -81,7 +81,8 @@ def summary_table(name: str, metrics: dict) -> Table:
 
 def summary_lines(metrics: dict, scenario: Scenario) -> list[str]:
     return [
-        f"average stability time {span(scenario.agents)}: {_fmt(metrics['average_stability_time_s'], 1)} s "
+        f"average stability time {generator_runs(scenario.agents, scenario.generators)}: "
+        f"{_fmt(metrics['average_stability_time_s'], 1)} s "
         f"(stabilized: {'yes' if metrics['stabilized'] else 'no'})",
         f"pole slips against {scenario.reference}: {slip_text(metrics)}; max angle spread from the centre of inertia: "
         f"{metrics['max_angle_spread_rad']:.2f} rad",

@@ -19,7 +19,10 @@ any process it says the run has ended or died, with the phase, simulated time an
 of what it heard last, and it goes back to the live view if telemetry comes again (a restarted
 process, a slow machine). ``q`` or Ctrl-C leaves (the terminal is restored); it also leaves on
 its own a moment after the run ends (its plant's ``end`` event, or its plant's token gone
-after it reported ``done``); a run that died stays on the screen, said so, until ``q``.
+after it reported ``done``; attached late, before the orchestrator's telemetry said the
+phase, an ``end`` counts once it says execution, and what was heard meanwhile is kept); a run
+that died stays on the screen, said so, until ``q``. The layout fits the console (``layout``):
+every generator's row when they fit, else the most disturbed ones and a line for the rest.
 ``testbed up`` shows the same view under its progress bars when stdout is a terminal (and
 tells it the scenario's generators); attached from elsewhere, the view takes the generators
 from the plant's telemetry (its ``w:<Gi>`` entries, in the case's order, and ``reference``).
@@ -45,6 +48,7 @@ from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.access import READ_ONLY, SECRETS_FILE, Credential, load_secrets
 from fedgrid.testbed.contracts.names import AGGREGATOR, ORCHESTRATOR, PLANT, Phase, agent_role
 from fedgrid.testbed.contracts.rundir import PROCESSES_FILE, read_processes
+from fedgrid.testbed.runs.run_metrics import generator_runs
 from fedgrid.testbed.shells.bus import Tls, key, open_client
 
 TREND = 40  # omega samples per generator in the trend (telemetry at 2 Hz)
@@ -54,6 +58,7 @@ PHASE_LABEL = {Phase.COLLECT: "data collection", Phase.TRAIN: "federated trainin
 END_LINGER_S = 1.5
 SILENT_S = 4.0  # wall s without telemetry (sent every 0.5 s) before the view says the run is gone; + a frame: within 5 s
 TEXT_KEYS = ("strategy", "excluded", "state", "phase", "reference")  # telemetry values the view reads as text (and src:<gen>, wan:<gen>)
+EXCLUDED_CHARS = 240  # of the aggregator's excluded clients (", "-separated): 40 or more names of an NPCC federation
 MAX_GENERATORS = 64  # learned from telemetry: a foreign publisher cannot grow the table without bound
 
 
@@ -64,7 +69,7 @@ def readable(stats: dict) -> dict:
     for k, v in stats.items():
         if k in TEXT_KEYS or k.startswith(("src:", "wan:")):
             if isinstance(v, str):
-                out[k] = v[:60 if k == "excluded" else 20]
+                out[k] = v[:EXCLUDED_CHARS if k == "excluded" else 20]
         elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
             out[k] = v
     return out
@@ -90,6 +95,7 @@ class MonitorState:
     heard_at: float | None = None  # wall s of the last telemetry of any process; None: none yet
     ended_at: float | None = None  # wall s when the run's end was seen
     _speed_ref: tuple[float, float] | None = None  # (wall s, sim s) at the first stepping telemetry
+    _end_unplaced: float | None = None  # wall s of an end event heard before the phase was known
 
     def __post_init__(self):
         self._learn = (not self.generators, self.reference is None)
@@ -119,12 +125,17 @@ class MonitorState:
         elif role == AGGREGATOR:
             self.aggregator = stats
         elif role == ORCHESTRATOR and stats.get("phase", self.phase) != self.phase:
-            self.on_event("phase", stats["phase"], None)
+            if self.phase is None:  # attached mid-phase: what was heard so far is of this phase, kept
+                self.phase = stats["phase"]
+                if self._end_unplaced is not None and self.phase == Phase.EXECUTE:
+                    self.ended_at = self._end_unplaced  # the run's end, heard before the phase was
+            else:
+                self.on_event("phase", stats["phase"], None)
 
     def on_event(self, kind: str, what: str, t: float | None, at: float | None = None) -> None:
         if kind == "phase":
             self.phase = what
-            self.plant, self._speed_ref = {}, None
+            self.plant, self._speed_ref, self._end_unplaced = {}, None, None
             for g in self.generators:
                 self.trend[g].clear()
             return
@@ -132,6 +143,8 @@ class MonitorState:
         self.events.append(f"{when}  {kind}: {what}")
         if kind == "end" and self.phase == Phase.EXECUTE:
             self.ended_at = time.time() if at is None else at
+        elif kind == "end" and self.phase is None:  # the end of a phase not yet known: the run's if it is execution
+            self._end_unplaced = time.time() if at is None else at
 
     def on_alive(self, role: str, alive: bool, at: float | None = None) -> None:
         (self.alive.add if alive else self.alive.discard)(role)
@@ -178,13 +191,48 @@ def sparkline(values, scale: float) -> str:
     return "".join(SPARK[max(0, min(top, int((v / (scale or 1.0) + 1.0) / 2.0 * top + 0.5)))] for v in values)
 
 
-def render(state: MonitorState, now: float, hint: str = "q or Ctrl-C: leave (the run goes on)"):
+ALERT_SOURCES = ("offline", "missing")  # a row in one of these sources, or on a link not ok, is never left out
+ALERT_LINKS = ("degraded", "down")
+MIN_EVENTS = 2  # the event lines kept when the generators need the room
+MIN_TREND = 6  # fewer samples than this fit: no trend column
+
+
+def render(state: MonitorState, now: float, hint: str = "q or Ctrl-C: leave (the run goes on)", reserve: int = 0):
     """The view of ``state`` at wall clock ``now`` (s since the epoch) as a rich renderable,
-    with ``hint`` (the keys) at the bottom."""
-    from rich.console import Group
-    from rich.table import Table
+    with ``hint`` (the keys) at the bottom. It lays itself out for the console it is drawn
+    on, less ``reserve`` lines (drawn above it by someone else, e.g. progress bars): see
+    ``layout``."""
+    return _View(state, now, hint, reserve)
+
+
+class _View:
+    """``render``'s renderable: the layout is made when rich draws it, for its width and height."""
+
+    def __init__(self, state: MonitorState, now: float, hint: str, reserve: int):
+        self.state, self.now, self.hint, self.reserve = state, now, hint, reserve
+
+    def __rich_console__(self, console, options):
+        from rich.console import Group
+
+        height = max(1, (options.height or options.max_height or console.height) - self.reserve)
+        yield Group(*layout(self.state, self.now, self.hint, console, options.update(height=None), height))
+
+
+def layout(state: MonitorState, now: float, hint: str, console, options, height: int) -> list:
+    """The view's parts for a console ``options.max_width`` wide and ``height`` lines high.
+
+    Top to bottom: the head (run, phase, simulated time, speed), the silence line if any, one
+    row per generator, the FL panel in training, the last events (up to 8), the hint. When
+    every generator's row fits (with at least ``MIN_EVENTS`` event lines), every row is shown
+    in the case's order; otherwise the rows that fit go to the most disturbed generators (any
+    whose source is offline or missing or whose link is degraded or down first, then by the
+    largest |omega| of its trend) still in the case's order, and one line below the table says
+    how many are left out, the largest |omega| among them and their names. The omega trend
+    column shows the latest samples that fit the width (``TREND`` at most; narrower headers
+    first, no column under ``MIN_TREND``)."""
     from rich.text import Text
 
+    width = options.max_width
     p, a = dict(state.plant), dict(state.aggregator)
     head = f"fedgrid run {state.run_id}"
     if state.phase:
@@ -196,36 +244,135 @@ def render(state: MonitorState, now: float, hint: str = "q or Ctrl-C: leave (the
         speed = state.speed()
         if speed:
             head += f", {speed:.2f}x real time"
-    trends = {g: list(state.trend.get(g, ())) for g in state.generators}  # copies: Zenoh threads append meanwhile
-    scale = max((abs(v) for vals in trends.values() for v in vals), default=None)
-    trend_col = "omega trend" if scale is None else f"omega trend (±{scale:.2g} rad/s)"
-    gens = Table(box=None, pad_edge=False, header_style="bold")
-    for col in ("gen", "control", "omega rad/s", "delta-delta* rad", "P_u pu", "link", "alive", trend_col):
-        gens.add_column(col, justify="right" if col not in ("gen", "control", "link", "alive", trend_col) else "left")
-    for g in state.generators:
-        name = PLANT if g == state.reference else agent_role(g)
-        w, dev, pu = p.get(f"w:{g}"), p.get(f"dev:{g}"), p.get(f"pu:{g}")
-        gens.add_row(g, state.source(g), "-" if w is None else f"{w:+.4f}", "-" if dev is None else f"{dev:+.3f}",
-                     "-" if pu is None else f"{pu:+.3f}", p.get(f"wan:{g}", "-"),
-                     "yes" if name in state.alive else "no", sparkline(trends[g], scale or 0.0))
-    parts = [Text(head, style="bold")]
+    top = [Text(head, style="bold")]
     quiet = state.silence(now)
     if quiet is not None:
-        parts.append(Text(quiet, style="bold yellow" if state.heard_at is None else "bold red"))
-    parts.append(gens)
-    if a.get("phase") == Phase.TRAIN or state.phase == Phase.TRAIN:
-        weights = " ".join(f"{k[7:]} {v:.3f}" for k, v in sorted(a.items()) if k.startswith("weight:"))
-        loss = a.get("last_loss")
-        parts.append(Text(f"FL: round {a.get('round', 0)} / {a.get('rounds', '?')} done, participants "
-                          f"{a.get('participants', '-')}, updates in {a.get('updates_in', 0)}, mean local loss "
-                          f"{'-' if loss is None else f'{loss:.3e}'}" + (f"\n    weights: {weights}" if weights else "")))
-        if a.get("excluded"):  # a robust rule left a client out of the last round: flagged
-            parts.append(Text(f"    flagged (excluded by {a.get('strategy', 'the strategy')} in round {a.get('round')}): "
-                              f"{a['excluded']}", style="bold red"))
+        top.append(Text(quiet, style="bold yellow" if state.heard_at is None else "bold red"))
+    fl = _fl_panel(state, a, width) if a.get("phase") == Phase.TRAIN or state.phase == Phase.TRAIN else []
+    bottom = [Text(hint, style="dim")]
     events = list(state.events)  # one copy: under testbed up, Zenoh threads append while this draws
-    parts.append(Text("events:\n" + ("\n".join(f"  {e}" for e in events) or "  (none yet)")))
-    parts.append(Text(hint, style="dim"))
-    return Group(*parts)
+
+    def lines(parts) -> int:
+        return sum(len(console.render_lines(x, options, pad=False)) for x in parts)
+
+    gens = list(state.generators)
+    room = height - lines(top) - lines(fl) - lines(bottom) - 1 - 1  # the events' and the table's headers
+    n_events = max(1, len(events))
+    if len(gens) <= room - min(MIN_EVENTS, n_events):
+        shown, n_events = gens, min(n_events, max(1, room - len(gens)))
+    else:
+        n_events = min(MIN_EVENTS, n_events)
+        shown = _most_disturbed(state, p, max(1, room - n_events - 1))
+    table, hidden = _generator_table(state, p, shown, console, options), [g for g in gens if g not in shown]
+    parts = [*top, table]
+    if hidden:
+        parts.append(_hidden_line(state, p, hidden, len(shown)))
+    parts += fl
+    tail = events[-n_events:] if events else []
+    parts.append(Text("events:", end="\n"))
+    parts += [Text(f"  {e}", no_wrap=True, overflow="ellipsis") for e in tail] or [Text("  (none yet)")]
+    return parts + bottom
+
+
+def _peak(state: MonitorState, p: dict, g: str) -> float | None:
+    """The largest |omega| of ``g``'s trend (its current omega without one); None: no data."""
+    vals = list(state.trend.get(g, ()))
+    if vals:
+        return max(abs(v) for v in vals)
+    w = p.get(f"w:{g}")
+    return None if w is None else abs(w)
+
+
+def _alert(state: MonitorState, p: dict, g: str) -> bool:
+    return state.source(g) in ALERT_SOURCES or p.get(f"wan:{g}") in ALERT_LINKS
+
+
+def _most_disturbed(state: MonitorState, p: dict, n: int) -> list[str]:
+    """The ``n`` generators to show when not all fit (see ``layout``), in the case's order."""
+    gens = list(state.generators)
+    rank = sorted(range(len(gens)), key=lambda i: (not _alert(state, p, gens[i]),
+                                                   -(_peak(state, p, gens[i]) or -1.0), i))
+    keep = set(rank[:n])
+    return [g for i, g in enumerate(gens) if i in keep]
+
+
+def _hidden_line(state: MonitorState, p: dict, hidden: list[str], shown: int):
+    from rich.text import Text
+
+    peaks = [x for x in (_peak(state, p, g) for g in hidden) if x is not None]
+    alerts = sum(1 for g in hidden if _alert(state, p, g))
+    text = f"+{len(hidden)} more" + (f" within ±{max(peaks):.2g} rad/s" if peaks else "")
+    text += f" (rows: the {shown} most disturbed" + (f"; {alerts} left out offline, missing or on a bad link" if alerts
+                                                     else "")
+    text += "): " + generator_runs(hidden, state.generators)
+    return Text(text, style="dim" if not alerts else "bold red", no_wrap=True, overflow="ellipsis")
+
+
+def _generator_table(state: MonitorState, p: dict, shown: list[str], console, options):
+    """One row per generator of ``shown``: the full headers and ``TREND`` samples where they
+    fit, otherwise the narrow headers and as many of the latest samples as fit."""
+    from rich.table import Table
+
+    trends = {g: list(state.trend.get(g, ())) for g in state.generators}  # copies: Zenoh threads append meanwhile
+    scale = max((abs(v) for vals in trends.values() for v in vals), default=None)
+    cells = []
+    for g in shown:
+        name = PLANT if g == state.reference else agent_role(g)
+        w, dev, pu = p.get(f"w:{g}"), p.get(f"dev:{g}"), p.get(f"pu:{g}")
+        cells.append((g, state.source(g), "-" if w is None else f"{w:+.4f}", "-" if dev is None else f"{dev:+.3f}",
+                      "-" if pu is None else f"{pu:+.3f}", p.get(f"wan:{g}", "-"),
+                      "yes" if name in state.alive else "no"))
+
+    def table(headers, trend_head, n):
+        t = Table(box=None, pad_edge=False, header_style="bold")
+        for col in headers:
+            t.add_column(col, justify="left" if col in (headers[0], headers[1], headers[5], headers[6]) else "right")
+        if trend_head is not None:
+            t.add_column(trend_head, justify="left", no_wrap=True)
+        for g, row in zip(shown, cells):
+            t.add_row(*row, *(() if trend_head is None else (sparkline(trends[g][-n:] if n else [], scale or 0.0),)))
+        return t
+
+    width = options.max_width
+    full = ("gen", "control", "omega rad/s", "delta-delta* rad", "P_u pu", "link", "alive")
+    trend_head = "omega trend" if scale is None else f"omega trend (±{scale:.2g} rad/s)"
+    room = width - console.measure(table(full, None, 0), options=options).maximum - 2
+    if room >= max(TREND, len(trend_head)):
+        return table(full, trend_head, TREND)
+    narrow = ("gen", "control", "omega rad/s", "δ-δ* rad", "P_u pu", "link", "alive")
+    trend_head = "trend" if scale is None else f"trend ±{scale:.2g}"
+    room = width - console.measure(table(narrow, None, 0), options=options).maximum - 2
+    n = min(TREND, room)
+    return table(narrow, trend_head, n) if n >= max(MIN_TREND, len(trend_head)) else table(narrow, None, 0)
+
+
+def _fl_panel(state: MonitorState, a: dict, width: int) -> list:
+    """The FL lines: round, participants, loss; the weights in the case's order on one line,
+    or, when they do not fit, the largest that do and how many are left out; the clients a
+    robust rule excluded."""
+    from rich.text import Text
+
+    order = {g: i for i, g in enumerate(state.generators)}
+    weights = [(k[7:], v) for k, v in a.items() if k.startswith("weight:")]
+    weights.sort(key=lambda kv: (order.get(kv[0], len(order)), kv[0] if kv[0] not in order else ""))
+    loss = a.get("last_loss")
+    text = (f"FL: round {a.get('round', 0)} / {a.get('rounds', '?')} done, participants "
+            f"{a.get('participants', '-')}, updates in {a.get('updates_in', 0)}, mean local loss "
+            f"{'-' if loss is None else f'{loss:.3e}'}")
+    if weights:
+        line = "    weights: " + " ".join(f"{g} {v:.3f}" for g, v in weights)
+        if len(line) > width:
+            big = sorted(weights, key=lambda kv: -kv[1])
+            for k in range(len(big), 0, -1):
+                line = f"    weights, largest {k} of {len(big)}: " + " ".join(f"{g} {v:.3f}" for g, v in big[:k])
+                if len(line) <= width:
+                    break
+        text += "\n" + line
+    out = [Text(text, overflow="ellipsis")]
+    if a.get("excluded"):  # a robust rule left a client out of the last round: flagged
+        out.append(Text(f"    flagged (excluded by {a.get('strategy', 'the strategy')} in round {a.get('round')}): "
+                        f"{a['excluded']}", style="bold red"))
+    return out
 
 
 class FoundRun(NamedTuple):

@@ -46,7 +46,7 @@ class Progress(RunObserver):
             class BarsAndMonitor(Bars):
                 def get_renderables(self):
                     yield self.make_tasks_table(self.tasks)
-                    yield render(monitor, time.time(), hint="Ctrl-C: stop the run")
+                    yield render(monitor, time.time(), hint="Ctrl-C: stop the run", reserve=len(self.tasks))
 
             self._bars = BarsAndMonitor(TextColumn("{task.description:>8}"), BarColumn(), TaskProgressColumn(),
                                         TimeElapsedColumn(), TextColumn("{task.fields[detail]}"),

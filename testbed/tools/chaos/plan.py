@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from fedgrid.testbed.contracts.names import ROUTER
 from fedgrid.testbed.contracts.scenario import Scenario
+from fedgrid.testbed.runs.run_metrics import generator_runs
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.procutil import DEADLOCK_SIGNAL, SPIN_SIGNAL
 
@@ -81,7 +82,8 @@ def victims_by_phase(scenario: Scenario, roles: str | None = None,
             out[phase] = names
     if not out:
         raise ChaosError(f"--roles {roles!r} matches no process of {scenario.name} "
-                         f"(router, plant, center, aggregator, agent/{scenario.agents[0]}..agent/{scenario.agents[-1]})")
+                         f"(router, plant, center, aggregator, agent/<gen> of "
+                         f"{generator_runs(scenario.agents, scenario.generators)})")
     return out
 
 

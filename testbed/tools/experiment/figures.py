@@ -7,7 +7,10 @@
   never came: ``inf``) a red cross on the panel's top edge; a log axis where a panel's values
   span more than ``LOG_SPAN``;
 - ``synchronous.png``: for the experiment's first table over seeds, how many seeds stayed
-  synchronous (no pole slip against the reference machine) in each cell, as a grid.
+  synchronous (no pole slip against the reference machine) in each cell, as a grid; rows (or
+  columns) that are a list of more than ``SAME_RUNS_MAX`` labels rather than an axis (e.g. one
+  per generator of NPCC: ``generators.{row}.nadir``) hold the same runs in every row, and are
+  drawn as one.
 
 Units are the tables' own (the value path's, e.g. s for a stability time). Pure drawing: it
 reads the table dicts of ``summary.experiment_tables`` and writes PNG files, nothing else.
@@ -24,6 +27,7 @@ SYNC_FIGURE = "synchronous.png"
 DPI = 100
 PANEL_IN = (11.0, 2.6)  # width, height of one row's panel (inches)
 LOG_SPAN = 20.0  # a panel whose positive values span more than this factor gets a log axis
+SAME_RUNS_MAX = 10  # the synchrony grid draws a list of more labels (the same runs in each) as one row or column
 
 
 def _slug(title: str) -> str:
@@ -102,9 +106,25 @@ def seed_figure(table: dict, path: Path) -> Path:
     return path
 
 
+def same_runs_collapsed(table: dict) -> dict:
+    """The table with a list of more than ``SAME_RUNS_MAX`` row (column) labels that is not an
+    axis reduced to its first row (column), labelled by how many it stands for: every row of
+    such a list is a value of the same runs, and so has the same synchrony."""
+    out = dict(table)
+    if table.get("rows_axis", "") is None and len(table["rows"]) > SAME_RUNS_MAX:
+        out["rows"] = [f"all {len(table['rows'])} rows (the same runs)"]
+        out["cells"] = out["cells"][:1]
+    if table.get("columns_axis", "") is None and len(table["columns"]) > SAME_RUNS_MAX:
+        out["columns"] = [f"all {len(table['columns'])} columns (the same runs)"]
+        out["cells"] = [line[:1] for line in out["cells"]]
+    return out
+
+
 def sync_figure(table: dict, path: Path) -> Path:
-    """How many seeds of each cell stayed synchronous, as a grid (rows x columns)."""
+    """How many seeds of each cell stayed synchronous, as a grid (rows x columns; see
+    ``same_runs_collapsed``)."""
     plt = _pyplot()
+    table = same_runs_collapsed(table)
     rows, cols = table["rows"], table["columns"]
     counts = [[c.get("synchronous", 0) for c in line] for line in table["cells"]]
     seeds = max((c.get("seeds", 0) for line in table["cells"] for c in line), default=0)

@@ -2,7 +2,8 @@
 paired comparisons over seeds, and ``summary.md`` / ``summary.json`` (``write_summary``).
 
 A row has, per scenario: the average stability time and synchrony, the worst nadir, the
-fallback steps and which generators fell back, the training rounds (with partial
+fallback steps and which generators fell back (runs of neighbours in the case's order:
+``G1..G24, G26..G46``), the training rounds (with partial
 participation, and lost: configured but not recorded), the messages dropped on emulated
 links, the outages, and the wall time. A table cell is ``here / paper`` where the paper has a
 number; with seeds it is the mean with its Student t 95 % interval over the seeds with a
@@ -24,7 +25,7 @@ from pathlib import Path
 from fedgrid.testbed.contracts.rundir import _json_safe
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.provenance import provenance
-from fedgrid.testbed.runs.run_metrics import slip_text
+from fedgrid.testbed.runs.run_metrics import generator_runs, slip_text
 from fedgrid.testbed.tools.experiment.file_format import Experiment
 from fedgrid.testbed.tools.seed_stats import estimate, paired
 
@@ -78,7 +79,7 @@ def row_of(scenario: Scenario, metrics: dict, engine: str, wall_s: float) -> dic
         "synchronous": metrics["synchronous"],
         "pole_slips": slip_text(metrics),
         **derived_metrics(metrics, scenario.reference),
-        "fell_back": " ".join(g for g, n in fallbacks.items() if n) or "-",
+        "fell_back": generator_runs([g for g, n in fallbacks.items() if n], scenario.generators) or "-",
         "rounds": None if training is None else training["rounds"],
         "rounds_lost": None if training is None else configured - training["rounds"] + (0 if training["contiguous"] else 1),
         "outages": sum(1 for e in comm.get("outages", []) if e["kind"] in ("process_killed", "process_paused")),
@@ -223,7 +224,9 @@ def experiment_tables(exp: Experiment, metrics_by_cell: dict[str, dict | None]) 
                     cell = {"here": values[0], "here_text": "failed" if failed else _value_text(values[0], digits)}
                 line.append({**cell, "paper": paper})
             grid.append(line)
-        out.append({"title": t.title, "rows": rows, "columns": cols, "cells": grid})
+        out.append({"title": t.title, "rows": rows, "columns": cols, "cells": grid,
+                    "rows_axis": t.rows if isinstance(t.rows, str) else None,  # None: labels, every row the same runs
+                    "columns_axis": t.columns if isinstance(t.columns, str) else None})
     return out
 
 
