@@ -181,7 +181,12 @@ class AgentRole(Role):
         return out
 
     def _unready(self, now) -> list[Out]:
-        """Restarted mid-run without delta* or the model: ESS at 0 while asking for them."""
+        """Restarted mid-run without delta* or the model: ESS at 0 while asking for them. A
+        restarted agent counts the center alive only once it has seen its token (a center gone
+        before the restart is never seen to go: waiting for its commands would hold every step
+        for the command deadline)."""
+        if self.unready_steps == 0 and not self.commands.center_seen:
+            self.commands.center_alive = False
         self.unready_steps += 1
         out = [self._act_under(Mode.NONE)]
         if not self.pmu.setpoint_known and (self.grid_query_at is None or now >= self.grid_query_at):
@@ -226,6 +231,7 @@ class AgentRole(Role):
         if peer != CENTER:
             return []
         self.commands.center_alive = alive
+        self.commands.center_seen |= alive
         return self._fallback() if (not alive and self.commands.waiting) else []
 
     def on_timer(self, now):

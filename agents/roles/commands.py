@@ -19,7 +19,8 @@ class CenterCommands:
         self.label = 0.0  # P_a,i from the last command (the training label)
         self.waiting = False
         self.deadline: float | None = None
-        self.center_alive = True
+        self.center_alive = True  # a fresh agent starts with the run, the center ready (its token seen or not)
+        self.center_seen = False  # the center's liveliness token seen by this process
         self.links = Links(scenario.network, scenario.seed)
         self._cmd_fates: dict[int, list[int]] = {}
 

@@ -21,6 +21,7 @@ import time
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 
 from fedgrid.plant.limits import setpoint_bound
 from fedgrid.testbed.contracts import wire
@@ -89,8 +90,11 @@ def compromised(tmp_path_factory):
             sent["flood_s"] = time.monotonic() - t0
             time.sleep(1.0)  # the flood's backlog drains (the router's and the plant's lane)
             big = _big_map()
+            # blocking, so that Zenoh does not drop one under load (its default for a put is to
+            # drop when congested: one of the 20 went missing so once): each reaches the plant
+            maps = g5.declare_publisher(key(run_id, "act/G5"), congestion_control=zenoh.CongestionControl.BLOCK)
             for _ in range(MAPS):
-                act.put(big)
+                maps.put(big)
                 sent["maps"] += 1
                 time.sleep(0.05)
             sent["last_step"] = steps[-1]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.runs.run_metrics import generator_runs
 from tests.support import assert_group_gone, processes, run_cli, write_scenario
 from tests.unit.test_generators import FAULT, write_case
 
@@ -46,8 +47,9 @@ def test_up_and_run_give_the_same_trajectory_on_three_machines(tmp_path, mode, r
     others = [i for i in range(3) if i != ref_col]
     assert set(local.trajectory["source"][k_act:, others].ravel()) == {1 if mode == "dpfl" else 2}
     assert np.abs(local.trajectory["omega"][-1]).max() < 0.01
-    assert f"average stability time {agents[0]}..{agents[1]}" in r.stdout and f"pole slips against {ref}" in r.stdout
-    assert (run_dir / "report.md").exists() and f"over {agents[0]}..{agents[1]}" in (run_dir / "report.md").read_text()
+    named = generator_runs(tuple(agents), ("G1", "G2", "G3"))  # G2..G3, or G1, G3 around the reference G2
+    assert f"average stability time {named}" in r.stdout and f"pole slips against {ref}" in r.stdout
+    assert (run_dir / "report.md").exists() and f"over {named}" in (run_dir / "report.md").read_text()
 
 
 def test_a_federated_run_on_three_machines(tmp_path):

@@ -6,6 +6,7 @@ import pytest
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.contracts.wire import Message
 from fedgrid.testbed.shells.inprocess import InProcessShell, run_in_process
 from fedgrid.testbed.shells.phase_roles import build_role, role_names
 from tests.support import shipped
@@ -129,3 +130,36 @@ def test_the_plant_runs_on_alone_when_every_agent_is_gone(model):
     plant.on_message("ctl/ready/agent/G2", Message("ready", "agent/G2", 1, None, None, {"role": "agent/G2"}), 0.0)
     out = plant.on_peer("agent/G2", False, 0.1)
     assert plant.done and plant.plant.k == sc.plant.n_steps and out[-1].kind == "end"
+
+
+def _restarted_cpfl_agent(center_token_seen: bool):
+    """Agent G5 (CPFL, the learned model its fallback) started mid-run at step 500, as the
+    supervisor restarts it: no delta* until the plant answers its query, and the center's
+    liveliness token seen at its start or not (a center already gone is never seen to go)."""
+    import numpy as np
+
+    from fedgrid.agents.roles.agent import AgentRole
+    from fedgrid.testbed.contracts.names import CENTER
+
+    sc = parse_scenario({"name": "r", "plant": {"horizon": 10.0}, "grid": {"fault": "F2"},
+                         "deployment": {"default": "cpfl"}, "runtime": {"fallback": "dpfl"}})
+    role = AgentRole("G5", sc)
+    if center_token_seen:
+        role.on_peer(CENTER, True, 0.0)
+
+    def pmu(k):
+        return Message("pmu", "plant", k, k, k * 0.01, {"gen": "G5", "delta": 0.3, "omega": 0.01, "topo": 1})
+
+    first = role.on_message("pmu/G5", pmu(500), 0.0)
+    assert [(o.topic, o.kind) for o in first][1] == ("grid", "get")  # ESS at 0 while it asks for delta*
+    role.on_message("grid", Message("grid", "plant", 1, 500, 5.0, {
+        "version": 1, "tripped": np.zeros((0, 2), np.int64), "faults": np.zeros((0, 3)),
+        "delta_star": np.full(10, 0.25)}), 0.0)
+    return role, role.on_message("pmu/G5", pmu(501), 0.0)
+
+
+def test_a_restarted_agent_does_not_wait_for_a_center_it_never_saw():
+    role, out = _restarted_cpfl_agent(center_token_seen=False)
+    assert [o.kind for o in out] == ["act"] and out[0].body["source"] == "dpfl"  # its fallback, at once
+    role, out = _restarted_cpfl_agent(center_token_seen=True)
+    assert out == [] and role.commands.waiting  # a live center: its command is waited for
