@@ -8,6 +8,14 @@ enforces ``access_control``: deny by default, and one allow rule per user and me
 it sends, subscribe to or query only what it reads, serve only its queryable and declare only
 its own liveliness token, all under the run's key prefix ``tb/<run_id>/``.
 
+A run over two linked routers (two hosts: router B ``connect``s to router A, the run's hub)
+has one more user, ``router`` (``Secrets.new(..., linked=True)``), the one B presents to A.
+Zenoh's ``usrpwd`` authenticates only the side that opens a link, so A knows B by that user
+name while B knows A only by its Zenoh id, fixed in A's configuration (``Secrets.hub_zid``,
+derived from the router's password, not guessable without the secrets). Both may do
+everything under ``tb/<run_id>/`` on that link (``ROUTER_LINK``); each client stays held by
+its own router's rules, on the way in and on the way out.
+
 The secrets file (``secrets.json``, mode 0600) holds every password of a run; nothing else in
 a run directory, its logs or its events ever does. A process gets its own ``Credential``
 through an inherited pipe (``testbed up``) or a 0600 file (``testbed router-config`` writes
@@ -16,6 +24,7 @@ one per role for other hosts), never on its command line or in its environment.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import secrets as token_source
@@ -30,6 +39,7 @@ from fedgrid.testbed.contracts.protocol import OBSERVERS, TOPICS, Topic, key
 SECRETS_FILE = "secrets.json"
 READ_ONLY = MONITOR  # the observer's user: reads telemetry, events and liveliness, publishes nothing
 PASSWORD_BYTES = 24  # of randomness per password (32 url-safe characters)
+ROUTER_USER = "router"  # what a router linking to the run's hub router signs in as (two linked routers)
 
 
 class AccessError(ValueError):
@@ -69,8 +79,9 @@ class Secrets:
     passwords: dict  # user -> password
 
     @classmethod
-    def new(cls, run_id: str, agents: tuple[str, ...], reference: str) -> Secrets:
-        users = (*run_roles(agents), ORCHESTRATOR, READ_ONLY)
+    def new(cls, run_id: str, agents: tuple[str, ...], reference: str, linked: bool = False) -> Secrets:
+        """Fresh passwords for every process; ``linked``: and for a second router (``ROUTER_USER``)."""
+        users = (*run_roles(agents), ORCHESTRATOR, READ_ONLY, *((ROUTER_USER,) if linked else ()))
         return cls(run_id, tuple(agents), reference, {u: token_source.token_urlsafe(PASSWORD_BYTES) for u in users})
 
     def credential(self, user: str) -> Credential:
@@ -78,9 +89,21 @@ class Secrets:
             raise AccessError(f"no credential for {user!r} in run {self.run_id}")
         return Credential(user, self.passwords[user], self.run_id)
 
-    def users_dictionary(self) -> str:
-        """The router's ``usrpwd`` dictionary: ``user:password`` lines."""
-        return "".join(f"{u}:{p}\n" for u, p in self.passwords.items())
+    @property
+    def linked(self) -> bool:
+        """Whether the run may span two linked routers (it has a ``ROUTER_USER``)."""
+        return ROUTER_USER in self.passwords
+
+    def hub_zid(self) -> str:
+        """The Zenoh id of a linked run's hub router (router A): 32 hex digits, the first not 0."""
+        if not self.linked:
+            raise AccessError(f"run {self.run_id} has no {ROUTER_USER!r} user: it is not a run of linked routers")
+        digest = hashlib.sha256(f"fedgrid hub router {self.run_id} {self.passwords[ROUTER_USER]}".encode()).hexdigest()
+        return "1" + digest[1:32] if digest[0] == "0" else digest[:32]
+
+    def users_dictionary(self, without: tuple[str, ...] = ()) -> str:
+        """The router's ``usrpwd`` dictionary: ``user:password`` lines (but ``without``'s)."""
+        return "".join(f"{u}:{p}\n" for u, p in self.passwords.items() if u not in without)
 
     def to_json(self) -> str:
         return json.dumps({"run_id": self.run_id, "agents": list(self.agents), "reference": self.reference,
@@ -163,6 +186,8 @@ PUT = {"send": (("put", "ingress"), ("declare_subscriber", "egress")),
 HEAR = (("declare_subscriber", "egress"),)
 QUERY = {"send": (("declare_queryable", "ingress"), ("query", "egress"), ("reply", "ingress")),
          "read": (("query", "ingress"), ("reply", "egress"), ("declare_queryable", "egress"))}
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable", "liveliness_token",
+                "liveliness_query", "declare_liveliness_subscriber")
 LIVELINESS = {"send": (("liveliness_token", "ingress"),),
               "read": (("declare_liveliness_subscriber", "ingress"), ("liveliness_token", "egress"),
                        ("liveliness_query", "ingress"), ("reply", "egress"))}
@@ -225,6 +250,10 @@ def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
     return out
 
 
+ROUTER_LINK = "router_link"  # the rule and policy of the router-to-router link
+HUB = "hub_router"  # the subject of the hub's side of that link
+
+
 def _rule_id(user: str, message: str, flow: str) -> str:
     return f"{user.replace('/', '_')}:{message}:{flow}"
 
@@ -243,4 +272,9 @@ def access_control(secrets: Secrets) -> dict:
         subjects.append({"id": sid, "usernames": [user]})
         if ids:
             policies.append({"id": sid, "rules": ids, "subjects": [sid]})
+    if secrets.linked:  # the router-to-router link: A knows B by its user, B knows A by its Zenoh id
+        rules.append({"id": ROUTER_LINK, "messages": list(ALL_MESSAGES), "flows": ["ingress", "egress"],
+                      "permission": "allow", "key_exprs": [key(secrets.run_id, "**")]})
+        subjects.append({"id": HUB, "zids": [secrets.hub_zid()]})
+        policies.append({"id": ROUTER_LINK, "rules": [ROUTER_LINK], "subjects": [ROUTER_USER, HUB]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -52,24 +52,36 @@ def tls_from(args) -> Tls | None:
 
 
 def config_dict(mode: str, connect: str | None = None, listen: str | None = None, credential: Credential | None = None,
-                tls: Tls | None = None, users_file: str | None = None, acl: dict | None = None) -> dict:
-    """The Zenoh configuration (the ``zenohd`` JSON5 format) of a testbed client or router."""
+                tls: Tls | None = None, users_file: str | None = None, acl: dict | None = None,
+                zid: str | None = None) -> dict:
+    """The Zenoh configuration (the ``zenohd`` JSON5 format) of a testbed client or router. A
+    router with ``connect`` links to another router (two hosts) and signs in there with
+    ``credential`` while checking its own clients against ``users_file``; it keeps retrying
+    that link (Zenoh's router default) instead of giving up. ``zid``: a fixed Zenoh id (the
+    hub router of linked routers, which the other knows it by)."""
     conf: dict = {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
                   "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}}}
-    if connect:
+    if zid is not None:
+        conf["id"] = zid
+    if connect and mode == "router":
+        conf["connect"] = {"endpoints": [connect]}
+    elif connect:
         conf["connect"] = {"endpoints": [connect], "timeout_ms": CONNECT_TIMEOUT_MS, "exit_on_failure": True}
     if listen:
         conf["listen"] = {"endpoints": [listen]}
     if mode == "router":
         conf["adminspace"] = {"enabled": False}
+    usrpwd: dict = {}
     if credential is not None:
-        conf["transport"]["auth"] = {"usrpwd": {"user": credential.user, "password": credential.password}}
+        usrpwd.update(user=credential.user, password=credential.password)
     if users_file is not None:
-        conf["transport"]["auth"] = {"usrpwd": {"dictionary_file": users_file}}
+        usrpwd["dictionary_file"] = users_file
+    if usrpwd:
+        conf["transport"]["auth"] = {"usrpwd": usrpwd}
     if tls is not None:
-        side = "listen" if mode == "router" else "connect"
-        conf["transport"]["link"]["tls"] = {"root_ca_certificate": tls.ca, f"{side}_certificate": tls.cert,
-                                            f"{side}_private_key": tls.key, "enable_mtls": True}
+        conf["transport"]["link"]["tls"] = {"root_ca_certificate": tls.ca, "enable_mtls": True}
+        for side in ("listen",) * (mode == "router") + ("connect",) * bool(connect):
+            conf["transport"]["link"]["tls"].update({f"{side}_certificate": tls.cert, f"{side}_private_key": tls.key})
     if acl is not None:
         conf["access_control"] = acl
     return conf

@@ -6,8 +6,10 @@ checks every client's user and password against them (the dictionary lives in an
 in-memory file, never on disk) and enforces the run's deny-by-default access control
 (``testbed.contracts.access``); without it the bus is open (``testbed up --insecure``).
 ``--config FILE`` runs a router from a ``zenohd`` configuration instead (what ``testbed
-router-config`` writes), as a stand-in for an external ``zenohd``. SIGUSR1 / SIGUSR2 make it
-hang (``procutil.install_hang_injection``): it closes its Zenoh session (it routes nothing
+router-config`` writes), as a stand-in for an external ``zenohd``, the second of two linked
+routers included (its config ``connect``s to the first). With secrets for linked routers
+(``access.ROUTER_USER``) the embedded router is the hub: its Zenoh id is ``Secrets.hub_zid``.
+SIGUSR1 / SIGUSR2 make it hang (``procutil.install_hang_injection``): it closes its Zenoh session (it routes nothing
 more) and its process deadlocks (state ``S``) or spins (``R``).
 """
 
@@ -41,7 +43,7 @@ def _config(args):
     users = os.memfd_create("fedgrid-users", os.MFD_CLOEXEC)
     os.write(users, secrets.users_dictionary().encode())
     return zenoh_config("router", listen=args.listen, users_file=f"/proc/self/fd/{users}",
-                        acl=access_control(secrets)), users
+                        acl=access_control(secrets), zid=secrets.hub_zid() if secrets.linked else None), users
 
 
 def main(argv=None) -> int:

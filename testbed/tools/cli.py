@@ -260,14 +260,16 @@ def cmd_node(args) -> int:
 
 def cmd_router_config(args) -> int:
     try:
-        secrets = secrets_for(Path(args.target))
-        path = write_router_config(secrets, Path(args.out), args.listen, tls_from(args))
+        secrets = secrets_for(Path(args.target), linked=args.linked)
+        path = write_router_config(secrets, Path(args.out), args.listen, tls_from(args), connect_to=args.connect_to)
     except (AccessError, ScenarioError, ValueError, OSError) as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
+    up_at = "the hub's endpoint" if args.connect_to else args.listen
     print(f"run {secrets.run_id}: {path} (start the router with it: zenohd -c {path}),\n"
-          f"  {path.parent / SECRETS_FILE} for testbed up --connect {args.listen} --secrets ...,\n"
-          f"  {path.parent / 'credentials'}/<role>.json for testbed node ROLE --credentials ... on other hosts")
+          f"  {path.parent / SECRETS_FILE} for testbed up --connect {up_at} --secrets ...,\n"
+          f"  {path.parent / 'credentials'}/<role>.json for testbed node ROLE --connect {args.listen} --credentials ... "
+          "on other hosts")
     return EXIT_OK
 
 
@@ -383,6 +385,10 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--out", required=True, help="directory for zenohd.json5, users.txt, secrets.json, credentials/")
     rc.add_argument("--listen", default=DEFAULT_LISTEN, help=f"the router's endpoint (default {DEFAULT_LISTEN}; "
                                                              "tls/HOST:PORT with --tls-*)")
+    rc.add_argument("--linked", action="store_true", help="a new run whose router (the hub) a second router may link "
+                                                          "to (a router user in the secrets)")
+    rc.add_argument("--connect-to", metavar="ENDPOINT", help="the second of two linked routers: link to the hub at "
+                                                             "ENDPOINT (target: the hub's --out directory)")
     add_tls_arguments(rc)
     rc.set_defaults(func=cmd_router_config)
     mo = sub.add_parser("monitor", help="a live read-only view of a running testbed (q or Ctrl-C to leave)")

@@ -1,0 +1,254 @@
+"""Two linked Zenoh routers, the way two hosts would have them: router A (the hub, from
+``router-config`` for linked routers) and router B, whose configuration ``connect``s to A's
+endpoint and signs in there as the run's ``router`` user. Both check passwords and enforce
+the run's access control; the link carries every topic of the run, the clients of either
+router stay held to their own rules. The roles are split: plant, center, aggregator and
+agents G6..G10 on A (``testbed up --connect A --remote ...``), agents G2..G5 on B
+(``testbed node --connect B``). Under lockstep the trajectory is the in-process run's, bit
+for bit. Once on loopback, once with B and its agents in a network namespace joined to the
+root namespace by a veth pair (skipped where the machine does not allow it)."""
+
+import os
+import secrets as token_source
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from fedgrid.plant.model import GridModel
+from fedgrid.testbed.contracts.access import ROUTER_USER, Credential
+from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.shells.bus import free_port, key, open_client
+from fedgrid.testbed.shells.inprocess import run_in_process
+from fedgrid.testbed.tools.router_config import secrets_for, write_router_config
+from tests.support import assert_group_gone, cli_exe, processes, start_up, wait_for, write_scenario
+from tests.support.processes import stop_with_sigint
+
+RAW = {"name": "linked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
+ON_B = ("agent/G2", "agent/G3", "agent/G4", "agent/G5")
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return run_in_process(parse_scenario(RAW), GridModel.ieee39()).trajectory
+
+
+def accepts(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def in_ns(ns: str | None, argv: list[str]) -> list[str]:
+    return ["ip", "netns", "exec", ns, *argv] if ns else argv
+
+
+def started(stack: ExitStack, argv: list[str], log: Path) -> subprocess.Popen:
+    """``argv`` started with its output in ``log``, stopped by its handle when ``stack`` closes."""
+    fh = stack.enter_context(open(log, "w"))
+    proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT)
+    stack.callback(stop_with_sigint, proc)
+    return proc
+
+
+def router(stack: ExitStack, config: Path, log: Path, ns: str | None = None) -> subprocess.Popen:
+    return started(stack, in_ns(ns, [sys.executable, "-m", "fedgrid.testbed.shells.router", "--config", str(config)]),
+                   log)
+
+
+def linked_policy(tmp_path: Path, a: str, b: str):
+    """The scenario file, the run's secrets and both routers' configurations (A at ``a``, B at ``b``)."""
+    f = write_scenario(tmp_path / "linked.yaml", RAW)
+    secrets = secrets_for(f, linked=True)
+    conf_a = write_router_config(secrets, tmp_path / "a", a)
+    conf_b = write_router_config(secrets_for(tmp_path / "a"), tmp_path / "b", b, connect_to=a)  # from A's directory
+    assert conf_b.stat().st_mode & 0o777 == 0o600  # it holds the router's password
+    assert not (tmp_path / "a" / "credentials" / "router.json").exists()
+    return f, secrets, conf_a, conf_b
+
+
+def test_the_link_carries_the_run_and_each_router_holds_its_clients(tmp_path):
+    """A put of agent G2 (on B) reaches the plant (on A), a pmu frame of the plant (on A)
+    reaches G3 (on B); G2's put on G3's topic is refused by B. B with a wrong router password
+    gets no link: A refuses it; B has no router user to sign in as. A here is the embedded router as ``testbed up`` starts it
+    (``--listen --secrets-fd``: the hub's Zenoh id comes from the secrets)."""
+    pa, pb, pc = free_port(), free_port(), free_port()
+    a, b = f"tcp/127.0.0.1:{pa}", f"tcp/127.0.0.1:{pb}"
+    _, secrets, _, conf_b = linked_policy(tmp_path, a, b)
+    bad = conf_b.read_text().replace(secrets.passwords[ROUTER_USER], "wrong").replace(f":{pb}", f":{pc}")
+    (tmp_path / "c.json5").write_text(bad)
+    run = secrets.run_id
+    with ExitStack() as stack:
+        r, w = os.pipe()
+        os.write(w, secrets.to_json().encode())
+        os.close(w)
+        fh = stack.enter_context(open(tmp_path / "a.log", "w"))
+        embedded = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", a,
+                                     "--secrets-fd", str(r)], stdout=fh, stderr=subprocess.STDOUT, pass_fds=[r])
+        os.close(r)
+        stack.callback(stop_with_sigint, embedded)
+        wait_for(lambda: accepts("127.0.0.1", pa), 10, "router A")
+        for conf, port, name in ((conf_b, pb, "b"), (tmp_path / "c.json5", pc, "c")):
+            router(stack, conf, tmp_path / f"{name}.log")
+            wait_for(lambda port=port: accepts("127.0.0.1", port), 10, f"router {name}")
+        sessions = {who: open_client(at, secrets.credential(who)) for who, at in
+                    (("plant", a), ("agent/G2", b), ("agent/G3", b))}
+        sessions["G4 on C"] = open_client(f"tcp/127.0.0.1:{pc}", secrets.credential("agent/G4"))
+        for s in sessions.values():
+            stack.callback(s.close)
+        got = []
+        sessions["plant"].declare_subscriber(key(run, "act/*"), lambda smp: got.append(str(smp.key_expr)))
+        sessions["agent/G3"].declare_subscriber(key(run, "pmu/G3"), lambda smp: got.append(str(smp.key_expr)))
+        sessions["G4 on C"].declare_subscriber(key(run, "pmu/G4"), lambda smp: got.append(str(smp.key_expr)))
+        time.sleep(1.0)  # the declarations cross the link
+        for who, topic in (("agent/G2", "act/G2"), ("agent/G2", "act/G3"), ("plant", "pmu/G3"), ("plant", "pmu/G4")):
+            sessions[who].put(key(run, topic), b"x")
+        wait_for(lambda: len(got) >= 2, 5, "the link's messages")
+        time.sleep(0.5)  # what should not arrive has had its time
+        assert sorted(got) == [key(run, "act/G2"), key(run, "pmu/G3")]
+        with pytest.raises(zenoh.ZError):  # A knows no router with that password
+            open_client(a, Credential(ROUTER_USER, "wrong", run)).close()
+        with pytest.raises(zenoh.ZError):  # B knows no router user at all: nobody links to it
+            open_client(b, secrets.credential(ROUTER_USER)).close()
+
+
+def test_the_link_works_over_mutual_tls(tmp_path):
+    """Both routers listen on ``tls/``, B links to A over mutual TLS (its certificate, as a
+    client of A, is its listening one): G2's put on B reaches the plant on A."""
+    import trustme
+
+    from fedgrid.testbed.shells.bus import Tls
+
+    ca = trustme.CA()
+    ca.cert_pem.write_to_path(str(tmp_path / "ca.pem"))
+    tls = {}
+    for name, cert in (("router", ca.issue_cert("127.0.0.1")), ("client", ca.issue_cert("fedgrid-client"))):
+        cert.cert_chain_pems[0].write_to_path(str(tmp_path / f"{name}.pem"))
+        cert.private_key_pem.write_to_path(str(tmp_path / f"{name}.key"))
+        tls[name] = Tls(str(tmp_path / "ca.pem"), str(tmp_path / f"{name}.pem"), str(tmp_path / f"{name}.key"))
+    pa, pb = free_port(), free_port()
+    a, b = f"tls/127.0.0.1:{pa}", f"tls/127.0.0.1:{pb}"
+    f = write_scenario(tmp_path / "linked.yaml", RAW)
+    secrets = secrets_for(f, linked=True)
+    conf_a = write_router_config(secrets, tmp_path / "a", a, tls["router"])
+    conf_b = write_router_config(secrets, tmp_path / "b", b, tls["router"], connect_to=a)
+    assert '"connect_certificate"' in conf_b.read_text() and '"connect_certificate"' not in conf_a.read_text()
+    with ExitStack() as stack:
+        for conf, port, name in ((conf_a, pa, "a"), (conf_b, pb, "b")):
+            router(stack, conf, tmp_path / f"{name}.log")
+            wait_for(lambda port=port: accepts("127.0.0.1", port), 10, f"router {name}")
+        plant = open_client(a, secrets.credential("plant"), tls["client"])
+        stack.callback(plant.close)
+        g2 = open_client(b, secrets.credential("agent/G2"), tls["client"])
+        stack.callback(g2.close)
+        got = []
+        plant.declare_subscriber(key(secrets.run_id, "act/*"), lambda smp: got.append(str(smp.key_expr)))
+        time.sleep(1.0)
+        g2.put(key(secrets.run_id, "act/G2"), b"x")
+        wait_for(lambda: got, 5, "G2's put through the TLS link")
+        assert got == [key(secrets.run_id, "act/G2")]
+
+
+def run_linked(tmp_path: Path, reference, a_host: str, b_host: str, ns: str | None = None) -> None:
+    """The run over A (at ``a_host``) and B (at ``b_host``, in namespace ``ns``), compared bit for bit."""
+    pa, pb = free_port(), free_port()
+    a, b = f"tcp/{a_host}:{pa}", f"tcp/{b_host}:{pb}"
+    f, secrets, conf_a, conf_b = linked_policy(tmp_path, a, b)
+    out = tmp_path / "run"
+    with ExitStack() as stack:
+        router(stack, conf_a, tmp_path / "router_a.log")
+        wait_for(lambda: accepts(a_host, pa), 10, "router A")
+        router(stack, conf_b, tmp_path / "router_b.log", ns)
+        wait_for(lambda: accepts(b_host, pb), 10, "router B")
+        up = start_up(f, out, "--connect", a, "--secrets", str(tmp_path / "a" / "secrets.json"), "--remote",
+                      ",".join(ON_B))
+        stack.callback(stop_with_sigint, up)
+        info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
+        assert info["run_id"] == secrets.run_id and not set(ON_B) & set(info["pids"])
+        nodes = [started(stack, in_ns(ns, [cli_exe(), "node", role, "--run-id", secrets.run_id, "--connect", b,
+                                           "--scenario", str(f), "--credentials",
+                                           str(tmp_path / "b" / "credentials" / (role.replace("/", "_") + ".json"))]),
+                         tmp_path / f"{role.replace('/', '_')}.log") for role in ON_B]
+        _, stderr = up.communicate(timeout=120)
+        assert up.returncode == 0, stderr
+        for node in nodes:
+            assert node.wait(timeout=30) == 0
+    got = read_run_dir(out).trajectory
+    for name in ("delta", "omega", "p_u"):
+        assert np.array_equal(got[name], getattr(reference, name)), name
+    assert np.array_equal(got["source"], reference.source)
+    assert_group_gone(info)
+
+
+def test_a_run_over_two_linked_routers_is_the_in_process_run(tmp_path, reference):
+    run_linked(tmp_path, reference, "127.0.0.1", "127.0.0.1")
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+
+
+@pytest.fixture
+def two_hosts():
+    """A network namespace (host B) joined to the root namespace (host A) by a veth pair:
+    (namespace, A's address, B's address); removed afterwards, whatever happened."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2's ip")
+    tag = token_source.token_hex(3)
+    ns, va, vb = f"fgns{tag}", f"fga{tag}", f"fgb{tag}"
+    used = _ip("-4", "-o", "addr").stdout
+    octet = next((n for n in range(200, 255) if f"10.200.{n}." not in used), None)
+    if octet is None:
+        pytest.skip("no free 10.200.N.0/30 subnet")
+    a, b = f"10.200.{octet}.1", f"10.200.{octet}.2"
+    try:
+        for step in (("netns", "add", ns), ("link", "add", va, "type", "veth", "peer", "name", vb),
+                     ("link", "set", vb, "netns", ns), ("addr", "add", f"{a}/30", "dev", va), ("link", "set", va, "up"),
+                     ("netns", "exec", ns, "ip", "addr", "add", f"{b}/30", "dev", vb),
+                     ("netns", "exec", ns, "ip", "link", "set", vb, "up"),
+                     ("netns", "exec", ns, "ip", "link", "set", "lo", "up")):
+            r = _ip(*step)
+            if r.returncode != 0:
+                pytest.skip(f"this machine does not allow `ip {' '.join(step)}`: {r.stderr.strip()}")
+        yield ns, a, b
+    finally:
+        _ip("link", "del", va)  # both ends
+        _ip("netns", "del", ns)
+
+
+def test_a_run_with_router_b_and_its_agents_in_another_network_namespace(tmp_path, reference, two_hosts):
+    ns, a, b = two_hosts
+    run_linked(tmp_path, reference, a, b, ns)
+
+
+def test_router_config_writes_the_hub_and_the_linked_router(tmp_path):
+    """The command line: the hub with ``--linked``, then B from the hub's directory with
+    ``--connect-to``; B's configuration (it holds the router's password) is 0600, and a run
+    written without ``--linked`` cannot get a second router (one line, exit 2)."""
+    import json
+    import re
+
+    from tests.support import run_cli
+
+    f = write_scenario(tmp_path / "s.yaml", RAW)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_cli("router-config", str(f), "--out", str(a), "--listen", "tcp/127.0.0.1:17447", "--linked").returncode == 0
+    r = run_cli("router-config", str(a), "--out", str(b), "--listen", "tcp/127.0.0.1:17448",
+                "--connect-to", "tcp/127.0.0.1:17447")
+    assert r.returncode == 0, r.stderr
+    conf = json.loads(re.sub(r"^//.*\n", "", (b / "zenohd.json5").read_text()))
+    assert conf["connect"]["endpoints"] == ["tcp/127.0.0.1:17447"] and (b / "zenohd.json5").stat().st_mode & 0o777 == 0o600
+    assert conf["transport"]["auth"]["usrpwd"]["user"] == ROUTER_USER
+    assert ROUTER_USER not in [u.split(":")[0] for u in (b / "users.txt").read_text().splitlines()]  # none signs in to B as it
+    r = run_cli("router-config", str(f), "--out", str(tmp_path / "c"), "--connect-to", "tcp/127.0.0.1:17447")
+    assert r.returncode == 2 and "no 'router' user for a second router" in r.stderr and len(r.stderr.splitlines()) == 1
