@@ -9,8 +9,8 @@ in-memory file, never on disk) and enforces the run's deny-by-default access con
 router-config`` writes), as a stand-in for an external ``zenohd``, the second of two linked
 routers included (its config ``connect``s to the first). With secrets for linked routers
 (``access.ROUTER_USER``) the embedded router is the hub: its Zenoh id is ``Secrets.hub_zid``.
-SIGUSR1 / SIGUSR2 make it hang (``procutil.install_hang_injection``): it closes its Zenoh session (it routes nothing
-more) and its process deadlocks (state ``S``) or spins (``R``).
+SIGUSR1 / SIGUSR2 make it hang (``procutil.install_hang_injection``): it closes its Zenoh
+session (it routes nothing more) and its process deadlocks (state ``S``) or spins (``R``).
 """
 
 from __future__ import annotations

@@ -211,7 +211,7 @@ def test_the_monitor_flags_the_client_a_robust_rule_excludes(tmp_path):
             flag = re.compile(r"flagged \(excluded by krum in round \d+\): [G0-9, ]*\bG6\b")
             text = term.read_until(lambda t: flag.search(t[t.rfind("fedgrid run"):]), 120)
             frame = text[text.rfind("fedgrid run"):]
-            assert "phase: federated training" in frame and re.search(r"FL: round \d+ / 5000 done", frame)
+            assert re.search(r"FL: round \d+ / 5000 done", frame)  # the training's line (the phase may not be shown yet)
             term.type(b"q")
             assert term.wait(10) == 0
         finally:

@@ -83,3 +83,25 @@ def test_grid_case_may_name_the_source_files(tmp_path, monkeypatch):
     (tmp_path / "t.yaml").write_text("name: k\ngrid: {case: [kundur.raw], fault: F1}\n")
     with pytest.raises(ScenarioError, match="grid.case: expected .*power-flow data hold no machine data"):
         load_scenario(tmp_path / "t.yaml")
+
+
+@pytest.mark.parametrize("table,says", [
+    ("bus,trip\n7,7-8\n", "a header with name,bus,trip expected"),
+    ("name,bus,trip\nX,7\n", "line 2: 3 values expected, found 2"),
+    ("name,bus,trip\nX,seven,7-8\n", "line 2: bus a whole number and trip a-b"),
+    ("name,bus,trip\nX,7,7-8-9\n", "line 2: a new name and pairs of buses expected"),
+    ("name,bus,trip\nX,7,7-8\nX,8,7-8\n", "line 3: a new name"),
+    ("name,bus,trip\nX,77,7-8\n", "fault X's bus or lines are not in the case"),
+    ("name,bus,trip\nX,7,7-9\n", "fault X's bus or lines are not in the case"),
+])
+def test_a_malformed_fault_library_is_one_line(tmp_path, table, says):
+    import shutil
+
+    from fedgrid.plant.network import CaseError
+
+    case = tmp_path / "k"
+    shutil.copytree(resources.files("fedgrid.plant.data.kundur"), case, ignore=shutil.ignore_patterns("source", "__*"))
+    (case / "faults.csv").write_text(table)
+    with pytest.raises(CaseError, match=says) as info:
+        load_case(case)
+    assert "\n" not in str(info.value)
