@@ -86,15 +86,16 @@ def run_ray(env, *args, timeout=600):
 
 def test_a_sweep_on_ray_gives_the_serial_results(tmp_path, cluster):
     """Three runs (two in one process, one under ``up``) as Ray tasks on shared storage:
-    the rows of a serial run, the in-process trajectories bit for bit."""
+    the rows of a local run, the in-process trajectories bit for bit. The local arm runs
+    two jobs at once (``test_experiment.py`` shows that equals the serial run)."""
     address, env = cluster
     d = write_mixed_set(tmp_path / "set")
-    serial = run_cli("experiment", str(d), "--out", str(tmp_path / "serial"), timeout=600)
+    serial = run_cli("experiment", str(d), "--out", str(tmp_path / "serial"), "--jobs", "2", timeout=600)
     on_ray = run_ray(env, "experiment", str(d), "--out", str(tmp_path / "ray"), "--ray", address)
     assert serial.returncode == 0 and on_ray.returncode == 0, on_ray.stdout[-3000:] + on_ray.stderr[-3000:]
     assert "3 runs submitted to Ray (2 CPUs in the cluster)" in on_ray.stdout
     summaries = {n: json.loads((tmp_path / n / "summary.json").read_text()) for n in ("serial", "ray")}
-    assert summaries["ray"]["runner"] == {"ray": address} and summaries["serial"]["runner"] == {"jobs": 1}
+    assert summaries["ray"]["runner"] == {"ray": address} and summaries["serial"]["runner"] == {"jobs": 2}
     assert_same_results(tmp_path / "serial", tmp_path / "ray")
     for name in ("a", "b"):
         assert (tmp_path / "ray" / name / "provenance.json").exists()
