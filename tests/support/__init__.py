@@ -2,7 +2,7 @@
 scenario the tests run, ``processes`` starts, watches and stops processes, ``files`` reads
 outputs. Everything is importable from ``tests.support``."""
 
-from tests.support.files import png_size
+from tests.support.files import png_size, run_and_up
 from tests.support.processes import (
     assert_group_gone,
     cli_exe,
@@ -37,7 +37,7 @@ from tests.support.scenarios import (
 )
 
 __all__ = [
-    "LONG_RUNS", "ROOT", "SCENARIOS", "SMALL_FEDERATION", "SMALL_TRAINING", "assert_group_gone", "assert_same_results",
+    "run_and_up", "LONG_RUNS", "ROOT", "SCENARIOS", "SMALL_FEDERATION", "SMALL_TRAINING", "assert_group_gone", "assert_same_results",
     "cli_exe", "cpu_hogs", "few_clients", "freezer_or_skip", "pid_alive", "png_size", "port_of", "processes", "run_cli",
     "run_in_pty", "session_as", "session_members", "shipped", "short_training", "small_run", "start_up",
     "stop_with_sigint", "stopped_at_exit", "wait_for", "write_long_set", "write_mixed_set", "write_scenario",

@@ -9,9 +9,8 @@ import numpy as np
 
 from fedgrid.agents.policy import load_model
 from fedgrid.testbed.contracts.scenario import parse_scenario
-from fedgrid.testbed.runs.orchestrator import up
-from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.tools.report import make_report
+from tests.support import run_and_up
 
 RAW = {"name": "attacked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"},
        "deployment": {"default": "dpfl", "G3": "nn"},
@@ -23,13 +22,7 @@ RAW = {"name": "attacked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"},
 
 
 def test_an_attacked_scenario_is_the_same_under_run_and_up(tmp_path):
-    scenario = parse_scenario(RAW)
-    run_to_dir(scenario, tmp_path / "run", retrain=True, cache=tmp_path / "cache_run")
-    result = up(scenario, tmp_path / "up", retrain=True, cache=tmp_path / "cache_up")
-    assert result.code == 0, result.reason
-    with np.load(tmp_path / "run" / "trajectory.npz") as a, np.load(tmp_path / "up" / "trajectory.npz") as b:
-        for key in ("delta", "omega", "p_u", "source"):
-            assert np.array_equal(a[key], b[key]), key
+    run_and_up(parse_scenario(RAW), tmp_path, retrain=True)
     ran, upped = (load_model(tmp_path / d / "model.npz")[1] for d in ("run", "up"))
     assert all(np.array_equal(ran[k], upped[k]) for k in ran)
     rounds = [json.loads(line) for line in (tmp_path / "up" / "fl_rounds.jsonl").read_text().splitlines()]

@@ -11,19 +11,13 @@ import pytest
 
 from fedgrid.agents.policy import load_model
 from fedgrid.testbed.contracts.scenario import parse_scenario
-from fedgrid.testbed.runs.orchestrator import up
-from fedgrid.testbed.runs.pipeline import run_to_dir
-from tests.support import assert_group_gone, processes
+from tests.support import assert_group_gone, processes, run_and_up
 
 
 def _both(raw: dict, tmp_path, retrain: bool = False):
     sc = parse_scenario(raw)
-    run_to_dir(sc, tmp_path / "run", retrain=retrain, cache=tmp_path / "cache_run")
-    result = up(sc, tmp_path / "up", retrain=retrain, cache=tmp_path / "cache_up")
-    assert result.code == 0, result.reason
-    with np.load(tmp_path / "run" / "trajectory.npz") as a, np.load(tmp_path / "up" / "trajectory.npz") as b:
-        for key in ("delta", "omega", "p_u", "source"):
-            assert np.array_equal(a[key], b[key]), key
+    run_and_up(sc, tmp_path, retrain)
+    with np.load(tmp_path / "up" / "trajectory.npz") as b:
         gens = list(b["gens"])
     metrics = json.loads((tmp_path / "up" / "metrics.json").read_text())
     assert metrics == json.loads((tmp_path / "run" / "metrics.json").read_text())
