@@ -12,11 +12,13 @@ F1..Fn in that order.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import networkx as nx
 import numpy as np
 
-from fedgrid.plant.faults import FaultSpec
-from fedgrid.plant.network import Case
+from fedgrid.plant.faults import FAULTS_FILE, FaultSpec
+from fedgrid.plant.network import Case, load_case
 from fedgrid.plant.powerflow import solve_power_flow
 
 SPREAD_HOPS = 3  # least distance (branches) between two faulted buses of the library
@@ -72,3 +74,14 @@ def fault_table(faults: dict[str, FaultSpec], flows: dict[str, float] | None = N
             note += f"; the line carried {flows[name]:.0f} MW"
         rows.append(f"{name},{spec.bus},{';'.join(f'{a}-{b}' for a, b in spec.trip)},{note}")
     return "\n".join(rows) + "\n"
+
+
+def write_fault_library(folder, n: int = 5) -> dict[str, FaultSpec]:
+    """Write ``folder``'s ``faults.csv`` by the rule above (``n`` contingencies, each noted
+    with the MW its line carried) and return the library."""
+    case = load_case(folder)
+    found = heaviest_line_faults(case, n)
+    flows = branch_flows_pu(case)
+    mw = {k: flows[case.find_branch(*spec.trip[0])] * case.base_mva for k, spec in found.items()}
+    Path(folder, FAULTS_FILE).write_text(fault_table(found, mw))
+    return found

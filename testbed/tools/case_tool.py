@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fedgrid.plant.faults import FAULTS_FILE
-from fedgrid.plant.importers.fault_library import branch_flows_pu, fault_table, heaviest_line_faults
+from fedgrid.plant.importers.fault_library import write_fault_library
 from fedgrid.plant.importers.folder import convert, power_flow_check
 from fedgrid.plant.network import SHIPPED_CASES, load_case
 from fedgrid.testbed.contracts.scenario.case_checks import default_reference
@@ -18,18 +18,13 @@ def import_folder(paths: list[Path], out: Path, faults: int = 5) -> dict:
     be), give it a fault library by the heaviest-line rule (``faults`` contingencies) unless
     it has one, and check it: what ``import_text`` prints."""
     tables = convert(paths, out)
+    written = not (out / FAULTS_FILE).exists() and faults > 0
+    if written:
+        write_fault_library(out, faults)
     case = load_case(out)
-    library = out / FAULTS_FILE
-    written = False
-    if not library.exists() and faults > 0:
-        found = heaviest_line_faults(case, faults)
-        flows = branch_flows_pu(case)
-        mw = {k: flows[case.find_branch(*spec.trip[0])] * case.base_mva for k, spec in found.items()}
-        library.write_text(fault_table(found, mw))
-        written = True
     return {"out": out, "buses": case.n_bus, "machines": case.n_gen, "branches": len(case.f_bus),
             "warnings": list(tables.warnings), "check": power_flow_check(out), "reference": default_reference(case),
-            "faults": load_case(out).faults, "faults_written": written}
+            "faults": case.faults, "faults_written": written}
 
 
 def import_text(r: dict) -> str:

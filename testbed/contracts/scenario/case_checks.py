@@ -16,8 +16,8 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
-from fedgrid.plant.faults import FAULTS_FILE, GridEvent
-from fedgrid.plant.importers.fault_library import branch_flows_pu, fault_table, heaviest_line_faults
+from fedgrid.plant.faults import GridEvent
+from fedgrid.plant.importers.fault_library import write_fault_library
 from fedgrid.plant.importers.folder import convert
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, case_files, load_case
@@ -75,11 +75,7 @@ def converted_case(paths: list[Path]) -> Path:
         work = folder.with_name(f"{folder.name}.{os.getpid()}.tmp")
         shutil.rmtree(work, ignore_errors=True)
         convert(paths, work)
-        case = load_case(work)
-        found = heaviest_line_faults(case)
-        flows = branch_flows_pu(case)
-        (work / FAULTS_FILE).write_text(fault_table(found, {k: flows[case.find_branch(*f.trip[0])] * case.base_mva
-                                                            for k, f in found.items()}))
+        write_fault_library(work)
         try:
             work.rename(folder)  # atomic: a process converting the same files at once keeps its own
         except OSError:
