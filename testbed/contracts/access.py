@@ -1,8 +1,9 @@
 """Who may do what on a run's bus: per-run credentials and the router's access control.
 
 Every process of a run is a Zenoh user named after it (``plant``, ``center``, ``aggregator``,
-``agent/G2`` ..., ``orchestrator``, and ``monitor``, which may only read) with a fresh random
-password per run (``Secrets.new``). The router checks the passwords (Zenoh's ``usrpwd``) and
+``agent/G2`` ..., ``orchestrator``, ``monitor``, which may only read, and ``host/<name>`` for
+each launcher on another host, ``testbed host``) with a fresh random password per run
+(``Secrets.new``). The router checks the passwords (Zenoh's ``usrpwd``) and
 enforces ``access_control``: deny by default, and one allow rule per user and message kind,
 **generated from the protocol's topic table** (``protocol.TOPICS``): a user may put only what
 it sends, subscribe to or query only what it reads, serve only its queryable and declare only
@@ -33,7 +34,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fedgrid.plant.atomic_file import write_atomic
-from fedgrid.testbed.contracts.names import AGENT_TEMPLATE, AGGREGATOR, CENTER, MONITOR, ORCHESTRATOR, PLANT, agent_role
+from fedgrid.testbed.contracts.names import (
+    AGENT_TEMPLATE,
+    AGGREGATOR,
+    CENTER,
+    HOST_PREFIX,
+    MONITOR,
+    ORCHESTRATOR,
+    PLANT,
+    agent_role,
+    host_user,
+)
 from fedgrid.testbed.contracts.protocol import OBSERVERS, TOPICS, Topic, key
 
 SECRETS_FILE = "secrets.json"
@@ -79,15 +90,26 @@ class Secrets:
     passwords: dict  # user -> password
 
     @classmethod
-    def new(cls, run_id: str, agents: tuple[str, ...], reference: str, linked: bool = False) -> Secrets:
-        """Fresh passwords for every process; ``linked``: and for a second router (``ROUTER_USER``)."""
-        users = (*run_roles(agents), ORCHESTRATOR, READ_ONLY, *((ROUTER_USER,) if linked else ()))
+    def new(cls, run_id: str, agents: tuple[str, ...], reference: str, linked: bool = False,
+            hosts: tuple[str, ...] = ()) -> Secrets:
+        """Fresh passwords for every process; ``linked``: and for a second router (``ROUTER_USER``);
+        ``hosts``: and for a launcher on each of these hosts (``host/<name>``)."""
+        for name in hosts:
+            if not name or not all(c.isalnum() or c in "-_" for c in name):
+                raise AccessError(f"host name {name!r}: letters, digits, - and _ only")
+        users = (*run_roles(agents), ORCHESTRATOR, READ_ONLY, *((ROUTER_USER,) if linked else ()),
+                 *(host_user(h) for h in hosts))
         return cls(run_id, tuple(agents), reference, {u: token_source.token_urlsafe(PASSWORD_BYTES) for u in users})
 
     def credential(self, user: str) -> Credential:
         if user not in self.passwords:
             raise AccessError(f"no credential for {user!r} in run {self.run_id}")
         return Credential(user, self.passwords[user], self.run_id)
+
+    @property
+    def hosts(self) -> tuple[str, ...]:
+        """The launchers' users (``host/<name>``) of the run."""
+        return tuple(u for u in self.passwords if u.startswith(HOST_PREFIX))
 
     @property
     def linked(self) -> bool:
@@ -194,8 +216,11 @@ LIVELINESS = {"send": (("liveliness_token", "ingress"),),
 _HOW = {"put": PUT, "query": QUERY, "liveliness": LIVELINESS}
 
 
-def _instances(row: Topic, agents: tuple[str, ...], reference: str, speakers: tuple[str, ...]):
+def _instances(row: Topic, agents: tuple[str, ...], reference: str, speakers: tuple[str, ...],
+               hosts: tuple[str, ...]):
     """(concrete topic, slot bindings) for every instance of a row in this run."""
+    if "{host}" in row.pattern:
+        return [(row.pattern.replace("{host}", h), {"host": h}) for h in hosts]
     if "{gen}" in row.pattern:
         return [(row.pattern.replace("{gen}", g), {"gen": g}) for g in agents]
     if "{ref}" in row.pattern:
@@ -205,11 +230,13 @@ def _instances(row: Topic, agents: tuple[str, ...], reference: str, speakers: tu
     return [(row.pattern, {})]
 
 
-def _who(token: str, slots: dict, agents: tuple[str, ...]) -> tuple[str, ...]:
+def _who(token: str, slots: dict, agents: tuple[str, ...], hosts: tuple[str, ...]) -> tuple[str, ...]:
     if token == AGENT_TEMPLATE:
         return (agent_role(slots["gen"]),)
-    if token == "{role}":
-        return (slots["role"],)
+    if token in ("{role}", "{host}"):
+        return (slots[token[1:-1]],)
+    if token == "hosts":
+        return hosts
     if token == "agents":
         return tuple(agent_role(g) for g in agents)
     if token == "roles":
@@ -221,13 +248,13 @@ def _who(token: str, slots: dict, agents: tuple[str, ...]) -> tuple[str, ...]:
 
 def _wildcard(pattern: str, reference: str) -> str:
     """The key a reader of every instance of a row subscribes with (``act/*``, ``telemetry/**``)."""
-    return pattern.replace("{gen}", "*").replace("{ref}", reference).replace("{role}", "**")
+    return pattern.replace("{gen}", "*").replace("{ref}", reference).replace("{role}", "**").replace("{host}", "host/*")
 
 
 def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
     """user -> (Zenoh message, flow) -> the keys it is allowed on, from ``TOPICS``."""
-    agents, ref = secrets.agents, secrets.reference
-    speakers = (*run_roles(agents), ORCHESTRATOR)  # who may hold a ``{role}`` topic (the monitor never does)
+    agents, ref, hosts = secrets.agents, secrets.reference, secrets.hosts
+    speakers = (*run_roles(agents), ORCHESTRATOR, *hosts)  # who may hold a ``{role}`` topic (the monitor never does)
     out: dict[str, dict[tuple[str, str], set[str]]] = {u: {} for u in secrets.passwords}
 
     def allow(user: str, what: tuple, topic_key: str) -> None:
@@ -237,15 +264,15 @@ def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
 
     for row in TOPICS:
         how = _HOW[row.how]
-        for topic, slots in _instances(row, agents, ref, speakers):
+        for topic, slots in _instances(row, agents, ref, speakers, hosts):
             for token in row.senders:
-                for user in _who(token, slots, agents):
+                for user in _who(token, slots, agents, hosts):
                     allow(user, how["send"], topic)
                     if row.how == "put":
                         allow(user, HEAR, _wildcard(row.pattern, ref))
             for token in row.readers:
-                binds = token in (AGENT_TEMPLATE, "{role}")
-                for user in _who(token, slots, agents):
+                binds = token in (AGENT_TEMPLATE, "{role}", "{host}")
+                for user in _who(token, slots, agents, hosts):
                     allow(user, how["read"], topic if binds else _wildcard(row.pattern, ref))
     return out
 

@@ -9,7 +9,8 @@ clients) and ``execute``; one without, ``execute`` only.
 A role's name is its user name on the bus (the ``src`` of every message it sends, its key
 in ``secrets.json`` and in the access table): ``plant``, ``center``, ``aggregator`` and
 ``agent/<gen>`` for the agent (or FL client) of generator ``gen``; ``router``,
-``orchestrator`` and ``monitor`` are the other users of a ``testbed up`` bus.
+``orchestrator`` and ``monitor`` are the other users of a ``testbed up`` bus, and
+``host/<name>`` a launcher on another host (``testbed host``: it starts that host's roles).
 """
 
 from __future__ import annotations
@@ -45,6 +46,14 @@ def agent_role(gen: str) -> str:
 def gen_of(role: str) -> str | None:
     """The generator of an agent's role name (``agent/G3`` -> ``G3``), None for any other role."""
     return role[len(AGENT_PREFIX):] if role.startswith(AGENT_PREFIX) else None
+
+
+HOST_PREFIX = "host/"
+
+
+def host_user(name: str) -> str:
+    """The bus user of the launcher ``name`` on another host (``testbed host NAME``): ``host/<name>``."""
+    return f"{HOST_PREFIX}{name}"
 
 
 AGENT_TEMPLATE = agent_role("{gen}")  # an agent's role in the topic table (testbed/contracts/protocol.py)

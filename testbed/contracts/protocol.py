@@ -9,11 +9,12 @@ kinds it may carry, who sends it and who reads it. Everything else derives from 
 kinds a decoder accepts (``kinds_for_topic``), the sender a receiver believes
 (``sender_ok``: a message whose ``src`` does not own its topic is rejected as
 ``wrong_src``), and the router's deny-by-default access control (``testbed.contracts.access``).
-In ``pattern``, ``{gen}`` is a generator with an agent, ``{ref}`` the reference machine and
-``{role}`` a process (``agent/G2`` spans two key segments). Senders and readers are process
+In ``pattern``, ``{gen}`` is a generator with an agent, ``{ref}`` the reference machine,
+``{role}`` a process (``agent/G2`` spans two key segments) and ``{host}`` a launcher on
+another host (``host/b``). Senders and readers are process
 names, ``agent/{gen}`` (the agent of the row's generator), or a group: ``agents`` (every
 agent), ``roles`` (every role of the run), ``observers`` (the orchestrator and the monitor),
-``{role}`` (the row's process itself). ``how`` is ``put`` (publish / subscribe), ``query``
+``{role}`` (the row's process itself), ``{host}`` (the row's launcher), ``hosts`` (every launcher). ``how`` is ``put`` (publish / subscribe), ``query``
 (the sender serves a queryable, the readers ask it) or ``liveliness`` (a token).
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
@@ -75,7 +76,12 @@ TOPICS: tuple[Topic, ...] = (
     Topic("telemetry/{role}", _k("telemetry"), ("{role}",), ("observers",), note="twice a second"),
     Topic("events", _k("event"), (PLANT, AGGREGATOR, ORCHESTRATOR), ("observers",),
           note="each event of the run as it happens"),
-    Topic("alive/{role}", _k(), ("{role}",), ("roles", "observers"), how="liveliness", note="every role process"),
+    Topic("alive/{role}", _k(), ("{role}",), ("roles", "observers", "hosts"), how="liveliness",
+          note="every role process, the orchestrator and the launchers"),
+    Topic("launch/{host}", _k("launch"), (ORCHESTRATOR,), ("{host}",),
+          note="start or signal a role on another host (testbed host)"),
+    Topic("launched/{host}", _k("launched"), ("{host}",), ("observers",),
+          note="the launcher's roles and their processes, five times a second and on every change"),
 )
 
 OBSERVERS = (ORCHESTRATOR, MONITOR)
@@ -85,11 +91,12 @@ def key(run_id: str, topic: str) -> str:
     """The Zenoh key of ``topic`` in run ``run_id``."""
     return f"tb/{run_id}/{topic}"
 
-_SLOTS = {"{gen}": r"(?P<gen>[^/]+)", "{ref}": r"(?P<ref>[^/]+)", "{role}": r"(?P<role>.+)"}
+_SLOTS = {"{gen}": r"(?P<gen>[^/]+)", "{ref}": r"(?P<ref>[^/]+)", "{role}": r"(?P<role>.+)",
+          "{host}": r"(?P<host>host/[^/]+)"}
 
 
 def _regex(pattern: str) -> re.Pattern:
-    parts = re.split(r"(\{gen\}|\{ref\}|\{role\})", pattern)
+    parts = re.split(r"(\{gen\}|\{ref\}|\{role\}|\{host\})", pattern)
     return re.compile("".join(_SLOTS.get(p, re.escape(p)) for p in parts) + "$")
 
 
@@ -119,8 +126,8 @@ def sender_ok(topic: str, src: str) -> bool:
     """Whether process ``src`` owns ``topic`` (may send on it), by ``TOPICS``."""
     for t, slots in _rows(topic):
         for s in t.senders:
-            if s == "{role}":
-                if src == slots["role"]:
+            if s in ("{role}", "{host}"):
+                if src == slots[s[1:-1]]:
                     return True
             elif s == AGENT_TEMPLATE:
                 if src == agent_role(slots["gen"]):

@@ -191,6 +191,43 @@ class StatsField:
         return v
 
 
+class NamesField:
+    """A list of at most ``MAX`` short strings (role names)."""
+
+    MAX = 512
+
+    def check(self, v):
+        if not isinstance(v, list) or len(v) > self.MAX:
+            raise DecodeError("wrong_type", "expected a list of names")
+        return [_NAME.check(x) for x in v]
+
+
+class ChildrenField:
+    """A launcher's processes, by role name: ``{role: {serial, pid, rc, state, frozen}}``
+    (``serial``: the ``launch`` that started it; ``rc``: its exit code, negative the
+    signal that ended it, None while it runs; ``state``: the kernel's state letter there, ""
+    if gone; ``frozen``: a cgroup freezer holds it)."""
+
+    KEYS = frozenset({"serial", "pid", "rc", "state", "frozen"})
+    _RC, _STATE = IntField(-255), StrField(max_len=1)
+
+    def check(self, v):
+        if not isinstance(v, dict) or len(v) > NamesField.MAX:
+            raise DecodeError("wrong_type", "children must be a map of roles")
+        for role, child in v.items():
+            _NAME.check(role)
+            if not isinstance(child, dict) or child.keys() != self.KEYS:
+                raise DecodeError("bad_body", f"child {str(role)[:32]!r}: keys {sorted(self.KEYS)}")
+            _COUNT.check(child["serial"])
+            _COUNT.check(child["pid"])
+            if child["rc"] is not None:
+                self._RC.check(child["rc"])
+            self._STATE.check(child["state"])
+            if not isinstance(child["frozen"], bool):
+                raise DecodeError("wrong_type", "frozen must be a boolean")
+        return v
+
+
 def pack_array(a: np.ndarray) -> dict:
     a = np.ascontiguousarray(a)
     return {"dtype": a.dtype.name, "shape": list(a.shape), "data": a.tobytes()}
@@ -240,6 +277,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "telemetry": {"role": StrField(), "stats": StatsField()},
     # plant and orchestrator -> observers: an event of the run as it happens (events.jsonl's lines)
     "event": {"kind": StrField(max_len=40), "what": StrField(max_len=400)},
+    # orchestrator -> a launcher on another host (testbed host): start ``role`` for a phase
+    # (training run ``training_run``, the resolved scenario's YAML), or send it ``signal``
+    "launch": {"op": StrField(("start", "signal")), "serial": IntField(1), "role": StrField(),
+               "phase": StrField(("collect", "train", "execute")), "training_run": IntField(),
+               "clock": StrField(("", "lockstep", "realtime")), "signal": IntField(),
+               "scenario": StrField(max_len=512 * 1024)},
+    # a launcher -> observers: the roles it serves, the last launch it carried out, its processes
+    "launched": {"serves": NamesField(), "served": IntField(), "children": ChildrenField()},
 }
 
 
@@ -258,6 +303,7 @@ MAX_BYTES: dict[str, int] = {
     "event": _SMALL, "pdc": _FRAME, "grid": _FRAME, "telemetry": _FRAME,
     "pmu_block": _BLOCK, "pdc_block": _BLOCK, "cmd_block": _BLOCK,
     "fl_global": MAX_PAYLOAD_BYTES, "fl_update": MAX_PAYLOAD_BYTES,
+    "launch": _BLOCK, "launched": _FRAME,
 }
 assert MAX_BYTES.keys() == SCHEMAS.keys()
 
@@ -278,6 +324,7 @@ _GEN_ARRAYS = {kind: tuple((k, f) for k, f in schema.items() if isinstance(f, Ar
 _GEN_KEYS = {kind: tuple(k for k, f in schema.items() if isinstance(f, GenField)) for kind, schema in SCHEMAS.items()}
 _ENVELOPE_KEYS = {"v", "kind", "src", "seq", "step", "t", "body"}
 _SRC, _COUNT, _FLOAT = StrField(), IntField(), FloatField()
+_NAME = StrField()
 
 
 def _default(obj):

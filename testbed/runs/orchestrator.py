@@ -59,6 +59,7 @@ from fedgrid.testbed.contracts.rundir import (
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.runs.observer import RunObserver
 from fedgrid.testbed.runs.phases import drive
+from fedgrid.testbed.runs.remote import RemoteError, RemoteLauncher
 from fedgrid.testbed.runs.run_metrics import finish_run_dir
 from fedgrid.testbed.runs.supervision import MAX_PHASE_RESTARTS, Watchdog
 from fedgrid.testbed.runs.supervisor import (
@@ -291,6 +292,12 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, secrets, tls,
                   plan=OutagePlan(list(scenario.outages)), session=session, labelled=len(phases(scenario)) > 1,
                   forks=forks, launcher=ForkLauncher(forks) if forks is not None else PopenLauncher())
+        if remote:  # the roles on other hosts, through their launchers (testbed host); they leave when it goes
+            hint = ("--connect <its router> --out DIR" + (" --credentials <the credentials/ folder of testbed "
+                    "router-config ... --hosts NAME>" if secrets is not None else f" --insecure-run-id {run_id}"))
+            run.launcher = RemoteLauncher(session, run_id, remote, (out / SCENARIO_FILE).read_text(), run.launcher,
+                                          progress.say, hint)
+            token = session.liveliness().declare_token(key(run_id, f"alive/{ORCHESTRATOR}"))  # noqa: F841 (held)
         session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, run, telemetry))
         session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
         if any(o.phase == Phase.EXECUTE for o in scenario.outages):
@@ -314,7 +321,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         result.code, result.reason = 130, f"interrupted ({exc})"
     except KeyboardInterrupt:
         result.code, result.reason = 130, "interrupted (SIGINT)"
-    except RouterError as exc:
+    except (RouterError, RemoteError) as exc:
         result.code, result.reason = 1, str(exc)
     finally:
         signal.signal(signal.SIGTERM, old_term)
@@ -331,6 +338,8 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         finally:
             if forks is not None:
                 forks.close()
+            if run is not None and isinstance(run.launcher, RemoteLauncher):
+                run.launcher.close()
             if session is not None:
                 session.close()
             (out / SECRETS_FILE).unlink(missing_ok=True)
@@ -401,17 +410,9 @@ def _run_phase_once(run: Run, phase: str) -> None:
     names = phase_roles(phase, run.scenario)
     run.group = group = Group(logs_dir(run.out, phase), run.launcher)
     supervisor = _supervisor(run, group, phase, names[0])
-    remote = run.remote if phase == Phase.EXECUTE else ()
-    for name in names:
-        if name not in remote:
-            supervisor.start(name)
+    for name in names:  # a remote role through its host's launcher (runs.remote)
+        supervisor.start(name)
     _write_processes(run, phase)
-    if remote:
-        creds = (f" --credentials <ROLE's file from: testbed router-config {run.out} --out DIR>"
-                 if run.secrets is not None else "")
-        run.progress.say(f"waiting for remote roles {', '.join(remote)}: run on their hosts\n  testbed node ROLE "
-                         + " ".join(run.argv("ROLE", phase)[4:8]) + f" --scenario <copy of {run.out / SCENARIO_FILE}>"
-                         + creds)
     supervisor.supervise()
     group.wait_all(DRAIN_S)
     run.stop_group(group)
@@ -524,10 +525,15 @@ def _write_processes(run: Run, phase: str) -> None:
     pids = {name: p.pid for name, p in run.router.procs.items()}
     if run.forks is not None:
         pids["forkserver"] = run.forks.pid
+    remote = {}
     if run.group is not None:
-        pids.update({name: p.pid for name, p in run.group.procs.items()})
+        for name, p in run.group.procs.items():
+            if hasattr(p, "host"):  # on another host: its PID there, and its launcher
+                remote[name] = {"host": p.host, "pid": p.pid}
+            else:
+                pids[name] = p.pid
     info = {"run_id": run.run_id, "endpoint": run.endpoint, "secure": run.secrets is not None, ORCHESTRATOR: os.getpid(),
-            "phase": phase, "pids": pids}
+            "phase": phase, "pids": pids, "remote": remote}
     write_processes(run.out, info)
 
 

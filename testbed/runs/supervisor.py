@@ -44,7 +44,9 @@ def log_name(role: str) -> str:
 class Handle(Protocol):
     """A started child process; ``subprocess.Popen`` is one. ``poll`` and ``wait`` set
     ``returncode`` (negative: the signal that ended it); ``wait(timeout)`` raises
-    ``subprocess.TimeoutExpired`` if the child is still there after ``timeout`` s."""
+    ``subprocess.TimeoutExpired`` if the child is still there after ``timeout`` s. A child on
+    another host (``runs.remote.RemoteHandle``) also has ``host`` and its own ``state()`` and
+    ``frozen()``, as its launcher reads them there."""
 
     pid: int
     returncode: int | None
@@ -139,6 +141,14 @@ class Group:
     abandoned: list[Handle] = field(default_factory=list)  # replaced while they could not die
     unkillable: set[int] = field(default_factory=set)  # pids already reported
 
+    def state(self, proc: Handle) -> str | None:
+        """The kernel's state letter of a child: read here, or on its host by its launcher."""
+        return proc.state() if hasattr(proc, "host") else self.machine.state(proc.pid)
+
+    def frozen(self, proc: Handle) -> bool:
+        """Whether a cgroup freezer holds a child (here, or on its host)."""
+        return proc.frozen() if hasattr(proc, "host") else self.machine.frozen(proc.pid)
+
     def start(self, name: str, argv: list[str], secret: tuple[str, str] | None = None) -> Handle:
         """Start ``argv``; ``secret`` = (flag, text) hands ``text`` to the child through an
         inherited pipe, as ``flag FD`` (never on its command line or in its environment)."""
@@ -196,7 +206,7 @@ class Group:
         left: list[tuple[str, str]] = []
         for batch in ([n for n in self.procs if n != ROUTER], [n for n in self.procs if n == ROUTER]):
             live = [n for n in batch if self.procs[n].poll() is None and self.procs[n].pid not in self.unkillable]
-            held = [n for n in live if self.machine.frozen(self.procs[n].pid)]  # it cannot act on SIGTERM: no grace
+            held = [n for n in live if self.frozen(self.procs[n])]  # it cannot act on SIGTERM: no grace
             for name in live:
                 signal_process(self.procs[name], signal.SIGKILL if name in held else signal.SIGTERM)
             left += self._reap([n for n in live if n not in held], grace, held)
@@ -314,12 +324,12 @@ class Supervisor:
                 raise PhaseFailed(1, f"the Zenoh router exited ({exit_text(router.returncode)}; see logs/router.log)")
             now = self.machine.now()
             scripted = set(self.plan.paused()) if self.plan is not None else set()
-            watched = {n: p.pid for n, p in group.procs.items() if p.poll() is None and n not in scripted}
+            watched = {n: p for n, p in group.procs.items() if p.poll() is None and n not in scripted}
             if router is not None:
-                watched[ROUTER] = router.pid
-            states = {n: self.machine.state(pid) for n, pid in watched.items()}
+                watched[ROUTER] = router
+            states = {n: group.state(p) for n, p in watched.items()}
             if now - self.held_at >= FREEZER_POLL_S:  # ~0.5 ms a process: not every poll
-                self.held, self.held_at = {n for n, pid in watched.items() if self.machine.frozen(pid)}, now
+                self.held, self.held_at = {n for n, p in watched.items() if group.frozen(p)}, now
             hung = self.watchdog.observe(now, states, self.hooks.router_up(), phase, self.held & watched.keys())
             for name, why in hung:
                 if name == ROUTER:
@@ -354,7 +364,7 @@ class Supervisor:
                 how = f"is {why}; killed (SIGKILL)"
                 if line is not None:
                     how += (f", but it did not die within {KILL_WAIT_S:.0f} s (pid {proc.pid}, "
-                            f"state {self.machine.state(proc.pid)})")
+                            f"state {group.state(proc)})")
                     self.hooks.left_behind(name, line)
                 self.after_death(name, how, kind="process_hung")
             self.progress.tick()
@@ -397,7 +407,7 @@ class Supervisor:
         for action in plan.due(phase, t, self.hooks.rounds_done() if train else None, self.machine.now()):
             name, proc = action.process, group.procs.get(action.process)
             if proc is None:
-                continue  # a remote role: not ours to signal
+                continue  # not started in this phase
             t_now = self.hooks.sim_time() if execute else None
             step = self.hooks.sim_step() if execute else None
             if action.do == "restart":

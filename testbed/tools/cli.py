@@ -14,10 +14,10 @@ from rich.table import Table
 from fedgrid.plant.network import SHIPPED_CASES, CaseError, load_case
 from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.testbed.contracts.access import SECRETS_FILE, AccessError, load_credential, load_secrets
-from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
+from fedgrid.testbed.contracts.names import AGGREGATOR, PHASES, PLANT, Phase
 from fedgrid.testbed.contracts.rundir import RunDirError, default_run_dir
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario
-from fedgrid.testbed.runs import model_cache
+from fedgrid.testbed.runs.host import add_host_arguments, run_host
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.run_metrics import generator_runs, slip_text
@@ -203,18 +203,23 @@ def cmd_up(args) -> int:
     if unknown:
         print(f"--remote: unknown or non-remote roles {unknown} (agents, center, aggregator)", file=sys.stderr)
         return EXIT_USAGE
-    if remote and scenario.training is not None:
-        print("--remote: remote roles take part in execution only; train the model first (run the scenario "
-              "once without --remote, then it comes from the cache)", file=sys.stderr)
-
-        cache = model_cache.cache_root(args.out) if args.out else model_cache.cache_in(Path("logs"))
-        if model_cache.lookup(cache, scenario) is None:
-            return EXIT_USAGE
+    if AGGREGATOR in remote and scenario.training is not None:
+        print("--remote: the aggregator of a training runs on this host (its checkpoints and the model are the run "
+              "directory's); its clients may be remote", file=sys.stderr)
+        return EXIT_USAGE
+    if remote and not args.connect:
+        print("--remote needs --connect (a router the other hosts reach; the embedded one listens on loopback)",
+              file=sys.stderr)
+        return EXIT_USAGE
     try:
         tls = tls_from(args)
         secrets = load_secrets(Path(args.secrets)) if args.secrets else None
     except (AccessError, ValueError) as exc:
         print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    if remote and secrets is not None and not secrets.hosts:
+        print(f"--remote: {args.secrets} has no launcher for another host (write the run's policy with "
+              "testbed router-config SCENARIO --out DIR --hosts NAME)", file=sys.stderr)
         return EXIT_USAGE
     if args.insecure:
         print("warning: --insecure: the bus has no authentication and no access control; any process that reaches "
@@ -260,7 +265,8 @@ def cmd_node(args) -> int:
 
 def cmd_router_config(args) -> int:
     try:
-        secrets = secrets_for(Path(args.target), linked=args.linked)
+        secrets = secrets_for(Path(args.target), linked=args.linked,
+                              hosts=tuple(h for h in (args.hosts or "").split(",") if h))
         path = write_router_config(secrets, Path(args.out), args.listen, tls_from(args), connect_to=args.connect_to)
     except (AccessError, ScenarioError, ValueError, OSError) as exc:
         print(str(exc), file=sys.stderr)
@@ -359,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--out", help="run directory (default logs/<timestamp>_<name>/)")
     u.add_argument("--connect", help="use this Zenoh router (e.g. tcp/10.0.0.5:7447) instead of starting one")
     u.add_argument("--clock", choices=["lockstep", "realtime"], help="overrides the scenario's runtime.clock")
-    u.add_argument("--remote", help="comma-separated roles started elsewhere with `testbed node` (needs --connect)")
+    u.add_argument("--remote", help="comma-separated roles run on other hosts, started there by `testbed host` "
+                                    "(needs --connect)")
     u.add_argument("--retrain", action="store_true", help="train even if the model cache has this model")
     u.add_argument("--secrets", help="with --connect: the external router's secrets.json (testbed router-config)")
     u.add_argument("--insecure", action="store_true", help="no authentication or access control on the bus "
@@ -379,6 +386,10 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--credentials", help="this role's credential file (0600), from testbed router-config")
     add_tls_arguments(n)
     n.set_defaults(func=cmd_node)
+    h = sub.add_parser("host", help="on another host: start that host's roles of a run (every phase) as the "
+                                    "run's orchestrator asks")
+    add_host_arguments(h)
+    h.set_defaults(func=run_host)
     rc = sub.add_parser("router-config", help="write a zenohd configuration (users, access control, TLS) and the "
                                               "credential files of a run, for an external router and other hosts")
     rc.add_argument("target", help="a scenario file (a new run id and credentials) or a running run's directory")
@@ -387,6 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                              "tls/HOST:PORT with --tls-*)")
     rc.add_argument("--linked", action="store_true", help="a new run whose router (the hub) a second router may link "
                                                           "to (a router user in the secrets)")
+    rc.add_argument("--hosts", help="comma-separated names of other hosts, each with a launcher (testbed host NAME): "
+                                    "a credential for each")
     rc.add_argument("--connect-to", metavar="ENDPOINT", help="the second of two linked routers: link to the hub at "
                                                              "ENDPOINT (target: the hub's --out directory)")
     add_tls_arguments(rc)

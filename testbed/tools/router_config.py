@@ -53,19 +53,21 @@ def credential_file(user: str) -> str:
     return user.replace("/", "_") + ".json"
 
 
-def secrets_for(target: Path, linked: bool = False) -> Secrets:
+def secrets_for(target: Path, linked: bool = False, hosts: tuple[str, ...] = ()) -> Secrets:
     """A running run's secrets (``target`` a run directory, or the output directory of an
     earlier ``router-config``), or fresh ones for a scenario file (``linked``: with a user
-    for a second router, ``access.ROUTER_USER``)."""
+    for a second router, ``access.ROUTER_USER``; ``hosts``: one for a launcher on each)."""
     target = Path(target)
     if target.is_dir():
+        if hosts:
+            raise AccessError(f"--hosts makes new credentials: give the scenario file, not {target}")
         if not (target / SECRETS_FILE).exists():
             raise FileNotFoundError(f"{target} has no {SECRETS_FILE}: the run is not running, or was started with "
                                     "--insecure")
         return load_secrets(target / SECRETS_FILE)
     scenario = load_scenario(target)
     run_id = f"{scenario.name}_{token_hex(4)}"
-    return Secrets.new(run_id, scenario.agents, scenario.reference, linked=linked)
+    return Secrets.new(run_id, scenario.agents, scenario.reference, linked=linked, hosts=hosts)
 
 
 def write_router_config(secrets: Secrets, out: Path, listen: str = DEFAULT_LISTEN, tls: Tls | None = None,

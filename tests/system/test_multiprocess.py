@@ -242,9 +242,10 @@ def test_realtime_clock_paces_the_plant(tmp_path):
 
 
 def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
-    """An external router from `testbed router-config` (users, access control, mutual TLS on
-    loopback, certificates made here), `up --connect tls/... --secrets --remote agent/G3`, and
-    `testbed node agent/G3 --credentials` started on its own: the run is the in-process run."""
+    """An external router from `testbed router-config --hosts b` (users, access control, mutual
+    TLS on loopback, certificates made here), `up --connect tls/... --secrets --remote agent/G3`,
+    and a launcher `testbed host b --roles agent/G3 --credentials` started on its own (before
+    the run: it waits for it), which starts G3: the run is the in-process run."""
     import sys
 
     import trustme
@@ -266,11 +267,11 @@ def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
     raw = {"name": "remote", "plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "remote.yaml", raw)
     policy = tmp_path / "policy"
-    r = run_cli("router-config", str(f), "--out", str(policy), "--listen", endpoint, *tls["router"])
+    r = run_cli("router-config", str(f), "--out", str(policy), "--listen", endpoint, "--hosts", "b", *tls["router"])
     assert r.returncode == 0, r.stderr
     conf = (policy / "zenohd.json5").read_text()
     assert '"default_permission": "deny"' in conf and "enable_mtls" in conf
-    for secret in ("users.txt", "secrets.json", "credentials/agent_G3.json"):
+    for secret in ("users.txt", "secrets.json", "credentials/agent_G3.json", "credentials/host_b.json"):
         assert (policy / secret).stat().st_mode & 0o777 == 0o600, secret
     router = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--config", str(policy / "zenohd.json5")],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -284,20 +285,21 @@ def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
         with pytest.raises(zenoh.ZError):  # the right password, a certificate the router's CA did not sign
             open_client(endpoint, g3, Tls(str(tmp_path / "ca.pem"), str(tmp_path / "stranger.pem"),
                                           str(tmp_path / "stranger.key"))).close()
-        up = start_up(f, out, "--connect", endpoint, "--secrets", str(policy / "secrets.json"), "--remote", "agent/G3",
-                      *tls["client"])
-        with stopped_at_exit(up):
-            info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
-            assert "agent/G3" not in info["pids"] and info["run_id"] == g3.run_id
-            with pytest.raises(zenoh.ZError):  # a certificate, but a wrong password
-                open_client(endpoint, Credential("agent/G3", "wrong", g3.run_id), Tls(str(tmp_path / "ca.pem"),
-                            str(pem["client"][0]), str(pem["client"][1]))).close()
-            node = subprocess.Popen([cli_exe(), "node", "agent/G3", "--run-id", info["run_id"], "--connect", endpoint,
-                                     "--scenario", str(f), "--credentials", str(policy / "credentials" / "agent_G3.json"),
-                                     *tls["client"]], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            with stopped_at_exit(node):
+        with pytest.raises(zenoh.ZError):  # a certificate, but a wrong password
+            open_client(endpoint, Credential("agent/G3", "wrong", g3.run_id), Tls(str(tmp_path / "ca.pem"),
+                        str(pem["client"][0]), str(pem["client"][1]))).close()
+        host = subprocess.Popen([cli_exe(), "host", "b", "--roles", "agent/G3", "--connect", endpoint, "--out",
+                                 str(tmp_path / "on_b"), "--credentials", str(policy / "credentials"), *tls["client"]],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with stopped_at_exit(host):
+            up = start_up(f, out, "--connect", endpoint, "--secrets", str(policy / "secrets.json"), "--remote",
+                          "agent/G3", *tls["client"])
+            with stopped_at_exit(up):
                 _, stderr = up.communicate(timeout=120)
                 assert up.returncode == 0, stderr
-                assert node.wait(timeout=30) == 0
+            assert host.wait(timeout=30) == 0
+        info = processes(out)
+        assert "agent/G3" not in info["pids"] and info["remote"]["agent/G3"]["host"] == "host/b"
+        assert info["run_id"] == g3.run_id
     assert_same_as_in_process(out, parse_scenario(raw), model)
     assert_group_gone(info)

@@ -66,10 +66,11 @@ def router(stack: ExitStack, config: Path, log: Path, ns: str | None = None) -> 
                    log)
 
 
-def linked_policy(tmp_path: Path, a: str, b: str):
-    """The scenario file, the run's secrets and both routers' configurations (A at ``a``, B at ``b``)."""
-    f = write_scenario(tmp_path / "linked.yaml", RAW)
-    secrets = secrets_for(f, linked=True)
+def linked_policy(tmp_path: Path, a: str, b: str, raw: dict = RAW):
+    """The scenario file, the run's secrets (with a launcher on host ``b``) and both routers'
+    configurations (A at ``a``, B at ``b``)."""
+    f = write_scenario(tmp_path / "linked.yaml", raw)
+    secrets = secrets_for(f, linked=True, hosts=("b",))
     conf_a = write_router_config(secrets, tmp_path / "a", a)
     conf_b = write_router_config(secrets_for(tmp_path / "a"), tmp_path / "b", b, connect_to=a)  # from A's directory
     assert conf_b.stat().st_mode & 0o777 == 0o600  # it holds the router's password
@@ -159,39 +160,75 @@ def test_the_link_works_over_mutual_tls(tmp_path):
         assert got == [key(secrets.run_id, "act/G2")]
 
 
-def run_linked(tmp_path: Path, reference, a_host: str, b_host: str, ns: str | None = None) -> None:
-    """The run over A (at ``a_host``) and B (at ``b_host``, in namespace ``ns``), compared bit for bit."""
+FL_RAW = {"name": "linked_fl", "plant": {"horizon": 3.0, "metrics_window": 3.0},
+          "grid": {"case": "kundur", "fault": "F2"}, "deployment": {"default": "nn"},
+          "training": {"faults": ["F1", "F3"], "horizon": 3.0, "hidden": [4], "degree": 2, "batch_size": 64},
+          "federation": {"rounds": 2}}
+FL_ON_B = ("agent/G3", "agent/G4")
+
+
+def run_linked(tmp_path: Path, raw: dict, on_b: tuple[str, ...], a_host: str, b_host: str,
+               ns: str | None = None) -> tuple[Path, Path]:
+    """``raw`` over A (at ``a_host``: ``testbed up --connect A --remote ...``) and B (at
+    ``b_host``, in namespace ``ns``), whose roles ``on_b`` a launcher there starts in every
+    phase (``testbed host b``). Returns the run directories of A and of B's launcher."""
     pa, pb = free_port(), free_port()
     a, b = f"tcp/{a_host}:{pa}", f"tcp/{b_host}:{pb}"
-    f, secrets, conf_a, conf_b = linked_policy(tmp_path, a, b)
-    out = tmp_path / "run"
+    f, secrets, conf_a, conf_b = linked_policy(tmp_path, a, b, raw)
+    out, out_b = tmp_path / "run", tmp_path / "run_b"
     with ExitStack() as stack:
         router(stack, conf_a, tmp_path / "router_a.log")
         wait_for(lambda: accepts(a_host, pa), 10, "router A")
         router(stack, conf_b, tmp_path / "router_b.log", ns)
         wait_for(lambda: accepts(b_host, pb), 10, "router B")
+        host = started(stack, in_ns(ns, [cli_exe(), "host", "b", "--roles", ",".join(on_b), "--connect", b,
+                                         "--out", str(out_b), "--credentials", str(tmp_path / "b" / "credentials")]),
+                       tmp_path / "host_b.log")
         up = start_up(f, out, "--connect", a, "--secrets", str(tmp_path / "a" / "secrets.json"), "--remote",
-                      ",".join(ON_B))
+                      ",".join(on_b), "--retrain")
         stack.callback(stop_with_sigint, up)
-        info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 30, "processes.json")
-        assert info["run_id"] == secrets.run_id and not set(ON_B) & set(info["pids"])
-        nodes = [started(stack, in_ns(ns, [cli_exe(), "node", role, "--run-id", secrets.run_id, "--connect", b,
-                                           "--scenario", str(f), "--credentials",
-                                           str(tmp_path / "b" / "credentials" / (role.replace("/", "_") + ".json"))]),
-                         tmp_path / f"{role.replace('/', '_')}.log") for role in ON_B]
         _, stderr = up.communicate(timeout=120)
         assert up.returncode == 0, stderr
-        for node in nodes:
-            assert node.wait(timeout=30) == 0
-    got = read_run_dir(out).trajectory
-    for name in ("delta", "omega", "p_u"):
-        assert np.array_equal(got[name], getattr(reference, name)), name
-    assert np.array_equal(got["source"], reference.source)
-    assert_group_gone(info)
+        assert host.wait(timeout=30) == 0, (tmp_path / "host_b.log").read_text()[-2000:]
+    info = processes(out)
+    assert info["run_id"] == secrets.run_id and not set(on_b) & set(info["pids"])
+    assert set(info["remote"]) == set(on_b) and {r["host"] for r in info["remote"].values()} == {"host/b"}
+    assert_group_gone({"pids": {**info["pids"], **{n: r["pid"] for n, r in info["remote"].items()}}})
+    return out, out_b
+
+
+def assert_same_trajectory(got: Path, want) -> None:
+    """The run directory's trajectory is ``want`` (a trajectory, or one read back) bit for bit."""
+    got = read_run_dir(got).trajectory
+    for name in ("delta", "omega", "p_u", "source"):
+        assert np.array_equal(got[name], want[name] if isinstance(want, dict) else getattr(want, name)), name
 
 
 def test_a_run_over_two_linked_routers_is_the_in_process_run(tmp_path, reference):
-    run_linked(tmp_path, reference, "127.0.0.1", "127.0.0.1")
+    out, _ = run_linked(tmp_path, RAW, ON_B, "127.0.0.1", "127.0.0.1")
+    assert_same_trajectory(out, reference)
+
+
+def test_a_federation_trains_across_two_linked_routers_as_in_one_process(tmp_path):
+    """Kundur with two training faults (collect twice, then 2 rounds of IIWFedAvg) and G3, G4
+    on B in every phase, started by B's launcher: their recordings stay on B (kept per
+    training run and merged there), their updates and the model cross the link, and the
+    model and the run are the in-process run's bit for bit; no model was cached first."""
+    from fedgrid.agents.policy import load_model
+    from fedgrid.testbed.runs.pipeline import run_to_dir
+
+    sc = parse_scenario(FL_RAW)
+    run_to_dir(sc, tmp_path / "inproc", retrain=True, cache=tmp_path / "cache_inproc")
+    out, out_b = run_linked(tmp_path, FL_RAW, FL_ON_B, "127.0.0.1", "127.0.0.1")
+    assert_same_trajectory(out, read_run_dir(tmp_path / "inproc").trajectory)
+    want, got = (load_model(d / "model.npz")[1] for d in (tmp_path / "inproc", out))
+    assert want.keys() == got.keys() and all(np.array_equal(want[k], got[k]) for k in want)
+    for g in ("G3", "G4"):  # recorded on B, not on A
+        assert (out_b / "training" / "data" / f"{g}.npz").exists() and (out_b / "training" / "run2" / "data").is_dir()
+        assert not (out / "training" / "data" / f"{g}.npz").exists()
+    assert (out / "training" / "data" / "G2.npz").exists()
+    for phase in ("collect", "train"):
+        assert (out_b / "logs" / phase / "agent_G3.log").exists()
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -226,9 +263,17 @@ def two_hosts():
         _ip("netns", "del", ns)
 
 
-def test_a_run_with_router_b_and_its_agents_in_another_network_namespace(tmp_path, reference, two_hosts):
+def test_a_federation_trains_with_router_b_and_its_agents_in_another_network_namespace(tmp_path, two_hosts):
+    """The training run above with B, its launcher and its agents in another network namespace."""
+    from fedgrid.agents.policy import load_model
+    from fedgrid.testbed.runs.pipeline import run_to_dir
+
     ns, a, b = two_hosts
-    run_linked(tmp_path, reference, a, b, ns)
+    run_to_dir(parse_scenario(FL_RAW), tmp_path / "inproc", retrain=True, cache=tmp_path / "cache_inproc")
+    out, _ = run_linked(tmp_path, FL_RAW, FL_ON_B, a, b, ns)
+    assert_same_trajectory(out, read_run_dir(tmp_path / "inproc").trajectory)
+    want, got = (load_model(d / "model.npz")[1] for d in (tmp_path / "inproc", out))
+    assert all(np.array_equal(want[k], got[k]) for k in want)
 
 
 def test_router_config_writes_the_hub_and_the_linked_router(tmp_path):
