@@ -71,7 +71,6 @@ class HostRole(Role):
         self.next_status = 0.0
         self.collected: tuple[int, int] | None = None  # the last collect run served: (training run, runs)
         self.merged = False
-        self.refused = 0
 
     # --- what the orchestrator asks --------------------------------------------------------
 
@@ -87,7 +86,7 @@ class HostRole(Role):
         body = msg.body
         role = body["role"]
         if role not in self.roles:
-            self.refused += 1
+            self.rejected += 1
             self.notes.append(f"launch {body['serial']}: {role} is not a role of this host ({', '.join(self.roles)})")
             return []
         if body["serial"] <= self.served:
@@ -101,7 +100,7 @@ class HostRole(Role):
         try:
             self._start_role(role, body)
         except (OSError, ValueError) as exc:  # a scenario it cannot write, a credential it lacks
-            self.refused += 1
+            self.rejected += 1
             self.notes.append(f"launch {body['serial']}: cannot start {role}: {exc}")
         return [self._report()]
 
@@ -194,8 +193,7 @@ class HostRole(Role):
 
     def stats(self) -> dict:
         live = sum(1 for p in self.children.procs.values() if p.poll() is None)
-        return {**super().stats(), "serves": len(self.roles), "running": live, "served": self.served,
-                "refused": self.refused}
+        return {**super().stats(), "serves": len(self.roles), "running": live, "served": self.served}
 
 
 def load_host_credentials(folder: Path, user: str, roles: tuple[str, ...]) -> tuple[Credential, dict[str, Credential]]:

@@ -31,6 +31,13 @@ VALID = [
     ("cmd/G8", "cmd_block", {"gen": "G8", "p_a": np.arange(5.0), "p_u": -np.arange(5.0)}),
     ("act/G9", "ack", {"gen": "G9", "n": 250}),
     ("telemetry/plant", "telemetry", {"role": "plant", "stats": {"step": 5, "t": 0.05, "state": "stepping"}}),
+    ("launch/host/b", "launch", {"op": "start", "serial": 3, "role": "agent/G3", "phase": "train", "training_run": 1,
+                                 "clock": "lockstep", "signal": 0, "scenario": "name: x\n"}),
+    ("launched/host/b", "launched", {"serves": ["agent/G3", "agent/G4"], "served": 3,
+                                     "children": {"agent/G3": {"serial": 3, "pid": 4242, "rc": None, "state": "S",
+                                                               "frozen": False},
+                                                  "agent/G4": {"serial": 2, "pid": 4240, "rc": -9, "state": "",
+                                                               "frozen": False}}}),
 ]
 
 
