@@ -274,8 +274,9 @@ def cmd_router_config(args) -> int:
     up_at = "the hub's endpoint" if args.connect_to else args.listen
     print(f"run {secrets.run_id}: {path} (start the router with it: zenohd -c {path}),\n"
           f"  {path.parent / SECRETS_FILE} for testbed up --connect {up_at} --secrets ...,\n"
-          f"  {path.parent / 'credentials'}/<role>.json for testbed node ROLE --connect {args.listen} --credentials ... "
-          "on other hosts")
+          f"  {path.parent / 'credentials'}/ for the other hosts"
+          + "".join(f"\n    (on {h[len('host/'):]}: testbed host {h[len('host/'):]} --roles ROLES --connect {args.listen} "
+                    f"--out DIR --credentials {path.parent / 'credentials'})" for h in secrets.hosts))
     return EXIT_OK
 
 

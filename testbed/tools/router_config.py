@@ -9,8 +9,10 @@ Writes into ``DIR`` (files with secrets are 0600):
   ``--tls-ca/--tls-cert/--tls-key`` are given (the router's certificate);
 - ``users.txt``: the dictionary it names;
 - ``secrets.json``: every credential of the run, for ``testbed up --connect ... --secrets``;
-- ``credentials/<role>.json``: one per process (``agent_G5.json`` for ``agent/G5``), for
-  ``testbed node ROLE --credentials`` on the role's host and ``testbed monitor --credentials``.
+- ``credentials/<user>.json``: one per process (``agent_G5.json`` for ``agent/G5``) and per
+  launcher of another host (``--hosts b``: ``host_b.json``), for ``testbed host b
+  --credentials DIR/credentials`` on that host (it hands its roles theirs) and ``testbed
+  monitor --credentials``.
 
 From a ``SCENARIO`` the run gets a fresh id and fresh passwords; from the ``RUN_DIR`` of a
 running ``testbed up`` its own (``secrets.json`` exists while the run runs), so that a
