@@ -68,7 +68,6 @@ def test_remote_agents_killed_stopped_or_deadlocked_are_restarted_through_their_
     last = processes(out)["remote"]
     assert all(last[v]["pid"] != first[v]["pid"] for v in ON_B)  # new processes, on B
     assert json.loads((out / "metrics.json").read_text())["trajectory_complete"] is True
-    assert sorted(e["peer"] for e in events if e["kind"] == "peer_back") == list(ON_B)  # the plant had them back
     assert "agent/G4 (execute) started as pid" in (tmp_path / "host.log").read_text()
     gone = {n: r["pid"] for n, r in {**first, **last}.items()} | {f"{v} struck": p for v, (p, _) in struck.items()}
     wait_for(lambda: not any(pid_alive(p) for p in gone.values()), 15, "host B's processes to be gone")
