@@ -14,7 +14,6 @@ from fedgrid.plant.network import load_case
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.testbed.contracts.scenario import grid_model, parse_scenario
 
-
 T_FAULT, T_CLEAR, XF, DAMPING = 0.5, 0.75, 1e-4, 0.1
 
 
@@ -120,12 +119,12 @@ def test_classical_model_matches_andes_gencls():
 @pytest.mark.parametrize("case_name,fault", [("npcc", "F1"), ("wecc", "F2")])
 def test_the_large_cases_match_andes_at_a_finer_step(case_name, fault):
     """NPCC (46 machines, two bus pairs of units merged into one machine each: in ANDES too) F1
-    and WECC (29) F2, open loop, over 1.5 s, ANDES at 0.001 s: at 0.01 s its trapezoid alone
+    and WECC (29) F2, open loop, over 1 s, ANDES at 0.001 s: at 0.01 s its trapezoid alone
     differs from the 0.001 s solution by more than ours does (ours against ANDES at 0.01 s:
     0.11 and 0.03 rad/s over 3 s). The largest difference falls at the fault's application on
-    both (ANDES's first post-event step), hence the short horizon. Measured (ANDES 2.0.0):
+    both (ANDES's first post-event step, at 0.5 s), hence the short horizon. Measured (ANDES 2.0.0):
     NPCC 3.7e-4 rad, 5.6e-3 rad/s (swing 6.4 rad/s); WECC 1.7e-4 rad, 1.6e-3 rad/s (4.5)."""
-    t, d_delta, d_omega, swing = andes_difference(case_name, fault, horizon=1.5, andes_dt=0.001)
+    t, d_delta, d_omega, swing = andes_difference(case_name, fault, horizon=1.0, andes_dt=0.001)
     msg = f"{case_name} {fault}: max|d delta| {d_delta.max():.2e} rad, max|d omega| {d_omega.max():.2e} rad/s"
     assert swing > 1.0, msg
     assert d_delta.max() < 1e-3 and d_omega.max() < 1e-2, msg

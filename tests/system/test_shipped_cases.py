@@ -1,6 +1,7 @@
 """The shipped cases beyond IEEE 39 under ``testbed up`` and ``testbed run``: Kundur's two
 areas (4 machines) under CPFL and DPFL and with a federated training (IIWFedAvg, the
-default), NPCC (46 machines) under CPFL; the same trajectory (and model) both ways, bit for bit.
+default), NPCC (46 machines) under CPFL and DPFL; the same trajectory (and model) both ways, bit
+for bit. (NPCC's federated training under both: measured, docs/results.md, "Other grids".)
 Through the orchestrator's and the pipeline's functions (what the CLI calls), to keep the
 processes this test starts to the run's own."""
 
@@ -51,9 +52,10 @@ def test_a_federation_trains_on_kundur_under_up_as_under_run(tmp_path):
         assert set(tr["source"][80:, 1:].ravel()) == {3}  # the learned controllers at G2..G4
 
 
-def test_npcc_46_machines_under_up_is_the_run(tmp_path):
-    raw = {"name": "npcc_cpfl", "plant": {"horizon": 1.0, "metrics_window": 1.0},
-           "grid": {"case": "npcc", "fault": "F1"}, "deployment": {"default": "cpfl"}}
+@pytest.mark.parametrize("mode", ["cpfl", "dpfl"])
+def test_npcc_46_machines_under_up_is_the_run(tmp_path, mode):
+    raw = {"name": f"npcc_{mode}", "plant": {"horizon": 1.0, "metrics_window": 1.0},
+           "grid": {"case": "npcc", "fault": "F1"}, "deployment": {"default": mode}}
     sc, metrics, gens = _both(raw, tmp_path)
     assert len(gens) == 46 and sc.reference == "G25" and len(sc.agents) == 45
     assert len(processes(tmp_path / "up")["pids"]) >= 48  # plant, center, aggregator, 45 agents

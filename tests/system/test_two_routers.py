@@ -2,11 +2,12 @@
 ``router-config`` for linked routers) and router B, whose configuration ``connect``s to A's
 endpoint and signs in there as the run's ``router`` user. Both check passwords and enforce
 the run's access control; the link carries every topic of the run, the clients of either
-router stay held to their own rules. The roles are split: plant, center, aggregator and
-agents G6..G10 on A (``testbed up --connect A --remote ...``), agents G2..G5 on B
-(``testbed node --connect B``). Under lockstep the trajectory is the in-process run's, bit
-for bit. Once on loopback, once with B and its agents in a network namespace joined to the
-root namespace by a veth pair (skipped where the machine does not allow it)."""
+router stay held to their own rules. A federated training on Kundur is split: plant,
+center, aggregator and G2 on A (``testbed up --connect A --remote agent/G3,agent/G4``), G3
+and G4 on B in every phase, started there by B's launcher (``testbed host b --connect B``).
+Under lockstep the model and the trajectory are the in-process run's, bit for bit. Once on
+loopback, once with B, its launcher and its agents in a network namespace joined to the root
+namespace by a veth pair (skipped where the machine does not allow it)."""
 
 import os
 import secrets as token_source
@@ -22,23 +23,15 @@ import numpy as np
 import pytest
 import zenoh
 
-from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.access import ROUTER_USER, Credential
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.shells.bus import free_port, key, open_client
-from fedgrid.testbed.shells.inprocess import run_in_process
 from fedgrid.testbed.tools.router_config import secrets_for, write_router_config
 from tests.support import assert_group_gone, cli_exe, processes, start_up, wait_for, write_scenario
 from tests.support.processes import stop_with_sigint
 
 RAW = {"name": "linked", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
-ON_B = ("agent/G2", "agent/G3", "agent/G4", "agent/G5")
-
-
-@pytest.fixture(scope="module")
-def reference():
-    return run_in_process(parse_scenario(RAW), GridModel.ieee39()).trajectory
 
 
 def accepts(host: str, port: int) -> bool:
@@ -202,11 +195,6 @@ def assert_same_trajectory(got: Path, want) -> None:
     got = read_run_dir(got).trajectory
     for name in ("delta", "omega", "p_u", "source"):
         assert np.array_equal(got[name], want[name] if isinstance(want, dict) else getattr(want, name)), name
-
-
-def test_a_run_over_two_linked_routers_is_the_in_process_run(tmp_path, reference):
-    out, _ = run_linked(tmp_path, RAW, ON_B, "127.0.0.1", "127.0.0.1")
-    assert_same_trajectory(out, reference)
 
 
 def test_a_federation_trains_across_two_linked_routers_as_in_one_process(tmp_path):
