@@ -69,8 +69,9 @@ class HostRole(Role):
         self.orchestrator_seen = False
         self.started_at: float | None = None
         self.next_status = 0.0
-        self.collected: tuple[int, int] | None = None  # the last collect run served: (training run, runs)
+        self.collected: int | None = None  # the training run (0-based) the last collect launch was for
         self.merged = False
+        self._runs_of: tuple[str | None, int] = (None, 0)  # (scenario text, its training runs): parsed once
 
     # --- what the orchestrator asks --------------------------------------------------------
 
@@ -135,18 +136,22 @@ class HostRole(Role):
         runs = self._runs()
         if runs <= 1:
             return
-        if self.collected is not None and (phase != Phase.COLLECT or run != self.collected[0]):
-            keep_training_run(self.out, self.collected[0])
+        if self.collected is not None and (phase != Phase.COLLECT or run != self.collected):
+            keep_training_run(self.out, self.collected)
             self.collected = None
         if phase == Phase.COLLECT:
-            self.collected, self.merged = (run, runs), False
+            self.collected, self.merged = run, False
         elif phase == Phase.TRAIN and not self.merged:
             merge_training_data(self.out, runs)
             self.merged = True
 
     def _runs(self) -> int:
-        training = load_scenario(self.out / SCENARIO_FILE).training
-        return len(training.runs) if training is not None else 0
+        """The scenario's training runs (0 without a training section)."""
+        text = (self.out / SCENARIO_FILE).read_text()
+        if self._runs_of[0] != text:
+            training = load_scenario(self.out / SCENARIO_FILE).training
+            self._runs_of = (text, len(training.runs) if training is not None else 0)
+        return self._runs_of[1]
 
     # --- the orchestrator's presence, the report -------------------------------------------
 
