@@ -11,11 +11,12 @@ kinds a decoder accepts (``kinds_for_topic``), the sender a receiver believes
 ``wrong_src``), and the router's deny-by-default access control (``testbed.contracts.access``).
 In ``pattern``, ``{gen}`` is a generator with an agent, ``{ref}`` the reference machine,
 ``{role}`` a process (``agent/G2`` spans two key segments) and ``{host}`` a launcher on
-another host (``host/b``). Senders and readers are process
-names, ``agent/{gen}`` (the agent of the row's generator), or a group: ``agents`` (every
-agent), ``roles`` (every role of the run), ``observers`` (the orchestrator and the monitor),
-``{role}`` (the row's process itself), ``{host}`` (the row's launcher), ``hosts`` (every launcher). ``how`` is ``put`` (publish / subscribe), ``query``
-(the sender serves a queryable, the readers ask it) or ``liveliness`` (a token).
+another host (``host/b``). Senders and readers are process names, ``agent/{gen}`` (the agent
+of the row's generator), or a group: ``agents`` (every agent), ``roles`` (every role of the
+run), ``observers`` (the orchestrator and the monitor), ``hosts`` (every launcher), ``{role}``
+(the row's process itself), ``{host}`` (the row's launcher). ``how`` is ``put`` (publish /
+subscribe), ``query`` (the sender serves a queryable, the readers ask it) or ``liveliness``
+(a token).
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
 messages on that topic. A role that serves one names it in ``queryable`` and answers in

@@ -297,6 +297,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 # about 250 machines. Telemetry (up to ``StatsField.MAX_ENTRIES`` scalars; the plant's, the
 # largest, is ~20 kB on NPCC's 46 machines with every WAN link faulty): 64 kB. Models: the 4 MiB
 # cap (a per-client model set of NPCC's 45 clients, ~27 kB each with the default ChebyKAN, is ~1.2 MB).
+# A ``launch`` carries the resolved scenario (a few kB; at most 512 kB): 1 MiB; a launcher's
+# ``launched`` report, ~100 bytes per process: 64 kB.
 _SMALL, _FRAME, _BLOCK = 1024, 64 * 1024, 1024 * 1024
 MAX_BYTES: dict[str, int] = {
     "sync": _SMALL, "ready": _SMALL, "pmu": _SMALL, "cmd": _SMALL, "act": _SMALL, "ack": _SMALL, "end": _SMALL,
