@@ -10,7 +10,8 @@ child: ``poll``/``wait`` read the launcher's reports (``launched/host/<name>``),
 ``send_signal`` asks the launcher to send it; ``state``/``frozen`` are the kernel state and
 the freezer as the launcher read them on its host (the supervision's hang rules need both).
 A launcher that leaves the bus takes its processes with it (they die with it): each of its
-handles then ends as if killed (``LOST_RC``).
+handles then ends as if killed (``LOST_RC``); so is the restart of a role no launcher serves any more (the orchestrator
+waits for a launcher only before a role's first start).
 """
 
 from __future__ import annotations
@@ -106,6 +107,7 @@ class RemoteLauncher:
         self.hosts: dict[str, _Launcher] = {}
         self.serial = 0
         self.seq = 0
+        self.started: set[str] = set()  # the remote roles started once
         self.cond = threading.Condition()
         self.publishers: dict[str, object] = {}
         self._block = zenoh.CongestionControl.BLOCK
@@ -167,9 +169,15 @@ class RemoteLauncher:
         if name not in self.remote:
             return self.local.start(name, argv, log_path, env, pass_fds)
         host = self._host_of(name)
+        if host is None:  # a restart, its launcher gone: a process lost at once (the supervision must not wait)
+            self.say(f"{name}: no launcher serves it now")
+            lost = RemoteHandle(self, "", name, 0, -1)
+            lost.returncode = LOST_RC
+            return lost
         with self.cond:
             self.serial += 1
             serial = self.serial
+            self.started.add(name)
         self._send(host, {"op": "start", "serial": serial, "role": name, "phase": _opt(argv, "--phase", "execute"),
                           "training_run": int(_opt(argv, "--training-run", "0")), "clock": _opt(argv, "--clock", ""),
                           "signal": 0, "scenario": self.scenario_text})
@@ -191,7 +199,9 @@ class RemoteLauncher:
         lost.returncode = LOST_RC
         return lost
 
-    def _host_of(self, name: str) -> str:
+    def _host_of(self, name: str) -> str | None:
+        """The launcher serving ``name``: waited for (at most HOST_WAIT_S) before the role's
+        first start, not for a restart (None then if none serves it now)."""
         end = time.monotonic() + HOST_WAIT_S
         told = False
         with self.cond:
@@ -199,6 +209,8 @@ class RemoteLauncher:
                 for h in self.hosts.values():
                     if h.alive and name in h.serves:
                         return h.user
+                if name in self.started:
+                    return None
                 left = end - time.monotonic()
                 if left <= 0:
                     raise RemoteError(f"no launcher served {name} within {HOST_WAIT_S:.0f} s: on its host run "

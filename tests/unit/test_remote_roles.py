@@ -286,6 +286,10 @@ def test_a_remote_role_starts_through_the_launcher_that_serves_it(tmp_path):
 
 
 def test_a_launcher_that_leaves_takes_its_processes_with_it(tmp_path):
+    """Its processes end as killed, and their restart is a lost process at once: the
+    supervision does not wait for a launcher to come back (only before a first start)."""
+    import time
+
     fake = FakeHost()
     rl = launcher(fake)
     fake.alive(True)
@@ -293,6 +297,9 @@ def test_a_launcher_that_leaves_takes_its_processes_with_it(tmp_path):
     h = rl.start("agent/G3", ARGV, tmp_path / "x.log", {}, ())
     fake.alive(False)
     assert h.poll() == LOST_RC and rl.serving() == {}
+    t0 = time.monotonic()
+    assert rl.start("agent/G3", ARGV, tmp_path / "x.log", {}, ()).poll() == LOST_RC
+    assert time.monotonic() - t0 < 0.1
 
 
 def test_a_refused_or_unanswered_launch_is_a_lost_process_and_no_launcher_an_error(tmp_path, monkeypatch):
