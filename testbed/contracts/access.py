@@ -152,6 +152,12 @@ def run_roles(agents: tuple[str, ...]) -> tuple[str, ...]:
 # --- files -------------------------------------------------------------------------------------
 
 
+def credential_file(user: str) -> str:
+    """The name of ``user``'s credential file in a ``credentials/`` folder: ``agent_G5.json``
+    for ``agent/G5``, ``host_b.json`` for ``host/b``."""
+    return user.replace("/", "_") + ".json"
+
+
 def write_private(path: Path, text: str) -> Path:
     """Write ``text`` to ``path`` readable by its owner only (0600), atomically."""
     return write_atomic(path, text, mode=0o600)

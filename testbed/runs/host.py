@@ -35,7 +35,7 @@ import sys
 from pathlib import Path
 
 from fedgrid.plant.atomic_file import write_atomic
-from fedgrid.testbed.contracts.access import AccessError, Credential, load_credential
+from fedgrid.testbed.contracts.access import AccessError, Credential, credential_file, load_credential
 from fedgrid.testbed.contracts.names import ORCHESTRATOR, Phase, host_user
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.rundir import SCENARIO_FILE, keep_training_run, logs_dir, merge_training_data
@@ -206,7 +206,7 @@ def load_host_credentials(folder: Path, user: str, roles: tuple[str, ...]) -> tu
     ``credentials/``: ``host_<name>.json``, ``agent_G2.json``...). Raises AccessError."""
 
     def one(who: str) -> Credential:
-        return load_credential(Path(folder) / (who.replace("/", "_") + ".json"))
+        return load_credential(Path(folder) / credential_file(who))
 
     own = one(user)
     theirs = {r: one(r) for r in roles}

@@ -120,7 +120,6 @@ class Run:
     run_id: str
     endpoint: str
     clock: str | None
-    remote: tuple[str, ...]
     progress: RunObserver
     router: Group
     secrets: Secrets | None = None  # None: an insecure bus (--insecure)
@@ -289,7 +288,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
         except Exception as exc:  # zenoh raises its own ZError
             raise RouterError(f"cannot connect to the Zenoh router at {endpoint}"
                               f"{' as orchestrator' if secrets else ''}: {str(exc).split(' at ')[0]}") from None
-        run = Run(scenario, out, run_id, endpoint, clock, remote, progress, router, secrets, tls,
+        run = Run(scenario, out, run_id, endpoint, clock, progress, router, secrets, tls,
                   plan=OutagePlan(list(scenario.outages)), session=session, labelled=len(phases(scenario)) > 1,
                   forks=forks, launcher=ForkLauncher(forks) if forks is not None else PopenLauncher())
         if remote:  # the roles on other hosts, through their launchers (testbed host); they leave when it goes

@@ -171,9 +171,7 @@ class RemoteLauncher:
         host = self._host_of(name)
         if host is None:  # a restart, its launcher gone: a process lost at once (the supervision must not wait)
             self.say(f"{name}: no launcher serves it now")
-            lost = RemoteHandle(self, "", name, 0, -1)
-            lost.returncode = LOST_RC
-            return lost
+            return self._lost("", name, 0)
         with self.cond:
             self.serial += 1
             serial = self.serial
@@ -195,6 +193,10 @@ class RemoteLauncher:
         why = "left the bus" if not self.hosts[host].alive else \
             "refused it (see its log)" if self.hosts[host].served >= serial else f"did not start it within {START_WAIT_S:.0f} s"
         self.say(f"{name}: its launcher {host} {why}")
+        return self._lost(host, name, serial)
+
+    def _lost(self, host: str, name: str, serial: int) -> RemoteHandle:
+        """A process that never ran there: ended as killed (``LOST_RC``), no PID."""
         lost = RemoteHandle(self, host, name, serial, -1)
         lost.returncode = LOST_RC
         return lost

@@ -42,6 +42,7 @@ from fedgrid.testbed.contracts.access import (
     AccessError,
     Secrets,
     access_control,
+    credential_file,
     load_secrets,
     write_private,
 )
@@ -49,10 +50,6 @@ from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.shells.bus import Tls, config_dict
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
-
-
-def credential_file(user: str) -> str:
-    return user.replace("/", "_") + ".json"
 
 
 def secrets_for(target: Path, linked: bool = False, hosts: tuple[str, ...] = ()) -> Secrets:
