@@ -45,6 +45,7 @@ from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario, check_model
 
 SYNC_PERIOD_S = 0.05
+REPEATS_NAMED = 256  # actions for steps a sender already answered before the plant calls it a flood
 
 
 class PlantRole(Role):
@@ -77,6 +78,8 @@ class PlantRole(Role):
         self.ended: str | None = None  # the run ended before its horizon: the state left the model's bounds
         self.setpoint_bound = setpoint_bound(model.machines.p_mech)  # pu (plant.limits)
         self.saturated: dict[str, int] = {}  # per generator: set-points beyond the bound, saturated
+        self.answered: dict[str, int] = {}  # per generator: the latest step its agent sent an action for
+        self.repeated: dict[str, int] = {}  # per generator: actions for a step it had answered already
         self.beyond: set[str] = set()  # the machines whose speed left the model's sense (reported once each)
         self.deadline: float | None = None
         self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
@@ -203,6 +206,13 @@ class PlantRole(Role):
                 self.events.append(self._event("setpoint_saturated", f"{gen}'s set-point {p_u:.4g} pu saturated to "
                                                f"{bounded:.4g} pu (the plant's bound; counted from here on)", gen=gen))
             p_u = bounded
+        if step is not None:
+            if step <= self.answered.get(gen, -1):  # honest agents answer each step once (twice across a restart)
+                n = self.repeated[gen] = self.repeated.get(gen, 0) + 1
+                if n == REPEATS_NAMED or n > REPEATS_NAMED and len(str(n)) > len(str(n - 1)):  # then at 1000, 10000, ...
+                    self._flood(f"act/{gen}", f"{n} actions for steps it had answered already")
+            else:
+                self.answered[gen] = step
         if self.clock.take_early(intake, gen, i, step, k, p_u, SOURCE_CODE[source]):
             return []
         if step != k or gen not in intake.pending:
@@ -219,11 +229,13 @@ class PlantRole(Role):
         """A flood on ``topic``: named in an event the first time and at every 10x more dropped."""
         first = total == dropped
         if first or len(str(total)) > len(str(total - dropped)):
-            owner = next((name for g, name in self.agent_of.items() if topic == f"act/{g}"), topic)
-            self.events.append(self._event("flood", f"{owner} floods {topic}: {total} messages dropped so far "
-                                           "(more waiting than an honest sender ever has); the others are served "
-                                           "in turn", peer=owner))
+            self._flood(topic, f"{total} messages dropped so far (more waiting than an honest sender ever has); "
+                        "the others are served in turn")
         return super().flooded(topic, dropped, total, now)
+
+    def _flood(self, topic: str, what: str) -> None:
+        owner = next((name for g, name in self.agent_of.items() if topic == f"act/{g}"), topic)
+        self.events.append(self._event("flood", f"{owner} floods {topic}: {what}", peer=owner))
 
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         if not self.peers.token(peer, alive):
@@ -395,5 +407,5 @@ class PlantRole(Role):
         return {"state": self.state, "step": self.plant.k, "t": self.plant.t, "horizon": self.scenario.plant.horizon,
                 "reference": self.reference.gen,
                 "missing_actions": intake.missing_actions, "late_actions": intake.late_actions,
-                "saturated_actions": sum(self.saturated.values()),
+                "saturated_actions": sum(self.saturated.values()), "repeated_actions": dict(self.repeated),
                 "rejected": self.rejected, **self.network.links.stats(), **self.snapshot()}

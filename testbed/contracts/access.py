@@ -283,6 +283,19 @@ def grants(secrets: Secrets) -> dict[str, dict[tuple[str, str], set[str]]]:
     return out
 
 
+def rate_caps(secrets: Secrets) -> list[dict]:
+    """The router's ``downsampling`` section: on every key of a row with ``max_hz``, what
+    comes in faster than that (less than 1 / ``max_hz`` s after the last message it let
+    through on that key, from the same link) is dropped on arrival, before it is queued
+    towards any reader. Zenoh keeps the time per rule, so each key has a rule of its own."""
+    agents, ref, hosts = secrets.agents, secrets.reference, secrets.hosts
+    speakers = (*run_roles(agents), ORCHESTRATOR, *hosts)
+    rules = [{"key_expr": key(secrets.run_id, topic), "freq": row.max_hz}
+             for row in TOPICS if row.max_hz is not None and row.how == "put"
+             for topic, _ in _instances(row, agents, ref, speakers, hosts)]
+    return [{"id": "actions", "flows": ["ingress"], "messages": ["put"], "rules": rules}] if rules else []
+
+
 ROUTER_LINK = "router_link"  # the rule and policy of the router-to-router link
 HUB = "hub_router"  # the subject of the hub's side of that link
 

@@ -25,8 +25,9 @@ lies, never by the plant rewriting traffic (``agents.attacks`` holds the maths):
   to itself, the plant sends the truth).
 - **setpoint** (the agent's ESS set-point, in the window): ``invert`` -P_u; ``saturate``
   the constant ``value`` pu; ``random`` uniform in [-value, value] pu; ``flood`` the honest
-  action plus ``copies`` stale copies of it per step (the plant drops a flood's excess and
-  names the flooder: ``shells.inbox``).
+  action plus ``copies`` stale copies of it per step (under ``up`` the router drops the
+  copies that follow within 0.1 ms, ``access.rate_caps``; the plant never applies a copy, and
+  names the flooder at its 256th: ``plant.roles.plant.REPEATS_NAMED``).
 
 Every random draw comes from the scenario's seed (``agents.attacks.rng``): an attacked
 scenario is as reproducible as a clean one.

@@ -16,7 +16,8 @@ of the row's generator), or a group: ``agents`` (every agent), ``roles`` (every 
 run), ``observers`` (the orchestrator and the monitor), ``hosts`` (every launcher), ``{role}``
 (the row's process itself), ``{host}`` (the row's launcher). ``how`` is ``put`` (publish /
 subscribe), ``query`` (the sender serves a queryable, the readers ask it) or ``liveliness``
-(a token).
+(a token). ``max_hz``: the most messages per second an honest sender ever puts on one key of
+the row; the router drops the excess of a faster one (``access.rate_caps``).
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
 messages on that topic. A role that serves one names it in ``queryable`` and answers in
@@ -52,10 +53,21 @@ class Topic(NamedTuple):
     readers: tuple[str, ...]
     how: str = "put"
     note: str = ""
+    max_hz: float | None = None  # the router drops what comes faster on one key of it (access.rate_caps)
 
 
 def _k(*kinds: str) -> frozenset[str]:
     return frozenset(kinds)
+
+
+# An agent sends one action per frame of the plant: under lockstep two actions of one agent
+# less than 0.1 ms apart would need a whole step in between (two router hops and the plant's
+# integration), which no machine does. A faster sender floods, and the router drops its
+# excess before the plant's link (a flood queued there delays everyone's actions behind it).
+# Under realtime, an agent that fell behind and answers two frames within 0.1 ms loses the
+# second there: the plant holds its earlier set-point one more step. The plant's own topics
+# have no cap: a realtime plant catching up on its clock sends frames back to back.
+STEP_HZ = 10_000.0
 
 
 TOPICS: tuple[Topic, ...] = (
@@ -69,7 +81,7 @@ TOPICS: tuple[Topic, ...] = (
     Topic("grid", _k("grid"), (PLANT,), (CENTER, "agents"), how="query", note="the breaker state now"),
     Topic("cmd/{gen}", _k("cmd", "cmd_block"), (CENTER,), (AGENT_TEMPLATE,), note="the centralized law's command"),
     Topic("cmd/{ref}", _k("cmd", "cmd_block"), (CENTER,), (PLANT,), note="the reference machine's command"),
-    Topic("act/{gen}", _k("act", "ack"), (AGENT_TEMPLATE,), (PLANT,), note="the ESS set-point (ack: block collection)"),
+    Topic("act/{gen}", _k("act", "ack"), (AGENT_TEMPLATE,), (PLANT,), note="the ESS set-point (ack: block collection)", max_hz=STEP_HZ),
     Topic("fl/global", _k("fl_global"), (AGGREGATOR,), ("agents",), note="the global model of a round"),
     Topic("fl/update/{gen}", _k("fl_update"), (AGENT_TEMPLATE,), (AGGREGATOR,), note="a locally trained model"),
     Topic("fl/model", _k("fl_global"), (AGGREGATOR,), ("agents",), how="query",

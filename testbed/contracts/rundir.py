@@ -259,7 +259,8 @@ def merge_training_data(run_dir: Path, runs: int) -> dict[str, LocalData]:
 def write_plant_result(path: Path, result: dict) -> None:
     """``plant_result.json``: ``status``, ``reason``, ``ended`` (why the run ended before its
     horizon, or null), ``steps``, ``started_wall`` (epoch s or null), ``rejected_wire``,
-    ``rejected_role``."""
+    ``rejected_role``, ``repeated_actions`` (per generator: actions for steps its agent had
+    answered already, a flood's or a replay's)."""
     write_atomic(Path(path) / PLANT_RESULT, json.dumps(result) + "\n")
 
 

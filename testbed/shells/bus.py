@@ -53,12 +53,13 @@ def tls_from(args) -> Tls | None:
 
 def config_dict(mode: str, connect: str | None = None, listen: str | None = None, credential: Credential | None = None,
                 tls: Tls | None = None, users_file: str | None = None, acl: dict | None = None,
-                zid: str | None = None) -> dict:
+                zid: str | None = None, downsampling: list | None = None) -> dict:
     """The Zenoh configuration (the ``zenohd`` JSON5 format) of a testbed client or router. A
     router with ``connect`` links to another router (two hosts) and signs in there with
     ``credential`` while checking its own clients against ``users_file``; it keeps retrying
     that link (Zenoh's router default) instead of giving up. ``zid``: a fixed Zenoh id (the
-    hub router of linked routers, which the other knows it by)."""
+    hub router of linked routers, which the other knows it by). ``downsampling``: the
+    router's rate caps (``access.rate_caps``)."""
     conf: dict = {"mode": mode, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
                   "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}}}
     if zid is not None:
@@ -84,6 +85,8 @@ def config_dict(mode: str, connect: str | None = None, listen: str | None = None
             conf["transport"]["link"]["tls"].update({f"{side}_certificate": tls.cert, f"{side}_private_key": tls.key})
     if acl is not None:
         conf["access_control"] = acl
+    if downsampling:
+        conf["downsampling"] = downsampling
     return conf
 
 

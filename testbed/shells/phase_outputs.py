@@ -64,7 +64,7 @@ def write_role_outputs(out: Path, phase: str, role: Role, started_wall: float | 
         write_plant_result(where, {"status": role.state, "reason": role.failure, "ended": role.ended,
                                    "steps": role.plant.k,
                                    "started_wall": started_wall, "rejected_wire": dict(rejected_wire or {}),
-                                   "rejected_role": role.rejected})
+                                   "rejected_role": role.rejected, "repeated_actions": dict(role.repeated)})
         return None
     if phase == Phase.COLLECT and gen_of(role.name) is not None:
         data = role.dataset()

@@ -4,7 +4,10 @@
 ``--secrets-fd`` (what ``testbed up`` does) it reads the run's secrets from that inherited pipe,
 checks every client's user and password against them (the dictionary lives in an anonymous
 in-memory file, never on disk) and enforces the run's deny-by-default access control
-(``testbed.contracts.access``); without it the bus is open (``testbed up --insecure``).
+(``testbed.contracts.access``) and rate caps (each agent's actions at most ``protocol.STEP_HZ``
+a second, ``access.rate_caps``: a flood is dropped here, before it queues ahead of everyone
+else's actions on the plant's link); without it the bus is open
+(``testbed up --insecure``).
 ``--config FILE`` runs a router from a ``zenohd`` configuration instead (what ``testbed
 router-config`` writes), as a stand-in for an external ``zenohd``, the second of two linked
 routers included (its config ``connect``s to the first). With secrets for linked routers
@@ -20,7 +23,7 @@ import os
 import sys
 import threading
 
-from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control, read_fd
+from fedgrid.testbed.contracts.access import AccessError, Secrets, access_control, rate_caps, read_fd
 from fedgrid.testbed.shells.bus import zenoh_config
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
 
@@ -43,7 +46,7 @@ def _config(args):
     users = os.memfd_create("fedgrid-users", os.MFD_CLOEXEC)
     os.write(users, secrets.users_dictionary().encode())
     return zenoh_config("router", listen=args.listen, users_file=f"/proc/self/fd/{users}",
-                        acl=access_control(secrets), zid=secrets.hub_zid() if secrets.linked else None), users
+                        acl=access_control(secrets), downsampling=rate_caps(secrets), zid=secrets.hub_zid() if secrets.linked else None), users
 
 
 def main(argv=None) -> int:

@@ -27,6 +27,7 @@ from fedgrid.testbed.shells.phase_roles import role_names
 from fedgrid.testbed.shells.workers import train_workers
 from fedgrid.testbed.tools import (
     bench_fl,
+    bench_flood,
     bench_plant,
     bench_scale,
     bench_sweep,
@@ -323,6 +324,11 @@ def cmd_bench(args) -> int:
                   file=sys.stderr)
             return EXIT_USAGE
         print(bench_scale.results_text(bench_scale.bench_scale(args.steps or 300, cases)))
+    if args.what == "flood":
+        if args.hogs < 0 or (args.repeats is not None and args.repeats < 1):
+            print("--hogs, --repeats: expected counts (>= 0, >= 1)", file=sys.stderr)
+            return EXIT_USAGE
+        print(bench_flood.results_text(bench_flood.bench_flood(repeats=args.repeats or 3, hogs=args.hogs)))
     return EXIT_OK
 
 
@@ -439,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--keep", action="store_true", help="keep the run directories of passing trials")
     c.set_defaults(func=cmd_chaos)
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=["plant", "transport", "fl", "train", "sweep", "scale"])
+    b.add_argument("what", choices=["plant", "transport", "fl", "train", "sweep", "scale", "flood"])
     b.add_argument("--scenario", help="fl, train: the scenario (default scenarios/f2_full_decentral.yaml)")
     b.add_argument("--repeats", type=int, help="rounds of each arm (default 5; train: 1)")
     b.add_argument("--workers", type=int, help="train: training processes of the parallel arm (default: the CPUs)")
@@ -448,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--cases", help="scale: comma-separated shipped cases (default kundur,ieee14,ieee39,wecc,npcc)")
     b.add_argument("--experiment", help="sweep: the experiment file (default scenarios/experiments/table3.yaml)")
     b.add_argument("--seeds", type=int, help="sweep: run it with this many seeds instead of its own")
+    b.add_argument("--hogs", type=int, default=0, help="flood: busy processes beside it (a loaded machine)")
     b.set_defaults(func=cmd_bench)
     t = sub.add_parser("topology", help="the weights and slow-coherency areas a case's topology gives, beside "
                                         "IIWFedAvg's (Tables I and IV)")

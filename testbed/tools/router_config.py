@@ -42,6 +42,7 @@ from fedgrid.testbed.contracts.access import (
     AccessError,
     Secrets,
     access_control,
+    rate_caps,
     credential_file,
     load_secrets,
     write_private,
@@ -82,7 +83,8 @@ def write_router_config(secrets: Secrets, out: Path, listen: str = DEFAULT_LISTE
     users = write_private(out / "users.txt", secrets.users_dictionary((ROUTER_USER,) if connect_to else ()))
     link = {"connect": connect_to, "credential": secrets.credential(ROUTER_USER)} if connect_to is not None else \
         {"zid": secrets.hub_zid()} if secrets.linked else {}
-    conf = config_dict("router", listen=listen, users_file=str(users), tls=tls, acl=access_control(secrets), **link)
+    conf = config_dict("router", listen=listen, users_file=str(users), tls=tls, acl=access_control(secrets),
+                       downsampling=rate_caps(secrets), **link)
     path = out / "zenohd.json5"
     text = (f"// fedgrid run {secrets.run_id}: testbed router-config (zenohd -c {path.name})\n"
             + json.dumps(conf, indent=1) + "\n")

@@ -19,6 +19,7 @@ from tests.support.processes import (
     stop_with_sigint,
     stopped_at_exit,
     wait_for,
+    wait_for_plant_step,
 )
 from tests.support.scenarios import (
     LONG_RUNS,

@@ -154,3 +154,27 @@ def session_as(out, user: str, endpoint: str | None = None):
 
     info = processes(out)
     return open_client(endpoint or info["endpoint"], load_secrets(Path(out) / SECRETS_FILE).credential(user))
+
+
+def wait_for_plant_step(out, step: int, timeout: float) -> int:
+    """Block until the running run in ``out`` has stepped to ``step`` (the plant's telemetry,
+    read with the monitor's credential); its step then."""
+    import threading
+
+    from fedgrid.testbed.contracts import wire
+    from fedgrid.testbed.shells.bus import key
+
+    seen, reached = [0], threading.Event()
+
+    def on_telemetry(sample):
+        k = wire.decode(sample.payload.to_bytes()).body["stats"].get("step") or 0
+        seen[0] = max(seen[0], k)
+        if k >= step:
+            reached.set()
+
+    with session_as(out, "monitor") as monitor:
+        sub = monitor.declare_subscriber(key(processes(out)["run_id"], "telemetry/plant"), on_telemetry)
+        ok = reached.wait(timeout)
+        sub.undeclare()
+    assert ok, f"the plant did not reach step {step} within {timeout} s (last seen {seen[0]})"
+    return seen[0]

@@ -1,4 +1,4 @@
-"""``testbed bench plant``, ``sweep`` and ``train`` run as the README says."""
+"""``testbed bench plant``, ``sweep``, ``train``, ``scale`` and ``flood`` run as the README says."""
 
 import re
 
@@ -68,3 +68,15 @@ def test_bench_scale_measures_each_case_it_is_given():
     assert r.returncode == 2 and r.stderr.startswith("--cases: shipped cases")
     r = run_cli("bench", "scale", "--steps", "50")
     assert r.returncode == 2 and r.stderr.startswith("--steps: expected 100 or more")
+
+
+def test_bench_flood_measures_both_arms_and_the_caps_hold():
+    from fedgrid.testbed.contracts.protocol import STEP_HZ
+    from fedgrid.testbed.tools.bench_flood import bench_flood, results_text
+
+    r = bench_flood(seconds=1.0, repeats=1)
+    (without,), (with_caps,) = r["arms"]["without caps"], r["arms"]["with caps"]
+    assert with_caps["round_trips"] > 0 and with_caps["lost"] == 0
+    assert with_caps["flood_per_s"] > STEP_HZ and with_caps["reached_per_s"] <= 1.5 * STEP_HZ
+    assert without["flood_per_s"] > 0 and r["max_ratio"] is not None
+    assert "without caps / with" in results_text(r)

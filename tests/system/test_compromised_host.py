@@ -9,7 +9,8 @@ runs. In turn, keyed on the steps of G5's PMU frames it may read:
 3. then 20 maps of 300 000 keys (just under the 4 MiB cap) on ``act/G5``.
 
 The plant saturates the lies to its bound (``plant.limits``) and says so, the state stays
-finite and the metrics honest; every other generator's action arrives within its deadline at
+finite and the metrics honest; the router lets at most ``STEP_HZ`` of the flood a second
+through (``access.rate_caps``), every other generator's action arrives within its deadline at
 every step (the only action timeouts are G5's), the flooder is named in an event, and the maps
 are refused by size, unread.
 """
@@ -24,6 +25,7 @@ import pytest
 import zenoh
 
 from fedgrid.plant.limits import setpoint_bound
+from fedgrid.testbed.contracts.protocol import STEP_HZ
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.scenario import grid_model, parse_scenario
 from fedgrid.testbed.shells.bus import key
@@ -136,7 +138,9 @@ def test_a_flood_of_its_own_topic_costs_only_the_flooder(compromised):
     timeouts = [e for e in events if e["kind"] == "action_timeout"]
     assert {e["gen"] for e in timeouts} <= {"G5"}, timeouts  # every other action in time, at every step
     result = json.loads((out / "plant_result.json").read_text())
-    assert result["rejected_wire"].get("flood", 0) > 0
+    # the router let through at most STEP_HZ a second of it: the rest never reached the plant's link
+    reached = result["repeated_actions"]["G5"] + result["rejected_wire"].get("flood", 0)
+    assert 0 < reached <= STEP_HZ * (sent["flood_s"] + 1.5), (reached, sent)
 
 
 def test_maps_of_300000_keys_are_refused_by_size(compromised):

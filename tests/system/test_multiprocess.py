@@ -27,6 +27,7 @@ from tests.support import (
     start_up,
     stopped_at_exit,
     wait_for,
+    wait_for_plant_step,
     write_scenario,
 )
 
@@ -83,7 +84,7 @@ def test_sigkill_of_an_agent_mid_run_is_carried_until_its_restart(tmp_path, mode
     proc = start_up(f, out)
     with stopped_at_exit(proc):
         wait_for(lambda: stepping(out), 60, "the plant to start stepping")
-        time.sleep(2.0)
+        wait_for_plant_step(out, parse_scenario(raw).activation_step + 100, 60)  # G5 has acted for 1 s
         victim = processes(out)["pids"]["agent/G5"]
         os.kill(victim, signal.SIGKILL)
         _, stderr = proc.communicate(timeout=300)

@@ -16,8 +16,8 @@ SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 
 def run_of(tmp_path):
     sc = parse_scenario({"name": "x"})
-    return Run(sc, tmp_path, "run", "tcp/127.0.0.1:1", None, (), RunObserver(),
-               Group(tmp_path / "logs"))
+    return Run(sc, tmp_path, "run", endpoint="tcp/127.0.0.1:1", clock=None, progress=RunObserver(),
+               router=Group(tmp_path / "logs"))
 
 
 def test_a_child_that_crashes_on_its_own_stops_the_group(tmp_path):

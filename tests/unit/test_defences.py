@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, saturate, setpoint_bound, state_problem
+from fedgrid.plant.roles.plant import REPEATS_NAMED
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.testbed.contracts import wire
-from fedgrid.testbed.contracts.protocol import kinds_for_topic
+from fedgrid.testbed.contracts.protocol import STEP_HZ, kinds_for_topic
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.run_metrics import run_metrics
 from fedgrid.testbed.shells.inbox import CONTROL, FairInbox
@@ -140,3 +141,52 @@ def test_the_inbox_wakes_a_waiting_reader():
     assert inbox.get(5.0) == ("pdc", b"x")
     t.join()
     assert inbox.get(0.01) is None
+
+
+class Repeater(Liar):
+    """Agent G5 answering every PMU frame honestly, then again with its previous answer."""
+
+    def __init__(self, honest):
+        super().__init__(honest, None)
+        self.last = None
+
+    def on_message(self, topic, msg, now):
+        outs = self.honest.on_message(topic, msg, now)
+        acts = [o for o in outs if o.kind == "act"]
+        stale = [self.last] if acts and self.last is not None else []
+        if acts:
+            self.last = acts[-1]
+        return outs + stale
+
+
+def test_actions_for_steps_already_answered_are_counted_and_name_the_flooder(model):
+    sc = parse_scenario({"name": "repeat", "plant": {"horizon": 3.0}, "grid": {"fault": "F2"}})
+    honest_roles, shell = _roles(sc, model)
+    shell.run(honest_roles[0])
+    roles, _ = _roles(sc, model)
+    i = [r.name for r in roles].index("agent/G5")
+    roles[i] = Repeater(roles[i])
+    InProcessShell(roles, gens=sc.generators).run(roles[0])
+    plant = roles[0]
+    n = plant.stats()["repeated_actions"]
+    assert set(n) == {"G5"} and REPEATS_NAMED < n["G5"] <= 300  # one per step after its first
+    floods = [e for e in plant.events if e.kind == "flood"]
+    assert [(e.peer, str(REPEATS_NAMED) in e.what) for e in floods] == [("agent/G5", True)]
+    assert np.array_equal(plant.trajectory.omega, honest_roles[0].trajectory.omega)  # stale: never applied
+    assert honest_roles[0].stats()["repeated_actions"] == {}
+
+
+def test_the_router_caps_each_agents_actions_at_the_step_rate():
+    import zenoh
+
+    from fedgrid.testbed.contracts.access import Secrets, rate_caps
+    from fedgrid.testbed.shells.bus import zenoh_config
+
+    secrets = Secrets.new("run1", tuple(f"G{i}" for i in range(2, 11)), "G1")
+    (caps,) = rate_caps(secrets)
+    assert caps["flows"] == ["ingress"] and caps["messages"] == ["put"]
+    keys = {r["key_expr"]: r["freq"] for r in caps["rules"]}
+    assert set(keys.values()) == {STEP_HZ}
+    # one rule per agent's key (Zenoh keeps one clock per rule); the plant's frames may come in bursts
+    assert set(keys) == {f"tb/run1/act/{g}" for g in secrets.agents}
+    zenoh_config("router", listen="tcp/127.0.0.1:0", downsampling=[caps])  # Zenoh takes it

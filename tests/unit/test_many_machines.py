@@ -116,7 +116,7 @@ def test_npcc_runs_through_the_wire_and_its_telemetry_fits_with_every_link_fault
     sc = parse_scenario(npcc(deployment={"default": "cpfl"},
                              network=[*links, {"kind": "latency", "link": "*<->center", "steps": 2, "window": window}]))
     roles, *_ = run_phase(sc, "execute", None, True)  # every message encoded and decoded, pdc and grid of 46 entries
-    stats = dict(roles["plant"].stats())
+    stats = {k: v for k, v in roles["plant"].stats().items() if isinstance(v, (int, float, str, bool))}  # as the shell
     stats.update({"pid": 1, "beat": 1, "received": 1, "sent": 1, "handler_errors": 0, "rejected_wire": 0,
                   "wall_time": T0, "started_wall": T0})  # and the node's counters (testbed/shells/node.py)
     stats.update({f"recv:act/{g}": 100 for g in NPCC_AGENTS} | {f"malformed:act/{g}": 1 for g in NPCC_AGENTS})

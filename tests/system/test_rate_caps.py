@@ -1,0 +1,82 @@
+"""The router's rate caps (``access.rate_caps``) on a real embedded router, as ``testbed up``
+starts it: agent G5, signed in with its own credential, puts stale actions on ``act/G5`` as
+fast as one process can for 1 s while G6 and the plant play lockstep (a frame on ``pmu/G6``,
+G6's action on ``act/G6``, the next frame). The plant's session receives at most ``STEP_HZ``
+a second of G5's (the router drops the rest on arrival, before they queue on the plant's
+link) and every one of G6's, without a flood's delay. The whole
+attack over ``testbed up``: tests/system/test_compromised_host.py."""
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from contextlib import ExitStack
+
+import pytest
+import zenoh
+
+from fedgrid.testbed.contracts.access import Secrets
+from fedgrid.testbed.contracts.protocol import STEP_HZ
+from fedgrid.testbed.shells.bus import free_port, key, open_client
+from tests.support import wait_for
+from tests.support.processes import stop_with_sigint
+from tests.system.test_two_routers import accepts
+
+pytestmark = pytest.mark.system
+
+FLOOD_S = 1.0
+
+
+def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
+    secrets = Secrets.new("caps", tuple(f"G{i}" for i in range(2, 11)), "G1")
+    port = free_port()
+    at = f"tcp/127.0.0.1:{port}"
+    with ExitStack() as stack:
+        r, w = os.pipe()
+        os.write(w, secrets.to_json().encode())
+        os.close(w)
+        log = stack.enter_context(open(tmp_path / "router.log", "w"))
+        proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", at,
+                                 "--secrets-fd", str(r)], stdout=log, stderr=subprocess.STDOUT, pass_fds=[r])
+        os.close(r)
+        stack.callback(stop_with_sigint, proc)
+        wait_for(lambda: accepts("127.0.0.1", port), 10, "the router")
+        plant, g5, g6 = (open_client(at, secrets.credential(who)) for who in ("plant", "agent/G5", "agent/G6"))
+        for s in (plant, g5, g6):
+            stack.callback(s.close)
+        run = secrets.run_id
+        got, sent = {"G5": 0, "G6": []}, {"G5": 0, "G6": 0}
+        pmu = plant.declare_publisher(key(run, "pmu/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
+        act = g6.declare_publisher(key(run, "act/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
+        flood = g5.declare_publisher(key(run, "act/G5"))
+        stop = threading.Event()
+
+        def on_act(sample):  # the plant: G5's are counted, G6's answered with the next frame (lockstep)
+            if str(sample.key_expr).endswith("G5"):
+                got["G5"] += 1
+                return
+            got["G6"].append(time.monotonic() - float(sample.payload.to_bytes()))
+            if not stop.is_set():
+                pmu.put(b"frame")
+
+        def on_pmu(sample):  # G6: one action per frame
+            sent["G6"] += 1
+            act.put(repr(time.monotonic()).encode())
+
+        plant.declare_subscriber(key(run, "act/*"), on_act)
+        g6.declare_subscriber(key(run, "pmu/G6"), on_pmu)
+        time.sleep(0.5)  # the declarations reach the router
+        pmu.put(b"frame")
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < FLOOD_S:
+            for _ in range(1000):
+                flood.put(b"stale")
+            sent["G5"] += 1000
+        stop.set()
+        wait_for(lambda: len(got["G6"]) == sent["G6"], 5, "G6's last action")
+        time.sleep(0.5)
+    assert sent["G6"] > 20 and len(got["G6"]) == sent["G6"], (sent, len(got["G6"]))  # every one of G6's arrived
+    assert sent["G5"] > 10 * STEP_HZ * FLOOD_S, sent  # a flood well beyond the cap
+    assert 0 < got["G5"] <= STEP_HZ * (FLOOD_S + 0.5), (got["G5"], sent)
+    assert max(got["G6"]) < 0.5, sorted(got["G6"])[-5:]  # s: none waited behind the flood
