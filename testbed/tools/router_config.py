@@ -42,9 +42,9 @@ from fedgrid.testbed.contracts.access import (
     AccessError,
     Secrets,
     access_control,
-    rate_caps,
     credential_file,
     load_secrets,
+    rate_caps,
     write_private,
 )
 from fedgrid.testbed.contracts.scenario import load_scenario

@@ -25,8 +25,8 @@ import pytest
 import zenoh
 
 from fedgrid.plant.limits import setpoint_bound
-from fedgrid.testbed.contracts.protocol import STEP_HZ
 from fedgrid.testbed.contracts import wire
+from fedgrid.testbed.contracts.protocol import STEP_HZ
 from fedgrid.testbed.contracts.scenario import grid_model, parse_scenario
 from fedgrid.testbed.shells.bus import key
 from tests.support import processes, session_as, start_up, stopped_at_exit, wait_for, write_scenario

@@ -177,7 +177,6 @@ def test_actions_for_steps_already_answered_are_counted_and_name_the_flooder(mod
 
 
 def test_the_router_caps_each_agents_actions_at_the_step_rate():
-    import zenoh
 
     from fedgrid.testbed.contracts.access import Secrets, rate_caps
     from fedgrid.testbed.shells.bus import zenoh_config
