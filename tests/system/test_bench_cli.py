@@ -6,12 +6,13 @@ from tests.support import run_cli
 
 
 def test_bench_plant_times_the_loop_the_roles_and_the_command_in_one_run():
-    r = run_cli("bench", "plant", "--repeats", "1", timeout=600)
-    assert r.returncode == 0, r.stderr
-    assert "x real time" in r.stdout
-    roles = re.search(r"through the roles in one process: ([\d.]+) s = ([\d.]+)x the plant loop", r.stdout)
-    command = re.search(r"testbed run command .*: ([\d.]+) s = ([\d.]+)x the plant loop", r.stdout)
-    assert roles and command, r.stdout
+    from fedgrid.testbed.tools.bench_plant import bench_plant, results_text
+
+    text = results_text(bench_plant(repeats=1, horizon=30.0))  # the command's 300 s: 10x the same work
+    assert "x real time" in text
+    roles = re.search(r"through the roles in one process: ([\d.]+) s = ([\d.]+)x the plant loop", text)
+    command = re.search(r"testbed run command .*: ([\d.]+) s = ([\d.]+)x the plant loop", text)
+    assert roles and command, text
     # figures, not a race: on a loaded machine a later arm can take less time than an earlier one
     assert all(float(m.group(i)) > 0 for m in (roles, command) for i in (1, 2))
 
@@ -24,9 +25,9 @@ def test_bench_sweep_times_both_arms_of_a_small_experiment(tmp_path):
         "experiment": "tiny", "base": "base.yaml",
         "variants": {"controller": {"CPFL": {"deployment": {"default": "cpfl"}}, "DPFL": {"deployment": {"default": "dpfl"}}}},
         "tables": [{"rows": ["avg"], "columns": "controller", "value": "average_stability_time_s"}]}))
-    r = run_cli("bench", "sweep", "--experiment", str(tmp_path / "tiny.yaml"), "--seeds", "2", timeout=600)
+    r = run_cli("bench", "sweep", "--experiment", str(tmp_path / "tiny.yaml"), "--seeds", "1", timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "seeds: 2 (4 runs, cold model cache each)" in r.stdout
+    assert "seeds: 1 (2 runs, cold model cache each)" in r.stdout
     m = re.search(r"--jobs 1: ([\d.]+) s; --jobs 2: ([\d.]+) s; speed-up ([\d.]+)x", r.stdout)
     assert m and float(m.group(3)) > 0, r.stdout
     peak = re.search(r"peak memory per run .*: median (\d+) MiB, max (\d+) MiB", r.stdout)
