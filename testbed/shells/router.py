@@ -46,7 +46,8 @@ def _config(args):
     users = os.memfd_create("fedgrid-users", os.MFD_CLOEXEC)
     os.write(users, secrets.users_dictionary().encode())
     return zenoh_config("router", listen=args.listen, users_file=f"/proc/self/fd/{users}",
-                        acl=access_control(secrets), downsampling=rate_caps(secrets), zid=secrets.hub_zid() if secrets.linked else None), users
+                        acl=access_control(secrets), downsampling=rate_caps(secrets),
+                        zid=secrets.hub_zid() if secrets.linked else None), users
 
 
 def main(argv=None) -> int:
