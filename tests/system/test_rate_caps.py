@@ -6,9 +6,6 @@ a second of G5's (the router drops the rest on arrival, before they queue on the
 link) and every one of G6's, without a flood's delay. The whole
 attack over ``testbed up``: tests/system/test_compromised_host.py."""
 
-import os
-import subprocess
-import sys
 import threading
 import time
 from contextlib import ExitStack
@@ -20,8 +17,7 @@ from fedgrid.testbed.contracts.access import Secrets
 from fedgrid.testbed.contracts.protocol import STEP_HZ
 from fedgrid.testbed.shells.bus import free_port, key, open_client
 from tests.support import wait_for
-from tests.support.processes import stop_with_sigint
-from tests.system.test_two_routers import accepts
+from tests.system.test_two_routers import accepts, embedded_router
 
 pytestmark = pytest.mark.system
 
@@ -33,14 +29,7 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
     port = free_port()
     at = f"tcp/127.0.0.1:{port}"
     with ExitStack() as stack:
-        r, w = os.pipe()
-        os.write(w, secrets.to_json().encode())
-        os.close(w)
-        log = stack.enter_context(open(tmp_path / "router.log", "w"))
-        proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", at,
-                                 "--secrets-fd", str(r)], stdout=log, stderr=subprocess.STDOUT, pass_fds=[r])
-        os.close(r)
-        stack.callback(stop_with_sigint, proc)
+        embedded_router(stack, secrets, at, tmp_path / "router.log")
         wait_for(lambda: accepts("127.0.0.1", port), 10, "the router")
         plant, g5, g6 = (open_client(at, secrets.credential(who)) for who in ("plant", "agent/G5", "agent/G6"))
         for s in (plant, g5, g6):

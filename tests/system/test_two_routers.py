@@ -59,6 +59,20 @@ def router(stack: ExitStack, config: Path, log: Path, ns: str | None = None) -> 
                    log)
 
 
+def embedded_router(stack: ExitStack, secrets, endpoint: str, log: Path) -> subprocess.Popen:
+    """The embedded router as ``testbed up`` starts it (``--listen --secrets-fd``), listening
+    at ``endpoint``, stopped by its handle when ``stack`` closes."""
+    r, w = os.pipe()
+    os.write(w, secrets.to_json().encode())
+    os.close(w)
+    fh = stack.enter_context(open(log, "w"))
+    proc = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint,
+                             "--secrets-fd", str(r)], stdout=fh, stderr=subprocess.STDOUT, pass_fds=[r])
+    os.close(r)
+    stack.callback(stop_with_sigint, proc)
+    return proc
+
+
 def linked_policy(tmp_path: Path, a: str, b: str, raw: dict = RAW):
     """The scenario file, the run's secrets (with a launcher on host ``b``) and both routers'
     configurations (A at ``a``, B at ``b``)."""
@@ -83,14 +97,7 @@ def test_the_link_carries_the_run_and_each_router_holds_its_clients(tmp_path):
     (tmp_path / "c.json5").write_text(bad)
     run = secrets.run_id
     with ExitStack() as stack:
-        r, w = os.pipe()
-        os.write(w, secrets.to_json().encode())
-        os.close(w)
-        fh = stack.enter_context(open(tmp_path / "a.log", "w"))
-        embedded = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", a,
-                                     "--secrets-fd", str(r)], stdout=fh, stderr=subprocess.STDOUT, pass_fds=[r])
-        os.close(r)
-        stack.callback(stop_with_sigint, embedded)
+        embedded_router(stack, secrets, a, tmp_path / "a.log")
         wait_for(lambda: accepts("127.0.0.1", pa), 10, "router A")
         for conf, port, name in ((conf_b, pb, "b"), (tmp_path / "c.json5", pc, "c")):
             router(stack, conf, tmp_path / f"{name}.log")
