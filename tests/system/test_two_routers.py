@@ -9,6 +9,7 @@ Under lockstep the model and the trajectory are the in-process run's, bit for bi
 loopback, once with B, its launcher and its agents in a network namespace joined to the root
 namespace by a veth pair (skipped where the machine does not allow it)."""
 
+import json
 import os
 import secrets as token_source
 import shutil
@@ -23,7 +24,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from fedgrid.testbed.contracts.access import ROUTER_USER, Credential
+from fedgrid.testbed.contracts.access import ROUTER_USER, Credential, rate_caps
 from fedgrid.testbed.contracts.rundir import read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.shells.bus import free_port, key, open_client
@@ -82,6 +83,8 @@ def linked_policy(tmp_path: Path, a: str, b: str, raw: dict = RAW):
     conf_b = write_router_config(secrets_for(tmp_path / "a"), tmp_path / "b", b, connect_to=a)  # from A's directory
     assert conf_b.stat().st_mode & 0o777 == 0o600  # it holds the router's password
     assert not (tmp_path / "a" / "credentials" / "router.json").exists()
+    for conf in (conf_a, conf_b):  # both routers drop a flood on arrival (after the file's comment line)
+        assert json.loads(conf.read_text().split("\n", 1)[1])["downsampling"] == rate_caps(secrets)
     return f, secrets, conf_a, conf_b
 
 
