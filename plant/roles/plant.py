@@ -209,7 +209,7 @@ class PlantRole(Role):
         if step is not None:
             if step <= self.answered.get(gen, -1):  # honest agents answer each step once (twice across a restart)
                 n = self.repeated[gen] = self.repeated.get(gen, 0) + 1
-                if n == REPEATS_NAMED or n > REPEATS_NAMED and len(str(n)) > len(str(n - 1)):  # then at 1000, 10000, ...
+                if n == REPEATS_NAMED or n > REPEATS_NAMED and len(str(n)) > len(str(n - 1)):  # then 1000, 10000...
                     self._flood(f"act/{gen}", f"{n} actions for steps it had answered already")
             else:
                 self.answered[gen] = step

@@ -10,8 +10,8 @@ child: ``poll``/``wait`` read the launcher's reports (``launched/host/<name>``),
 ``send_signal`` asks the launcher to send it; ``state``/``frozen`` are the kernel state and
 the freezer as the launcher read them on its host (the supervision's hang rules need both).
 A launcher that leaves the bus takes its processes with it (they die with it): each of its
-handles then ends as if killed (``LOST_RC``); so is the restart of a role no launcher serves any more (the orchestrator
-waits for a launcher only before a role's first start).
+handles then ends as if killed (``LOST_RC``); so does the restart of a role no launcher
+serves any more (the orchestrator waits for a launcher only before a role's first start).
 """
 
 from __future__ import annotations

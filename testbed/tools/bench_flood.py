@@ -105,14 +105,15 @@ def _arm(caps: bool, seconds: float) -> dict:
 
 
 def _lockstep(at: str, secrets: Secrets, g5: subprocess.Popen, seconds: float) -> dict:
+    """The plant's side of one arm: G6's round trips while G5 floods (started here)."""
+    import zenoh
+
     run = secrets.run_id
     trips: list[float] = []
     reached = {"G5": 0}
     sent_at = [0.0]
     answered = threading.Event()
     with open_client(at, secrets.credential("plant")) as plant:
-        import zenoh
-
         frames = plant.declare_publisher(key(run, "pmu/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
 
         def on_act(sample):
@@ -152,7 +153,8 @@ def bench_flood(seconds: float = 5.0, repeats: int = 3, hogs: int = 0) -> dict:
     finally:
         for b in busy:
             kill(b)
-    ratios = [a["max_s"] / b["max_s"] for a, b in zip(arms["without caps"], arms["with caps"]) if a["max_s"] and b["max_s"]]
+    ratios = [a["max_s"] / b["max_s"] for a, b in zip(arms["without caps"], arms["with caps"])
+              if a["max_s"] and b["max_s"]]
     return {"seconds": seconds, "repeats": repeats, "hogs": hogs, "arms": arms,
             "max_ratio": statistics.median(ratios) if ratios else None}
 

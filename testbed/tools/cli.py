@@ -397,8 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "run's orchestrator asks")
     add_host_arguments(h)
     h.set_defaults(func=run_host)
-    rc = sub.add_parser("router-config", help="write a zenohd configuration (users, access control, rate caps, TLS) and the "
-                                              "credential files of a run, for an external router and other hosts")
+    rc = sub.add_parser("router-config", help="write a zenohd configuration (users, access control, rate caps, TLS) "
+                                              "and the credential files of a run, for an external router and other hosts")
     rc.add_argument("target", help="a scenario file (a new run id and credentials) or a running run's directory")
     rc.add_argument("--out", required=True, help="directory for zenohd.json5, users.txt, secrets.json, credentials/")
     rc.add_argument("--listen", default=DEFAULT_LISTEN, help=f"the router's endpoint (default {DEFAULT_LISTEN}; "

@@ -6,8 +6,8 @@ Writes into ``DIR`` (files with secrets are 0600):
 - ``zenohd.json5``: the router's configuration: ``--listen`` endpoint, ``usrpwd`` users
   dictionary, the run's deny-by-default ``access_control`` (the same one ``testbed up``'s
   embedded router enforces, generated from the protocol's topic table), its rate caps
-  (``access.rate_caps``: each agent's actions at most ``protocol.STEP_HZ`` a second), and mutual TLS when
-  ``--tls-ca/--tls-cert/--tls-key`` are given (the router's certificate);
+  (``access.rate_caps``: each agent's actions at most ``protocol.STEP_HZ`` a second), and
+  mutual TLS when ``--tls-ca/--tls-cert/--tls-key`` are given (the router's certificate);
 - ``users.txt``: the dictionary it names;
 - ``secrets.json``: every credential of the run, for ``testbed up --connect ... --secrets``;
 - ``credentials/<user>.json``: one per process (``agent_G5.json`` for ``agent/G5``) and per

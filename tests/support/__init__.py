@@ -41,5 +41,6 @@ __all__ = [
     "run_and_up", "LONG_RUNS", "ROOT", "SCENARIOS", "SMALL_FEDERATION", "SMALL_TRAINING", "assert_group_gone", "assert_same_results",
     "cli_exe", "cpu_hogs", "few_clients", "freezer_or_skip", "pid_alive", "png_size", "port_of", "processes", "run_cli",
     "run_in_pty", "session_as", "session_members", "shipped", "short_training", "small_run", "start_up",
-    "stop_with_sigint", "stopped_at_exit", "wait_for", "wait_for_plant_step", "write_long_set", "write_mixed_set", "write_scenario",
+    "stop_with_sigint", "stopped_at_exit", "wait_for", "wait_for_plant_step", "write_long_set", "write_mixed_set",
+    "write_scenario",
 ]
