@@ -75,6 +75,7 @@ def _model(scenario, out, shell, retrain, cache, say, event) -> str:
         event(model_event(f"global model from the cache ({cached.name})"))
         say(f"global model from the cache ({cached.name}): collection and training skipped")
         return "cache"
+    say("global model not in the cache: " + ("--retrain" if retrain else model_cache.miss_reason(cache, scenario)))
     for stale in TRAINING_OUTPUTS:
         (out / stale).unlink(missing_ok=True)
     collect(scenario, out, shell)

@@ -26,6 +26,7 @@ import numpy as np
 from numba import config
 
 from fedgrid.agents.policy import MODEL_FORMAT
+from fedgrid.testbed.runs.code_fingerprint import MODEL_ROOTS, RUN_ROOTS, code_modules, fingerprint
 
 PACKAGES = ("fedgrid", "numpy", "scipy", "torch", "eclipse-zenoh", "msgpack", "networkx", "numba", "PyYAML")
 SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile", "neon", "asimd")
@@ -124,11 +125,15 @@ def training_kernel() -> dict:
 
 
 def provenance() -> dict:
-    """This process's provenance. ``torch_threads``: torch's intra-op threads in this process
+    """This process's provenance. ``code``: the fingerprints of the sources that make a
+    trained model (``model``, the model cache's) and a run (``run``, an experiment's resume)
+    (``code_fingerprint``): unlike the commit, they hold for an uncommitted edit too.
+    ``torch_threads``: torch's intra-op threads in this process
     now (None if it never loaded torch; training does not use torch). ``training_kernel``:
     the settings that make a training the same bits on every x86-64 CPU. ``openblas_core``:
     what the plant's linear algebra runs on (it changes the collected data across CPUs)."""
     torch = sys.modules.get("torch")
     threads = torch.get_num_threads() if torch is not None else None
-    return {**_static(), "torch_threads": threads, "training_kernel": training_kernel(), "openblas_core": openblas_core(),
+    code = {"model": fingerprint(code_modules(MODEL_ROOTS)), "run": fingerprint(code_modules(RUN_ROOTS))}
+    return {**_static(), "code": code, "torch_threads": threads, "training_kernel": training_kernel(), "openblas_core": openblas_core(),
             "env": {k: os.environ[k] for k in ENV_KEYS if k in os.environ}}

@@ -33,6 +33,7 @@ from fedgrid.testbed.tools import (
     bench_sweep,
     bench_train,
     bench_transport,
+    cache_tool,
     case_tool,
 )
 from fedgrid.testbed.tools.chaos import ChaosError, run_chaos
@@ -268,16 +269,27 @@ def cmd_router_config(args) -> int:
     try:
         secrets = secrets_for(Path(args.target), linked=args.linked,
                               hosts=tuple(h for h in (args.hosts or "").split(",") if h))
-        path = write_router_config(secrets, Path(args.out), args.listen, tls_from(args), connect_to=args.connect_to)
+        if args.tls_ca_key and not args.tls_ca:
+            raise ValueError("--tls-ca-key issues certificates of the CA --tls-ca: give both")
+        tls = tls_from(args) if args.tls_cert or args.tls_key or not args.tls_ca_key else None
+        issue = (Path(args.tls_ca), Path(args.tls_ca_key)) if args.tls_ca_key else None
+        path = write_router_config(secrets, Path(args.out), args.listen, tls, connect_to=args.connect_to,
+                                   issue_from=issue, insecure_link=args.insecure_link)
     except (AccessError, ScenarioError, ValueError, OSError) as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_USAGE
     up_at = "the hub's endpoint" if args.connect_to else args.listen
+    if args.insecure_link and secrets.linked:
+        print("warning: linked routers over plain TCP (--insecure-link): the second router cannot authenticate the "
+              "hub (it trusts a Zenoh id anyone may claim) and the link is not encrypted", file=sys.stderr)
     print(f"run {secrets.run_id}: {path} (start the router with it: zenohd -c {path}),\n"
           f"  {path.parent / SECRETS_FILE} for testbed up --connect {up_at} --secrets ...,\n"
           f"  {path.parent / 'credentials'}/ for the other hosts"
           + "".join(f"\n    (on {h[len('host/'):]}: testbed host {h[len('host/'):]} --roles ROLES --connect {args.listen} "
-                    f"--out DIR --credentials {path.parent / 'credentials'})" for h in secrets.hosts))
+                    f"--out DIR --credentials {path.parent / 'credentials'})" for h in secrets.hosts)
+          + (f"\n  {path.parent / 'tls'}/ a certificate and key per process (--tls-ca {args.tls_ca} --tls-cert "
+             f"{path.parent / 'tls'} --tls-key {path.parent / 'tls'}; copy the keys over a secure channel)"
+             if args.tls_ca_key else ""))
     return EXIT_OK
 
 
@@ -356,6 +368,12 @@ def cmd_case(args) -> int:
     return EXIT_OK
 
 
+def cmd_cache(args) -> int:
+    root = Path(args.cache)
+    print(cache_tool.list_text(root) if args.what == "list" else cache_tool.prune_text(root, args.all))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="testbed", description="fedgrid: federated-learning grid-control testbed")
     sub = p.add_subparsers(dest="command", required=True)
@@ -410,6 +428,13 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--connect-to", metavar="ENDPOINT", help="the second of two linked routers: link to the hub at "
                                                              "ENDPOINT (target: the hub's --out directory)")
     add_tls_arguments(rc)
+    rc.add_argument("--tls-ca-key", metavar="KEY", help="the CA's private key (PEM, unencrypted): issue the router's "
+                                                        "certificate (unless --tls-cert) and one per process into "
+                                                        "OUT/tls/, each naming its user (the router binds them)")
+    rc.add_argument("--insecure-link", action="store_true", help="allow linked routers over plain TCP: the second "
+                                                                 "router then knows the hub by a Zenoh id that "
+                                                                 "nothing authenticates, the link is not encrypted "
+                                                                 "(one machine or a trusted network only)")
     rc.set_defaults(func=cmd_router_config)
     mo = sub.add_parser("monitor", help="a live read-only view of a running testbed (q or Ctrl-C to leave)")
     mo.add_argument("--connect", help="the run's Zenoh router (default: from the run's processes.json)")
@@ -474,6 +499,14 @@ def build_parser() -> argparse.ArgumentParser:
                                                          "has no faults.csv (default 5; 0: none)")
     cs.add_parser("list", help="the shipped cases: buses, machines, faults, reference")
     ca.set_defaults(func=cmd_case)
+    mc = sub.add_parser("cache", help="list the model cache's entries, or prune those no run can find again")
+    mc.add_argument("what", choices=["list", "prune"], help="list: every entry, newest first; prune: remove the entries "
+                                                           "trained by other code and the incomplete ones")
+    mc.add_argument("--cache", default=str(cache_tool.DEFAULT_CACHE),
+                    help=f"the cache folder (default {cache_tool.DEFAULT_CACHE}, testbed run's and up's; an "
+                         "experiment's is OUT/cache/models)")
+    mc.add_argument("--all", action="store_true", help="prune: remove every entry")
+    mc.set_defaults(func=cmd_cache)
     return p
 
 

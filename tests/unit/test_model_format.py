@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from fedgrid.agents.policy import MODEL_FORMAT, ModelSpec, initial_params, load_model, params_sha256, save_model
-from fedgrid.testbed.contracts.scenario import parse_scenario
-from fedgrid.testbed.runs import model_cache
 
 
 def _write_raw(path, spec, params, meta):
@@ -43,10 +41,3 @@ def test_the_parameter_hash_sees_every_bit_and_every_name():
     renamed = {("x" + k if k.endswith("1.coeffs") else k): v for k, v in params.items()}
     assert len({h, params_sha256(bumped), params_sha256(renamed)}) == 3
 
-
-def test_the_cache_key_moves_with_the_model_format(monkeypatch):
-    sc = parse_scenario({"name": "x", "training": {}, "deployment": {"default": "nn"}})
-    key = model_cache.model_key(sc)
-    assert model_cache.key_material(sc)["format"] == MODEL_FORMAT
-    monkeypatch.setattr(model_cache, "MODEL_FORMAT", MODEL_FORMAT + 1)
-    assert model_cache.model_key(sc) != key

@@ -4,6 +4,7 @@ import json
 import subprocess
 
 from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs.code_fingerprint import MODEL_ROOTS, RUN_ROOTS, code_modules, fingerprint
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.runs.provenance import provenance
 from tests.support import ROOT
@@ -18,6 +19,7 @@ def test_provenance_names_the_code_the_packages_and_the_machine():
     assert p["cpu"]["logical_cpus"] >= 1 and p["cpu"]["model"] and p["training_kernel"]["threads"] == 1
     assert p["training_kernel"]["fastmath"] is False and p["training_kernel"]["subnormals"] is True
     assert p["openblas_core"] is None or p["openblas_core"].isidentifier()
+    assert p["code"] == {"model": fingerprint(code_modules(MODEL_ROOTS)), "run": fingerprint(code_modules(RUN_ROOTS))}
 
 
 def test_a_run_directory_has_its_provenance(tmp_path, model):
@@ -25,3 +27,4 @@ def test_a_run_directory_has_its_provenance(tmp_path, model):
     run_to_dir(sc, tmp_path / "run", model)
     recorded = json.loads((tmp_path / "run" / "provenance.json").read_text())
     assert recorded["fedgrid"] == provenance()["fedgrid"] and recorded["cpu"] == provenance()["cpu"]
+    assert recorded["code"] == provenance()["code"]
