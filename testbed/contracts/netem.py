@@ -40,6 +40,7 @@ from fedgrid.testbed.contracts.names import PLANT
 WAN_KINDS = ("link_down", "loss", "latency", "jitter", "duplicate", "reorder")
 FIELD_KINDS = ("pmu_loss", "actuator_loss")
 FAULT_KINDS = WAN_KINDS + FIELD_KINDS
+DRAWN_KINDS = ("loss", "jitter", "duplicate", "reorder", "pmu_loss", "actuator_loss")  # their fates draw from the seed
 
 
 @dataclass(frozen=True)

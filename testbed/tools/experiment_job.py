@@ -3,7 +3,7 @@
 ``python -m fedgrid.testbed.tools.experiment_job RUN_DIR CACHE``: runs the resolved scenario
 in ``RUN_DIR/scenario.yaml`` exactly as a serial experiment would (``experiment.run_cell``,
 the model cache at ``CACHE``, shared with the other jobs under its lock) and writes its
-summary row to ``RUN_DIR/job.json``, with ``peak_rss_mb``: the peak resident memory of the
+summary row to ``RUN_DIR/job.json`` (and, when it is ok, ``run_done.json``: ``reuse.mark_done``), with ``peak_rss_mb``: the peak resident memory of the
 job process or of its largest child (``up``'s processes), MiB. It dies with the experiment (``FEDGRID_PARENT_PID``)
 and stops on SIGTERM or SIGINT, its own processes first (exit 130).
 """
@@ -20,6 +20,7 @@ from fedgrid.testbed.contracts.rundir import SCENARIO_FILE, _json_safe
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.shells.procutil import die_with_parent
 from fedgrid.testbed.tools.experiment import run_cell
+from fedgrid.testbed.tools.experiment.reuse import mark_done
 
 
 def peak_rss_mb() -> float:
@@ -39,6 +40,8 @@ def main(argv=None) -> int:
         return 130
     row["peak_rss_mb"] = peak_rss_mb()
     (run_dir / "job.json").write_text(json.dumps(_json_safe(row)) + "\n")
+    if row["status"] == "ok":
+        mark_done(run_dir, scenario, row)
     return 0
 
 

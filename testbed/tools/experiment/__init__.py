@@ -5,7 +5,9 @@
 - ``summary``: the run rows, tables, paired comparisons, ``summary.md`` / ``summary.json``;
 - ``figures``: the tables over seeds drawn into ``figures/`` (``write_figures``);
 - ``runners``: ``run_experiment`` and its runners (one after another, ``--jobs N``, ``--ray``),
-  ``run_cell`` (one scenario, also what a job process runs).
+  ``run_cell`` (one scenario, also what a job process runs);
+- ``reuse``: what need not run again: the finished runs of an interrupted experiment
+  (resume) and the cells that are one run under every seed.
 
 Every name is importable from this package, as ``from fedgrid.testbed.tools.experiment import
 load_experiment``.

@@ -16,6 +16,10 @@ use (``logs/cache/``), so a model trained once is not trained again. ``DIR/summa
 ``DIR/figures/`` (``figures``) draws the tables over seeds. A
 scenario that fails gets its reason in the row and the others still run; Ctrl-C stops the
 experiment (the running scenario's processes first) and leaves the summary of what finished.
+Run again with the same ``--out DIR``, an interrupted experiment (Ctrl-C, SIGKILL, a reboot)
+resumes: its finished runs are kept, the others run (``reuse.plan``), and the summary is the
+one an uninterrupted experiment writes; cells that are one run under every seed run once
+(``reuse.same_key``).
 """
 
 from __future__ import annotations
@@ -27,13 +31,14 @@ import time
 from pathlib import Path
 
 from fedgrid.testbed.contracts.adversaries import TRAINING
-from fedgrid.testbed.contracts.rundir import default_run_dir, write_scenario
+from fedgrid.testbed.contracts.rundir import default_run_dir, read_metrics, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.runs import model_cache
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.runs.pipeline import run_to_dir
 from fedgrid.testbed.shells.workers import available_cpus
 from fedgrid.testbed.tools import ray_sweep
+from fedgrid.testbed.tools.experiment import reuse
 from fedgrid.testbed.tools.experiment.figures import write_figures
 from fedgrid.testbed.tools.experiment.file_format import ExperimentError, is_experiment_file, load_experiment
 from fedgrid.testbed.tools.experiment.summary import SUMMARY_MD, Summary, row_of, write_summary
@@ -111,6 +116,8 @@ def _serial(pairs, out: Path, cache: Path, say, rows: list, metrics_by_cell: dic
         except KeyboardInterrupt:
             rows.append({"scenario": sc.name, "engine": "up" if sc.outages else "run", "status": "interrupted"})
             return True
+        if row["status"] == "ok":
+            reuse.mark_done(out / sc.name, sc, row)
         rows.append(row)
         metrics_by_cell[sc.name] = metrics
     return False
@@ -175,6 +182,28 @@ def _run_on_ray(ray, scenarios: list[Scenario], out: Path, cache: Path, say, row
     return interrupted
 
 
+def _all_rows(out: Path, scenarios: list[Scenario], todo: reuse.Plan, ran: list[dict],
+              metrics_by_cell: dict) -> list[dict]:
+    """Every scenario's row in the experiment's order: the kept ones' (their metrics read
+    back), the ones that ran, and the runs the same as another's (``reuse.link_same``, once
+    that one finished ok). A scenario that did not run (interrupted first) has no row."""
+    by_name = {r["scenario"]: r for r in ran}
+    for name, row in todo.kept.items():
+        by_name[name] = row
+        metrics_by_cell[name] = read_metrics(out / name)
+    for sc in scenarios:
+        first = todo.same_as.get(sc.name)
+        if first is None or sc.name in todo.kept or first not in by_name:
+            continue
+        row = by_name[first]
+        if row.get("status") == "ok":
+            by_name[sc.name] = reuse.link_same(out, sc, first, row)
+            metrics_by_cell[sc.name] = metrics_by_cell[first]
+        else:
+            by_name[sc.name] = {**row, "scenario": sc.name, "same_as": first}
+    return [by_name[sc.name] for sc in scenarios if sc.name in by_name]
+
+
 def run_experiment(target: Path, out: Path | None = None, say=print, jobs: int = 1, ray: str | None = None) -> Summary:
     """Run and tabulate ``target`` (see the module docstring); ``jobs`` > 1: that many runs at
     once on this machine; ``ray``: every run a task on the Ray cluster at that address."""
@@ -211,14 +240,27 @@ def _run_and_summarize(target: Path, exp, files, scenarios, out, say, jobs, clus
     cache = model_cache.cache_in(Path("logs") if out is None else out)
     out = out or default_run_dir(target.stem if target.is_file() else target.name, Path("logs") / "experiments")
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
+    try:
+        todo = reuse.plan(out, scenarios)
+    except reuse.ResumeMismatch as exc:
+        raise ExperimentError(str(exc)) from exc
+    if todo.kept:
+        say(f"resuming in {out}: {len(todo.kept)} of {len(scenarios)} runs finished already, kept")
+    if todo.same_as:
+        say(f"{len(todo.same_as)} runs are the same as another seed's (no random element): each runs once")
+    ran: list[dict] = []
     metrics_by_cell: dict[str, dict | None] = {sc.name: None for sc in scenarios}
-    if cluster is not None:
-        interrupted = _run_on_ray(cluster, scenarios, out, cache, say, rows, metrics_by_cell)
+    names = {sc.name for sc in todo.run}
+    pending = [(f, sc) for f, sc in zip(files, scenarios) if sc.name in names]
+    if not pending:
+        interrupted = False
+    elif cluster is not None:
+        interrupted = _run_on_ray(cluster, [sc for _, sc in pending], out, cache, say, ran, metrics_by_cell)
     elif jobs > 1:
-        interrupted = _run_parallel(scenarios, out, cache, jobs, say, rows, metrics_by_cell)
+        interrupted = _run_parallel([sc for _, sc in pending], out, cache, jobs, say, ran, metrics_by_cell)
     else:
-        interrupted = _run_serial(list(zip(files, scenarios)), out, cache, say, rows, metrics_by_cell)
+        interrupted = _run_serial(pending, out, cache, say, ran, metrics_by_cell)
+    rows = _all_rows(out, scenarios, todo, ran, metrics_by_cell)
     runner = {"ray": address} if cluster is not None else {"jobs": jobs}
     summary = write_summary(out, target, exp, rows, metrics_by_cell, runner)
     try:
