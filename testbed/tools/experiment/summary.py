@@ -5,7 +5,8 @@ A row has, per scenario: the average stability time and synchrony, the worst nad
 fallback steps and which generators fell back (runs of neighbours in the case's order:
 ``G1..G24, G26..G46``), the training rounds (with partial
 participation, and lost: configured but not recorded), the messages dropped on emulated
-links, the outages, and the wall time. A table cell is ``here / paper`` where the paper has a
+links, the outages, and the wall time; a run that is the same as another seed's
+(``reuse``) says so (``same_as``, ``(= name)`` in ``summary.md``) and has no wall time. A table cell is ``here / paper`` where the paper has a
 number; with seeds it is the mean with its Student t 95 % interval over the seeds with a
 finite value, how many seeds gave one (settled, for a stability time) and how many stayed
 synchronous (``seed_stats``); the per-seed values are in ``summary.json``. A paired
@@ -122,7 +123,9 @@ def markdown_table(rows: list[dict]) -> str:
         if r.get("status") != "ok":
             lines.append(f"| {r['scenario']} | {r.get('engine', '-')} | failed: {r['status']} |" + " |" * (len(COLUMNS) - 3))
             continue
-        lines.append("| " + " | ".join(_cell(r.get(key)) for key, _ in COLUMNS) + " |")
+        same = f" (= {r['same_as']})" if r.get("same_as") else ""  # the same run as another seed's
+        lines.append("| " + " | ".join(_cell(r.get(key)) + (same if key == "scenario" else "") for key, _ in COLUMNS)
+                     + " |")
     return "\n".join(lines)
 
 
