@@ -287,13 +287,19 @@ def rate_caps(secrets: Secrets) -> list[dict]:
     """The router's ``downsampling`` section: on every key of a row with ``max_hz``, what
     comes in faster than that (less than 1 / ``max_hz`` s after the last message it let
     through on that key, from the same link) is dropped on arrival, before it is queued
-    towards any reader. Zenoh keeps the time per rule, so each key has a rule of its own."""
+    towards any reader: puts on a put row, queries on a query row (each asker's). Zenoh keeps
+    the time per rule, so each key has a rule of its own. Every row a process other than the
+    plant may write (``Topic.writable``) has a cap (``tests/unit/test_pacing.py``)."""
     agents, ref, hosts = secrets.agents, secrets.reference, secrets.hosts
     speakers = (*run_roles(agents), ORCHESTRATOR, *hosts)
-    rules = [{"key_expr": key(secrets.run_id, topic), "freq": row.max_hz}
-             for row in TOPICS if row.max_hz is not None and row.how == "put"
-             for topic, _ in _instances(row, agents, ref, speakers, hosts)]
-    return [{"id": "actions", "flows": ["ingress"], "messages": ["put"], "rules": rules}] if rules else []
+    out = []
+    for how, item in (("put", "puts"), ("query", "queries")):
+        rules = [{"key_expr": key(secrets.run_id, topic), "freq": row.max_hz}
+                 for row in TOPICS if row.max_hz is not None and row.how == how
+                 for topic, _ in _instances(row, agents, ref, speakers, hosts)]
+        if rules:
+            out.append({"id": item, "flows": ["ingress"], "messages": [how], "rules": rules})
+    return out
 
 
 ROUTER_LINK = "router_link"  # the rule and policy of the router-to-router link

@@ -16,8 +16,15 @@ of the row's generator), or a group: ``agents`` (every agent), ``roles`` (every 
 run), ``observers`` (the orchestrator and the monitor), ``hosts`` (every launcher), ``{role}``
 (the row's process itself), ``{host}`` (the row's launcher). ``how`` is ``put`` (publish /
 subscribe), ``query`` (the sender serves a queryable, the readers ask it) or ``liveliness``
-(a token). ``max_hz``: the most messages per second an honest sender ever puts on one key of
-the row; the router drops the excess of a faster one (``access.rate_caps``).
+(a token). ``max_hz``: the router's cap on one key of the row (``access.rate_caps``, a
+minimum spacing of 1 / ``max_hz`` per key and link): for a put row on the sender's puts, for
+a query row on each asker's queries. Every row a process other than the plant may write has
+one (``writable``; a test holds the table to it), far above the honest rate, and the honest
+shells pace their own puts and queries on a capped key ``PACE_FACTOR`` / ``max_hz`` apart
+(``pace_interval``, ``shells.pacing``), so the router drops only what a liar sends. The
+plant's own topics are not capped (a realtime plant catching up sends frames back to back).
+Liveliness tokens cannot be capped at the router: the receivers coalesce a peer's changes
+(``shells.inbox``).
 
 A role asks a queryable by returning ``Out(topic, "get", {})``; the replies reach it as
 messages on that topic. A role that serves one names it in ``queryable`` and answers in
@@ -55,6 +62,12 @@ class Topic(NamedTuple):
     note: str = ""
     max_hz: float | None = None  # the router drops what comes faster on one key of it (access.rate_caps)
 
+    @property
+    def writable(self) -> bool:
+        """Whether a process other than the plant may write it (put on it, or ask it)."""
+        writers = self.readers if self.how == "query" else self.senders
+        return self.how != "liveliness" and any(w != PLANT for w in writers)
+
 
 def _k(*kinds: str) -> frozenset[str]:
     return frozenset(kinds)
@@ -68,34 +81,54 @@ def _k(*kinds: str) -> frozenset[str]:
 # second there: the plant holds its earlier set-point one more step. The plant's own topics
 # have no cap: a realtime plant catching up on its clock sends frames back to back.
 STEP_HZ = 10_000.0
+# The other caps, each far above its honest rate (in brackets), so that a liar's share is
+# bounded and an honest sender, pacing itself at PACE_FACTOR / max_hz, is never dropped.
+READY_HZ = 100.0  # ctl/ready/<role> (one per sync: 20 a second)
+MODEL_HZ = 20.0  # fl/global, fl/update/<gen> (one per round and broadcast attempt: rounds take seconds)
+TELEMETRY_HZ = 20.0  # telemetry/<role> (2 a second, and the last one when the role ends)
+EVENTS_HZ = 1000.0  # events/<aggregator|orchestrator> (a few at once at a round's or a phase's end)
+HOST_HZ = 100.0  # launch/<host>, launched/<host> (a launch per role started; 5 reports a second)
+QUERY_HZ = 20.0  # each asker's get grid / get fl/model (at most 2 a second while it waits)
+PACE_FACTOR = 2.0  # an honest shell's spacing on a capped key, in units of 1 / max_hz: a slack for jitter
 
+
+EVENT_SENDERS = (PLANT, AGGREGATOR, ORCHESTRATOR)  # who publishes events, each on events/<its name>
+EVENT_TOPICS = tuple(f"events/{who}" for who in EVENT_SENDERS)  # what an observer subscribes to
 
 TOPICS: tuple[Topic, ...] = (
     Topic("ctl/sync", _k("sync"), (PLANT,), ("roles",), note="until every expected role is ready"),
-    Topic("ctl/ready/{role}", _k("ready"), ("{role}",), (PLANT,), note="each role's answer to sync"),
+    Topic("ctl/ready/{role}", _k("ready"), ("{role}",), (PLANT,), note="each role's answer to sync",
+          max_hz=READY_HZ),
     Topic("ctl/end", _k("end"), (PLANT,), ("roles",), note="at the horizon"),
     Topic("pmu/{gen}", _k("pmu", "pmu_block"), (PLANT,), (AGENT_TEMPLATE,), note="local field wiring"),
     Topic("pdc", _k("pdc", "pdc_block"), (PLANT,), (CENTER, ORCHESTRATOR),
           note="all PMU frames of a step, aligned (a phasor data concentrator); the orchestrator times outages by it"),
     Topic("grid", _k("grid"), (PLANT,), (CENTER,), note="breaker state, versioned"),
-    Topic("grid", _k("grid"), (PLANT,), (CENTER, "agents"), how="query", note="the breaker state now"),
-    Topic("cmd/{gen}", _k("cmd", "cmd_block"), (CENTER,), (AGENT_TEMPLATE,), note="the centralized law's command"),
-    Topic("cmd/{ref}", _k("cmd", "cmd_block"), (CENTER,), (PLANT,), note="the reference machine's command"),
+    Topic("grid", _k("grid"), (PLANT,), (CENTER, "agents"), how="query", note="the breaker state now",
+          max_hz=QUERY_HZ),
+    Topic("cmd/{gen}", _k("cmd", "cmd_block"), (CENTER,), (AGENT_TEMPLATE,), note="the centralized law's command",
+          max_hz=STEP_HZ),
+    Topic("cmd/{ref}", _k("cmd", "cmd_block"), (CENTER,), (PLANT,), note="the reference machine's command",
+          max_hz=STEP_HZ),
     Topic("act/{gen}", _k("act", "ack"), (AGENT_TEMPLATE,), (PLANT,), note="the ESS set-point (ack: block collection)",
           max_hz=STEP_HZ),
-    Topic("fl/global", _k("fl_global"), (AGGREGATOR,), ("agents",), note="the global model of a round"),
-    Topic("fl/update/{gen}", _k("fl_update"), (AGENT_TEMPLATE,), (AGGREGATOR,), note="a locally trained model"),
+    Topic("fl/global", _k("fl_global"), (AGGREGATOR,), ("agents",), note="the global model of a round",
+          max_hz=MODEL_HZ),
+    Topic("fl/update/{gen}", _k("fl_update"), (AGENT_TEMPLATE,), (AGGREGATOR,), note="a locally trained model",
+          max_hz=MODEL_HZ),
     Topic("fl/model", _k("fl_global"), (AGGREGATOR,), ("agents",), how="query",
-          note="the current global model, for (re)joining agents"),
-    Topic("telemetry/{role}", _k("telemetry"), ("{role}",), ("observers",), note="twice a second"),
-    Topic("events", _k("event"), (PLANT, AGGREGATOR, ORCHESTRATOR), ("observers",),
-          note="each event of the run as it happens"),
+          note="the current global model, for (re)joining agents", max_hz=QUERY_HZ),
+    Topic("telemetry/{role}", _k("telemetry"), ("{role}",), ("observers",), note="twice a second",
+          max_hz=TELEMETRY_HZ),
+    # one key per sender, so that one sender's flood fills its own lane and meets its own cap
+    *(Topic(f"events/{who}", _k("event"), (who,), ("observers",), note="each event of the run as it happens",
+            max_hz=None if who == PLANT else EVENTS_HZ) for who in EVENT_SENDERS),
     Topic("alive/{role}", _k(), ("{role}",), ("roles", "observers", "hosts"), how="liveliness",
           note="every role process, the orchestrator and the launchers"),
     Topic("launch/{host}", _k("launch"), (ORCHESTRATOR,), ("{host}",),
-          note="start or signal a role on another host (testbed host)"),
+          note="start or signal a role on another host (testbed host)", max_hz=HOST_HZ),
     Topic("launched/{host}", _k("launched"), ("{host}",), ("observers",),
-          note="the launcher's roles and their processes, five times a second and on every change"),
+          note="the launcher's roles and their processes, five times a second and on every change", max_hz=HOST_HZ),
 )
 
 OBSERVERS = (ORCHESTRATOR, MONITOR)
@@ -134,6 +167,21 @@ def topic_matches(pattern: str, topic: str) -> bool:
 def kinds_for_topic(topic: str) -> frozenset[str]:
     """The message kinds a topic may carry (anything else is rejected as wrong_kind)."""
     return frozenset().union(*(t.kinds for t, _ in _rows(topic)))
+
+
+@lru_cache(maxsize=4096)
+def max_hz(topic: str, how: str = "put") -> float | None:
+    """The router's cap on ``topic`` for puts (``how="put"``) or queries (``"query"``), None if uncapped."""
+    caps = [t.max_hz for t, _ in _rows(topic) if t.how == how and t.max_hz is not None]
+    return min(caps) if caps else None
+
+
+@lru_cache(maxsize=4096)
+def pace_interval(topic: str, how: str = "put") -> float | None:
+    """How far apart (s) an honest shell spaces its puts or queries on ``topic``:
+    ``PACE_FACTOR`` / ``max_hz``, None if uncapped."""
+    cap = max_hz(topic, how)
+    return None if cap is None else PACE_FACTOR / cap
 
 
 def sender_ok(topic: str, src: str) -> bool:

@@ -41,7 +41,7 @@ from fedgrid.testbed.contracts.access import SECRETS_FILE, Secrets, write_privat
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import ORCHESTRATOR, PLANT, ROUTER, Phase
 from fedgrid.testbed.contracts.outages import OutagePlan
-from fedgrid.testbed.contracts.protocol import kinds_for_topic
+from fedgrid.testbed.contracts.protocol import EVENT_TOPICS, kinds_for_topic, sender_ok
 from fedgrid.testbed.contracts.rundir import (
     LOGS_DIR,
     SCENARIO_FILE,
@@ -75,6 +75,8 @@ from fedgrid.testbed.runs.supervisor import (
 )
 from fedgrid.testbed.shells.bus import Tls, free_port, key, open_client, port_accepts
 from fedgrid.testbed.shells.forkserver import ForkServer, ForkServerError
+from fedgrid.testbed.shells.inbox import RateGate
+from fedgrid.testbed.shells.pacing import PacedPublisher, Pacer
 from fedgrid.testbed.shells.phase_roles import phase_roles, phases
 from fedgrid.testbed.shells.procutil import proc_state
 
@@ -297,15 +299,22 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
             run.launcher = RemoteLauncher(session, run_id, remote, (out / SCENARIO_FILE).read_text(), run.launcher,
                                           progress.say, hint)
             token = session.liveliness().declare_token(key(run_id, f"alive/{ORCHESTRATOR}"))  # noqa: F841 (held)
-        session.declare_subscriber(key(run_id, "telemetry/**"), lambda s: _on_telemetry(s, run, telemetry))
-        session.declare_subscriber(key(run_id, "events"), lambda s: _on_event(s, run))
+        prefix, gate = key(run_id, ""), RateGate(key(run_id, ""))  # a telemetry flood dropped before it is decoded
+        session.declare_subscriber(key(run_id, "telemetry/**"),
+                                   lambda s: gate.allow(str(s.key_expr), time.monotonic())
+                                   and _on_telemetry(s, run, telemetry, prefix))
+        for topic in EVENT_TOPICS:
+            session.declare_subscriber(key(run_id, topic), lambda s: _on_event(s, run))
         if any(o.phase == Phase.EXECUTE for o in scenario.outages):
             session.declare_subscriber(key(run_id, "pdc"), lambda s: _on_pdc(s, run))
         import zenoh
 
         remote_drop = {"congestion_control": zenoh.CongestionControl.DROP, "allowed_destination": zenoh.Locality.REMOTE}
-        run.publisher = session.declare_publisher(key(run_id, "events"), **remote_drop)
-        run.status = session.declare_publisher(key(run_id, "telemetry/orchestrator"), **remote_drop)
+        pacer = Pacer()  # its puts on its capped keys never closer than the router lets through (shells.pacing)
+        run.publisher = PacedPublisher(session.declare_publisher(key(run_id, f"events/{ORCHESTRATOR}"), **remote_drop),
+                                       f"events/{ORCHESTRATOR}", pacer)
+        run.status = PacedPublisher(session.declare_publisher(key(run_id, f"telemetry/{ORCHESTRATOR}"), **remote_drop),
+                                    f"telemetry/{ORCHESTRATOR}", pacer)
         progress.attach(run_id)
         if progress.wants_liveliness:  # the live view: the liveliness of every process
             session.liveliness().declare_subscriber(key(run_id, "alive/**"), lambda s: _on_alive(s, run_id, progress),
@@ -488,12 +497,17 @@ def _start_router(group: Group, secrets: Secrets | None) -> str:
     raise RouterError("the Zenoh router did not start (see logs/router.log)")
 
 
-def _on_telemetry(sample, run: Run, telemetry: dict) -> None:
+def _on_telemetry(sample, run: Run, telemetry: dict, prefix: str) -> None:
+    """A process's telemetry (its heartbeat): believed only for the process that owns its key
+    (``telemetry/<role>``: the router lets only that user put there), whatever its body says."""
+    role = str(sample.key_expr).removeprefix(prefix).removeprefix("telemetry/")
     try:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"telemetry"}))
     except wire.DecodeError:
         return
-    role, stats = msg.body["role"], msg.body["stats"]
+    if msg.body["role"] != role or not sender_ok(f"telemetry/{role}", msg.src):
+        return  # another process's name in it: a liar's
+    stats = msg.body["stats"]
     pid = stats.get("pid")
     run.watchdog.heard(role, pid if isinstance(pid, int) else None, time.monotonic(), run.current)
     telemetry[role if run.current == Phase.EXECUTE else f"{run.current}/{role}"] = stats

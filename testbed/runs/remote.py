@@ -27,6 +27,7 @@ from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.names import HOST_PREFIX, ORCHESTRATOR
 from fedgrid.testbed.contracts.protocol import key
 from fedgrid.testbed.runs.supervisor import Handle, Launcher
+from fedgrid.testbed.shells.pacing import PacedPublisher, Pacer
 
 HOST_WAIT_S = 300.0  # s the orchestrator waits for a launcher to serve a remote role
 START_WAIT_S = 20.0  # s it waits for a launcher's report that the process it asked for runs
@@ -109,7 +110,8 @@ class RemoteLauncher:
         self.seq = 0
         self.started: set[str] = set()  # the remote roles started once
         self.cond = threading.Condition()
-        self.publishers: dict[str, object] = {}
+        self.publishers: dict[str, PacedPublisher] = {}
+        self.pacer = Pacer()  # launch/<host> is capped at the router: never two closer than it lets through
         self._block = zenoh.CongestionControl.BLOCK
         self.subs = [session.declare_subscriber(key(run_id, "launched/host/*"), self._on_report),
                      session.liveliness().declare_subscriber(key(run_id, f"alive/{HOST_PREFIX}*"), self._on_alive,
@@ -237,8 +239,9 @@ class RemoteLauncher:
     def _send(self, host: str, body: dict) -> None:
         pub = self.publishers.get(host)
         if pub is None:
-            pub = self.publishers[host] = self.session.declare_publisher(key(self.run_id, f"launch/{host}"),
-                                                                         congestion_control=self._block)
+            pub = self.publishers[host] = PacedPublisher(
+                self.session.declare_publisher(key(self.run_id, f"launch/{host}"), congestion_control=self._block),
+                f"launch/{host}", self.pacer)
         self.seq += 1
         pub.put(wire.encode("launch", ORCHESTRATOR, self.seq, None, None, body))
 

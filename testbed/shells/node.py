@@ -12,7 +12,9 @@ validates each one (a bad one, or one whose ``src`` does not own its topic: ``wr
 dropped, counted by reason, and logged), then hands it to the role; what
 the role returns is encoded and published. Queries (``get``) and their replies, and queries
 to a role's queryable, go through the same queue. Control-loop topics use congestion
-control BLOCK, telemetry DROP. Every wait has a deadline. The telemetry (every 0.5 s, with
+control BLOCK, telemetry and events DROP. Every put and query on a key the router caps waits,
+if it must, until ``PACE_FACTOR`` / ``max_hz`` has passed since the last one there
+(``shells.pacing``: the router drops only what a liar sends). Every wait has a deadline. The telemetry (every 0.5 s, with
 ``pid`` and ``beat``, a counter) is the heartbeat the orchestrator supervises: sent by the
 main loop, and from within a long handler through ``role.pulse`` (an FL client's local
 training beats after every mini-batch), so it stops exactly when the main thread stops
@@ -42,7 +44,8 @@ from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
 from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, sender_ok
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.shells.bus import Tls, add_tls_arguments, key, open_client, tls_from
-from fedgrid.testbed.shells.inbox import CONTROL, FairInbox
+from fedgrid.testbed.shells.inbox import QUERIES, FairInbox, RateGate
+from fedgrid.testbed.shells.pacing import Pacer
 from fedgrid.testbed.shells.phase_outputs import RoleEvents, write_role_outputs
 from fedgrid.testbed.shells.phase_roles import build_role
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
@@ -66,6 +69,9 @@ class ZenohShell:
         self.log = log
         self.prefix = key(run_id, "")
         self.inbox = FairInbox()
+        self.gate = RateGate(self.prefix)  # each key held to its cap here too, however many sessions a liar opens
+        self.pacer = Pacer()  # the send clock of every capped key (protocol.pace_interval)
+        self.events_topic = f"events/{role.name}"
         self._caps: dict[str, int] = {}  # per key: the largest payload its topic's kinds may be (wire.max_bytes)
         self.rejects: Counter[str] = Counter()
         self.handler_errors = 0
@@ -89,7 +95,8 @@ class ZenohShell:
 
         pub = self._publishers.get(topic)
         if pub is None:
-            cc = zenoh.CongestionControl.DROP if topic.startswith("telemetry/") or topic == "events" else zenoh.CongestionControl.BLOCK
+            cc = (zenoh.CongestionControl.DROP if topic.startswith(("telemetry/", "events/"))
+                  else zenoh.CongestionControl.BLOCK)
             # express=True (no batching) measured slower here: 308-325 vs 347-369 steps/s
             pub = self.session.declare_publisher(key(self.run_id, topic), congestion_control=cc,
                                                  allowed_destination=zenoh.Locality.REMOTE)
@@ -103,8 +110,10 @@ class ZenohShell:
     def send(self, outs) -> None:
         for o in outs:
             if o.kind == "get":  # replies come back through the inbox, as messages on o.topic
+                self.pacer.wait(o.topic, "query")
                 self.session.get(key(self.run_id, o.topic), handler=self._on_reply, timeout=QUERY_TIMEOUT_MS)
                 continue
+            self.pacer.wait(o.topic)
             self._publisher(o.topic).put(self._encode(o))
             self.sent += 1
         if self.role.notes:
@@ -112,8 +121,9 @@ class ZenohShell:
                 self.log.info("%s", line)
             self.role.notes.clear()
         for ev in self.events.take(self.role):
-            self._publisher("events").put(self._encode(Out("events", "event", {"kind": ev.kind, "what": ev.what[:400]},
-                                                           ev.step, ev.t)))
+            self.pacer.wait(self.events_topic)
+            self._publisher(self.events_topic).put(self._encode(Out(self.events_topic, "event",
+                                                                    {"kind": ev.kind, "what": ev.what[:400]}, ev.step, ev.t)))
 
     def _on_sample(self, sample) -> None:
         key_expr = str(sample.key_expr)
@@ -121,7 +131,9 @@ class ZenohShell:
         cap = self._caps.get(key_expr)
         if cap is None:
             cap = self._caps[key_expr] = wire.max_bytes(kinds_for_topic(key_expr.removeprefix(self.prefix)))
-        if len(payload) > cap:  # refused by size before it is copied: counted by the main loop
+        if not self.gate.allow(key_expr, time.monotonic()):  # beyond the key's cap: dropped unread, counted
+            self.inbox.refuse(key_expr)
+        elif len(payload) > cap:  # refused by size before it is copied: counted by the main loop
             self.inbox.put(key_expr, (key_expr, None))
         elif not self.inbox.full(key_expr):
             self.inbox.put(key_expr, (key_expr, payload.to_bytes()))
@@ -131,7 +143,7 @@ class ZenohShell:
             self._on_sample(reply.ok)
 
     def _on_query(self, query) -> None:
-        self.inbox.put(CONTROL, (QUERY, query))
+        self.inbox.put(QUERIES, (QUERY, query))
 
     def _answer(self, query) -> None:
         try:
@@ -143,7 +155,8 @@ class ZenohShell:
     def _on_liveliness(self, sample) -> None:
         import zenoh
 
-        self.inbox.put(CONTROL, (None, (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
+        peer_key, alive = str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT
+        self.inbox.put_peer(peer_key, alive, (None, (peer_key, alive)))
 
     def reject(self, topic: str, reason: str, detail: str) -> None:
         self.rejects[reason] += 1
@@ -217,7 +230,7 @@ class ZenohShell:
 
     def _flooded(self, floods: dict[str, int], now: float) -> None:
         for key_expr, n in floods.items():
-            topic = key_expr.removeprefix(self.prefix)
+            topic = f"queries to {self.role.queryable}" if key_expr == QUERIES else key_expr.removeprefix(self.prefix)
             self.rejects["flood"] += n
             self.malformed_by_topic[topic] += n
             self.send(self.role.flooded(topic, n, self.inbox.dropped[key_expr], now))
@@ -255,7 +268,7 @@ class ZenohShell:
         stats = {k: v for k, v in self.role.stats().items() if isinstance(v, (int, float, str, bool))}
         stats.update({"pid": os.getpid(), "beat": self.beats, "received": self.received, "sent": self.sent,
                       "handler_errors": self.handler_errors, "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
-                      "started_wall": self.started_wall})
+                      "started_wall": self.started_wall, "paced": self.pacer.waited, "paced_s": self.pacer.waited_s})
         stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
         stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})
         stats.update({f"malformed:{t}": n for t, n in self.malformed_by_topic.items()})

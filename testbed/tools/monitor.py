@@ -2,8 +2,8 @@
 
 It attaches to the run's Zenoh key space (from any terminal, while ``testbed up`` runs) and
 only listens: the processes' telemetry (``telemetry/<role>``, published with congestion
-control DROP, twice a second), the run's events (``events``, from the plant and the
-orchestrator) and the liveliness tokens (``alive/<role>``). Subscriber callbacks only queue
+control DROP, twice a second), the run's events (``events/<sender>``, from the plant, the
+aggregator and the orchestrator) and the liveliness tokens (``alive/<role>``). Subscriber callbacks only queue
 what arrives; the screen is redrawn four times a second from the latest state, so a slow
 terminal loses frames, never slows the plant.
 
@@ -47,9 +47,11 @@ from fedgrid.plant.modes import Source
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.access import READ_ONLY, SECRETS_FILE, Credential, load_secrets
 from fedgrid.testbed.contracts.names import AGGREGATOR, ORCHESTRATOR, PLANT, Phase, agent_role
+from fedgrid.testbed.contracts.protocol import EVENT_TOPICS, sender_ok
 from fedgrid.testbed.contracts.rundir import PROCESSES_FILE, read_processes
 from fedgrid.testbed.runs.run_metrics import generator_runs
 from fedgrid.testbed.shells.bus import Tls, key, open_client
+from fedgrid.testbed.shells.inbox import RateGate
 
 TREND = 40  # omega samples per generator in the trend (telemetry at 2 Hz)
 SPARK = "▁▂▃▄▅▆▇█"
@@ -419,8 +421,11 @@ def run_monitor(endpoint: str, run_id: str, stream=sys.stdout, credential: Crede
     session = open_client(endpoint, credential, tls)
     prefix = key(run_id, "")
 
+    gate = RateGate(prefix)  # a flood of one key held to its cap before it is copied (shells.inbox)
+
     def on_sample(sample):
-        inbox.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
+        if gate.allow(str(sample.key_expr), time.monotonic()):
+            inbox.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
 
     def on_alive(sample):
         import zenoh
@@ -428,7 +433,7 @@ def run_monitor(endpoint: str, run_id: str, stream=sys.stdout, credential: Crede
         inbox.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     subs = [session.declare_subscriber(key(run_id, "telemetry/**"), on_sample),
-            session.declare_subscriber(key(run_id, "events"), on_sample),
+            *(session.declare_subscriber(key(run_id, topic), on_sample) for topic in EVENT_TOPICS),
             session.liveliness().declare_subscriber(key(run_id, "alive/**"), on_alive, history=True)]
     keys = _Keys(sys.stdin)
     try:
@@ -447,6 +452,9 @@ def run_monitor(endpoint: str, run_id: str, stream=sys.stdout, credential: Crede
                         msg = wire.decode(data, frozenset({"telemetry", "event"}))
                     except wire.DecodeError:
                         continue
+                    if not sender_ok(topic, msg.src) or (msg.kind == "telemetry"
+                                                         and topic != f"telemetry/{msg.body['role']}"):
+                        continue  # one process speaking for another
                     if msg.kind == "telemetry":
                         state.on_telemetry(msg.body["role"], msg.body["stats"])
                     else:

@@ -50,15 +50,16 @@ def reads(user, topic):
 
 
 def test_each_role_may_put_only_what_it_sends():
-    assert all(puts("plant", t) for t in ("pmu/G2", "pmu/G10", "pdc", "grid", "ctl/sync", "ctl/end", "events",
+    assert all(puts("plant", t) for t in ("pmu/G2", "pmu/G10", "pdc", "grid", "ctl/sync", "ctl/end", "events/plant",
                                           "telemetry/plant"))
     assert not any(puts("plant", t) for t in ("act/G2", "cmd/G2", "fl/global", "telemetry/center"))
     assert all(puts("center", f"cmd/{g}") for g in ("G1", *AGENTS)) and not puts("center", "act/G2")
     assert all(puts("agent/G5", t) for t in ("act/G5", "ctl/ready/agent/G5", "fl/update/G5", "telemetry/agent/G5"))
     assert not any(puts("agent/G5", t) for t in ("act/G6", "cmd/G6", "fl/global", "ctl/end", "ctl/sync",
                                                  "fl/update/G3", "ctl/ready/agent/G6", "telemetry/agent/G6",
-                                                 "pmu/G5", "events"))
-    assert puts("aggregator", "fl/global") and puts("aggregator", "events") and not puts("aggregator", "fl/update/G2")
+                                                 "pmu/G5", "events/plant", "events/agent/G5"))
+    assert puts("aggregator", "fl/global") and puts("aggregator", "events/aggregator")
+    assert not puts("aggregator", "fl/update/G2") and not puts("aggregator", "events/plant")
     assert allowed("aggregator", "declare_queryable", "ingress", "fl/model")
     assert not allowed("agent/G2", "declare_queryable", "ingress", "fl/model")
     assert G["monitor"].get(("put", "ingress")) is None  # the read-only credential publishes nothing
@@ -73,7 +74,8 @@ def test_each_role_may_read_only_what_it_reads():
     assert reads("plant", "act/*") and reads("plant", "ctl/ready/**") and reads("plant", "cmd/G1")
     assert not reads("plant", "cmd/G2")
     assert reads("aggregator", "fl/update/*") and not reads("aggregator", "pmu/G2")
-    assert reads("monitor", "telemetry/**") and reads("monitor", "events") and not reads("monitor", "pmu/G2")
+    assert reads("monitor", "telemetry/**") and all(reads("monitor", f"events/{w}") for w in ("plant", "aggregator"))
+    assert not reads("monitor", "pmu/G2")
     assert not reads("monitor", "pdc") and reads("orchestrator", "pdc")
 
 

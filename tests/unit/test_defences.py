@@ -182,10 +182,12 @@ def test_the_router_caps_each_agents_actions_at_the_step_rate():
     from fedgrid.testbed.shells.bus import zenoh_config
 
     secrets = Secrets.new("run1", tuple(f"G{i}" for i in range(2, 11)), "G1")
-    (caps,) = rate_caps(secrets)
-    assert caps["flows"] == ["ingress"] and caps["messages"] == ["put"]
-    keys = {r["key_expr"]: r["freq"] for r in caps["rules"]}
-    assert set(keys.values()) == {STEP_HZ}
+    caps = rate_caps(secrets)
+    (puts,) = (c for c in caps if c["messages"] == ["put"])
+    assert puts["flows"] == ["ingress"]
+    keys = {r["key_expr"]: r["freq"] for r in puts["rules"]}
     # one rule per agent's key (Zenoh keeps one clock per rule); the plant's frames may come in bursts
-    assert set(keys) == {f"tb/run1/act/{g}" for g in secrets.agents}
-    zenoh_config("router", listen="tcp/127.0.0.1:0", downsampling=[caps])  # Zenoh takes it
+    assert {k for k, hz in keys.items() if "/act/" in k} == {f"tb/run1/act/{g}" for g in secrets.agents}
+    assert {keys[f"tb/run1/act/{g}"] for g in secrets.agents} == {STEP_HZ}
+    assert not any(f"tb/run1/{t}" in keys for t in ("pmu/G2", "pdc", "ctl/sync", "ctl/end", "grid", "events/plant"))
+    zenoh_config("router", listen="tcp/127.0.0.1:0", downsampling=caps)  # Zenoh takes it (every cap: test_pacing.py)

@@ -85,6 +85,8 @@ def test_the_wire_decoder_raises_only_decode_errors(case):
 
 
 class Sample:
+    key_expr = "tb/r/telemetry/plant"
+
     def __init__(self, data):
         self.payload = self
         self.data = data
@@ -111,7 +113,7 @@ def test_the_orchestrator_listeners_ignore_what_they_cannot_read(case):
     orchestrator._on_pdc(Sample(case[1]), run)
     assert run.sim_step is None or isinstance(run.sim_step, int)
     telemetry = {}
-    orchestrator._on_telemetry(Sample(case[1]), run, telemetry)
+    orchestrator._on_telemetry(Sample(case[1]), run, telemetry, "tb/r/")
 
 
 MONITOR_KEYS = ["state", "phase", "t", "horizon", "wall_time", "round", "rounds", "participants", "updates_in",
