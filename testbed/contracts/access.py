@@ -304,14 +304,29 @@ def rate_caps(secrets: Secrets) -> list[dict]:
 
 ROUTER_LINK = "router_link"  # the rule and policy of the router-to-router link
 HUB = "hub_router"  # the subject of the hub's side of that link
+HUB_CN_PREFIX = "hub/"  # of the hub's certificate's common name (``hub_common_name``)
 
 
 def _rule_id(user: str, message: str, flow: str) -> str:
     return f"{user.replace('/', '_')}:{message}:{flow}"
 
 
-def access_control(secrets: Secrets) -> dict:
-    """The router's ``access_control`` section: deny by default, ``grants`` allowed."""
+def hub_common_name(run_id: str) -> str:
+    """The common name of the certificate of a linked run's hub router (router A): no user
+    holds it, and it names the run, so that a hub of another run under the same CA is not
+    taken for this one."""
+    return f"{HUB_CN_PREFIX}{run_id}"
+
+
+def access_control(secrets: Secrets, certs: bool = False, hub_tls: bool = False) -> dict:
+    """The router's ``access_control`` section: deny by default, ``grants`` allowed.
+
+    ``certs`` (the router's clients come over mutual TLS): each user's subject is its user
+    name **and** a certificate of the CA whose common name is that name, so that a password
+    with another role's certificate matches no subject (every message refused). ``hub_tls``
+    (the second of linked routers, its link to the hub over mutual TLS): the hub's subject is
+    a certificate with ``hub_common_name`` (and its Zenoh id); without it the hub is known by
+    its Zenoh id only, which plain TCP does not authenticate."""
     rules, subjects, policies = [], [], []
     for user, by_pair in grants(secrets).items():
         ids = []
@@ -321,12 +336,14 @@ def access_control(secrets: Secrets) -> dict:
                           "key_exprs": sorted(keys)})
             ids.append(rid)
         sid = user.replace("/", "_")
-        subjects.append({"id": sid, "usernames": [user]})
+        subjects.append({"id": sid, "usernames": [user], **({"cert_common_names": [user]} if certs else {})})
         if ids:
             policies.append({"id": sid, "rules": ids, "subjects": [sid]})
-    if secrets.linked:  # the router-to-router link: A knows B by its user, B knows A by its Zenoh id
+    if secrets.linked:  # the router-to-router link: A knows B by its user (and certificate), B knows A by its
+        # certificate and Zenoh id (over TLS) or by its Zenoh id only (plain TCP)
         rules.append({"id": ROUTER_LINK, "messages": list(ALL_MESSAGES), "flows": ["ingress", "egress"],
                       "permission": "allow", "key_exprs": [key(secrets.run_id, "**")]})
-        subjects.append({"id": HUB, "zids": [secrets.hub_zid()]})
+        subjects.append({"id": HUB, "zids": [secrets.hub_zid()],
+                         **({"cert_common_names": [hub_common_name(secrets.run_id)]} if hub_tls else {})})
         policies.append({"id": ROUTER_LINK, "rules": [ROUTER_LINK], "subjects": [ROUTER_USER, HUB]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

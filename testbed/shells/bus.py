@@ -16,7 +16,7 @@ import socket
 from dataclasses import dataclass
 from pathlib import Path
 
-from fedgrid.testbed.contracts.access import Credential
+from fedgrid.testbed.contracts.access import AccessError, Credential
 from fedgrid.testbed.contracts.protocol import key  # noqa: F401 (the shells' import of it)
 
 LEASE_MS = 1000  # a silent peer is dropped after this
@@ -26,17 +26,39 @@ CONNECT_TIMEOUT_MS = 5_000  # a client that cannot get in (no router, refused cr
 
 @dataclass(frozen=True)
 class Tls:
-    """Mutual TLS: the CA that signs every certificate, and this process's certificate and key (PEM paths)."""
+    """Mutual TLS: the CA that signs every certificate, and this process's certificate and key
+    (PEM paths), or two folders holding one pair per user (``router-config --tls-ca-key``
+    writes ``tls/agent_G5.pem`` and ``tls/agent_G5.key``): each process takes its own."""
 
     ca: str
     cert: str
     key: str
 
+    def for_user(self, user: str) -> Tls:
+        """This process's pair as ``user``, its certificate checked to name ``user`` (the router
+        binds every user to a certificate with its name as common name): one clear
+        ``AccessError`` instead of a session whose every message the router refuses."""
+        import fedgrid.testbed.shells.certs as certs
+
+        cert, private = Path(self.cert), Path(self.key)
+        if cert.is_dir():
+            cert = cert / f"{certs.cert_stem(user)}.pem"
+        if private.is_dir():
+            private = private / f"{certs.cert_stem(user)}.key"
+        for path in (cert, private):
+            if not path.is_file():
+                raise AccessError(f"TLS file {path} (for {user}) not found")
+        certs.check_cert(cert, user)
+        return Tls(self.ca, str(cert), str(private))
+
 
 def add_tls_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tls-ca", help="mutual TLS (tls/HOST:PORT endpoints): the CA certificate (PEM)")
-    p.add_argument("--tls-cert", help="mutual TLS: this process's certificate (PEM), signed by the CA")
-    p.add_argument("--tls-key", help="mutual TLS: this process's private key (PEM)")
+    p.add_argument("--tls-cert", help="mutual TLS: this process's certificate (PEM), signed by the CA, its common "
+                                      "name its user name; or a folder with one per user (USER.pem, agent_G5.pem "
+                                      "for agent/G5: router-config --tls-ca-key writes them)")
+    p.add_argument("--tls-key", help="mutual TLS: this process's private key (PEM), or a folder with one per user "
+                                     "(agent_G5.key)")
 
 
 def tls_from(args) -> Tls | None:
@@ -45,9 +67,11 @@ def tls_from(args) -> Tls | None:
         return None
     if not all(given):
         raise ValueError("mutual TLS needs all of --tls-ca, --tls-cert and --tls-key")
-    for path in given:
-        if not Path(path).is_file():
-            raise ValueError(f"TLS file {path} not found")
+    if not Path(args.tls_ca).is_file():
+        raise ValueError(f"TLS file {args.tls_ca} not found")
+    for path in given[1:]:
+        if not Path(path).exists():
+            raise ValueError(f"TLS file or folder {path} not found")
     return Tls(*(str(Path(x).resolve()) for x in given))
 
 
@@ -99,6 +123,10 @@ def zenoh_config(mode: str, **kw):
 def open_client(endpoint: str, credential: Credential | None = None, tls: Tls | None = None):
     import zenoh
 
+    if tls is not None and credential is not None:  # its own pair, naming its user
+        tls = tls.for_user(credential.user)
+    elif tls is not None and (Path(tls.cert).is_dir() or Path(tls.key).is_dir()):
+        raise AccessError("a folder of TLS certificates needs a credential (it picks the user's pair)")
     return zenoh.open(zenoh_config("client", connect=endpoint, credential=credential, tls=tls))
 
 

@@ -422,11 +422,13 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--listen", default=DEFAULT_LISTEN, help=f"the router's endpoint (default {DEFAULT_LISTEN}; "
                                                              "tls/HOST:PORT with --tls-*)")
     rc.add_argument("--linked", action="store_true", help="a new run whose router (the hub) a second router may link "
-                                                          "to (a router user in the secrets)")
+                                                          "to (a router user in the secrets; over tls/ the hub's "
+                                                          "certificate names hub/RUN_ID, the second's router)")
     rc.add_argument("--hosts", help="comma-separated names of other hosts, each with a launcher (testbed host NAME): "
                                     "a credential for each")
     rc.add_argument("--connect-to", metavar="ENDPOINT", help="the second of two linked routers: link to the hub at "
-                                                             "ENDPOINT (target: the hub's --out directory)")
+                                                             "ENDPOINT (target: the hub's --out directory; a tls/ "
+                                                             "ENDPOINT: the hub known by its certificate)")
     add_tls_arguments(rc)
     rc.add_argument("--tls-ca-key", metavar="KEY", help="the CA's private key (PEM, unencrypted): issue the router's "
                                                         "certificate (unless --tls-cert) and one per process into "

@@ -44,6 +44,7 @@ from fedgrid.testbed.contracts.access import (
     Secrets,
     access_control,
     credential_file,
+    hub_common_name,
     load_secrets,
     rate_caps,
     write_private,
@@ -71,20 +72,72 @@ def secrets_for(target: Path, linked: bool = False, hosts: tuple[str, ...] = ())
     return Secrets.new(run_id, scenario.agents, scenario.reference, linked=linked, hosts=hosts)
 
 
+def endpoint_host(endpoint: str) -> str:
+    """The host of a ``proto/HOST:PORT`` endpoint (``[::1]`` without its brackets)."""
+    try:
+        _, address = endpoint.split("/", 1)
+        host, _ = address.split("#", 1)[0].rsplit(":", 1)
+    except ValueError:
+        raise AccessError(f"endpoint {endpoint!r}: expected PROTO/HOST:PORT, e.g. tls/10.0.0.1:7447") from None
+    return host.strip("[]")
+
+
+def _is_tls(endpoint: str | None) -> bool:
+    return endpoint is not None and endpoint.startswith("tls/")
+
+
 def write_router_config(secrets: Secrets, out: Path, listen: str = DEFAULT_LISTEN, tls: Tls | None = None,
-                        connect_to: str | None = None) -> Path:
+                        connect_to: str | None = None, issue_from: tuple[Path, Path] | None = None,
+                        insecure_link: bool = False) -> Path:
     """Write the files listed in the module docstring; returns ``out / "zenohd.json5"``.
-    ``connect_to``: this is the second of two linked routers, linking to the hub at that endpoint."""
+    ``connect_to``: this is the second of two linked routers, linking to the hub at that endpoint.
+    ``tls``: the CA and the router's certificate and key; ``issue_from`` (CA certificate, CA
+    key): issue the router's certificate (unless ``tls`` gives one) and one per user into
+    ``out/tls/``. Over mutual TLS every user is bound to a certificate naming it, and the
+    hub and the second router to theirs (``access.access_control``). Linked routers over plain
+    TCP are refused unless ``insecure_link``: there the second router knows the hub by a Zenoh
+    id anyone may claim, and nothing is encrypted."""
+    import fedgrid.testbed.shells.certs as certs
+
     out = Path(out).resolve()
     if connect_to is not None and not secrets.linked:
         raise AccessError(f"run {secrets.run_id} has no {ROUTER_USER!r} user for a second router: write the hub's "
                           "configuration with --linked (secrets_for(SCENARIO, linked=True)), then this one from its "
                           "--out directory")
+    hub = secrets.linked and connect_to is None
+    if secrets.linked and not insecure_link:
+        plain = [e for e in ((listen,) if hub else (connect_to,)) if not _is_tls(e)]
+        if plain:
+            raise AccessError(f"linked routers over {plain[0]}: plain TCP does not authenticate the hub to the second "
+                              "router (it trusts a Zenoh id anyone may claim) and encrypts nothing; link them over "
+                              "tls/ endpoints with --tls-ca and --tls-ca-key (or --tls-cert/--tls-key), or accept "
+                              "that on a trusted network with --insecure-link")
+    uses_tls = _is_tls(listen) or _is_tls(connect_to)
+    if (tls is not None or issue_from is not None) and not uses_tls:
+        raise AccessError(f"TLS files given but {listen} is not a tls/ endpoint (nor --connect-to)")
+    own_cn = hub_common_name(secrets.run_id) if hub else ROUTER_USER if connect_to is not None else None
+    if issue_from is not None:
+        ca = certs.load_ca(*issue_from)
+        folder = out / "tls"
+        for user in secrets.passwords:
+            if user != ROUTER_USER:  # the second router's is issued with its own configuration
+                certs.issue(ca, user, folder, certs.cert_stem(user))
+        if tls is None:
+            name = own_cn or "router"
+            pem, key_path = certs.issue(ca, name, folder, certs.cert_stem(name.split("/")[0]),
+                                        hosts=(endpoint_host(listen),))
+            tls = Tls(str(Path(issue_from[0]).resolve()), str(pem), str(key_path))
+    if uses_tls and tls is None:
+        raise AccessError(f"{listen if _is_tls(listen) else connect_to} is a tls/ endpoint: give --tls-ca with "
+                          "--tls-ca-key (issue the certificates) or with --tls-cert and --tls-key (the router's)")
+    if tls is not None and own_cn is not None:  # what the other router's access control checks
+        certs.check_cert(Path(tls.cert), own_cn, Path(tls.ca))
     # B signs in to A as the router; nobody signs in to B so
     users = write_private(out / "users.txt", secrets.users_dictionary((ROUTER_USER,) if connect_to else ()))
     link = {"connect": connect_to, "credential": secrets.credential(ROUTER_USER)} if connect_to is not None else \
         {"zid": secrets.hub_zid()} if secrets.linked else {}
-    conf = config_dict("router", listen=listen, users_file=str(users), tls=tls, acl=access_control(secrets),
+    acl = access_control(secrets, certs=_is_tls(listen), hub_tls=_is_tls(connect_to))
+    conf = config_dict("router", listen=listen, users_file=str(users), tls=tls, acl=acl,
                        downsampling=rate_caps(secrets), **link)
     path = out / "zenohd.json5"
     text = (f"// fedgrid run {secrets.run_id}: testbed router-config (zenohd -c {path.name})\n"

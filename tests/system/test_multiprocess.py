@@ -244,7 +244,8 @@ def test_realtime_clock_paces_the_plant(tmp_path):
 
 def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
     """An external router from `testbed router-config --hosts b` (users, access control, mutual
-    TLS on loopback, certificates made here), `up --connect tls/... --secrets --remote agent/G3`,
+    TLS on loopback, a certificate per user issued by router-config from a CA made here; the
+    processes take theirs from the folder), `up --connect tls/... --secrets --remote agent/G3`,
     and a launcher `testbed host b --roles agent/G3 --credentials` started on its own (before
     the run: it waits for it), which starts G3: the run is the in-process run."""
     import sys
@@ -255,24 +256,23 @@ def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
     from fedgrid.testbed.shells.bus import Tls, free_port, open_client, port_accepts
 
     ca = trustme.CA()
-    pem = {}
-    for name, cert in (("router", ca.issue_cert("127.0.0.1")), ("client", ca.issue_cert("fedgrid-client"))):
-        pem[name] = (tmp_path / f"{name}.pem", tmp_path / f"{name}.key")
-        cert.cert_chain_pems[0].write_to_path(str(pem[name][0]))
-        cert.private_key_pem.write_to_path(str(pem[name][1]))
     ca.cert_pem.write_to_path(str(tmp_path / "ca.pem"))
-    tls = {name: ["--tls-ca", str(tmp_path / "ca.pem"), "--tls-cert", str(c), "--tls-key", str(k)]
-           for name, (c, k) in pem.items()}
+    ca.private_key_pem.write_to_path(str(tmp_path / "ca.key"))
     port = free_port()
     endpoint = f"tls/127.0.0.1:{port}"
     raw = {"name": "remote", "plant": {"horizon": 5.0}, "grid": {"fault": "F2"}, "deployment": {"default": "cpfl"}}
     f = write_scenario(tmp_path / "remote.yaml", raw)
     policy = tmp_path / "policy"
-    r = run_cli("router-config", str(f), "--out", str(policy), "--listen", endpoint, "--hosts", "b", *tls["router"])
+    r = run_cli("router-config", str(f), "--out", str(policy), "--listen", endpoint, "--hosts", "b", "--tls-ca",
+                str(tmp_path / "ca.pem"), "--tls-ca-key", str(tmp_path / "ca.key"))  # a certificate per user
     assert r.returncode == 0, r.stderr
+    folder = str(policy / "tls")
+    tls = {"client": ["--tls-ca", str(tmp_path / "ca.pem"), "--tls-cert", folder, "--tls-key", folder]}
+    pem = {"client": (policy / "tls" / "agent_G3.pem", policy / "tls" / "agent_G3.key")}
     conf = (policy / "zenohd.json5").read_text()
-    assert '"default_permission": "deny"' in conf and "enable_mtls" in conf
-    for secret in ("users.txt", "secrets.json", "credentials/agent_G3.json", "credentials/host_b.json"):
+    assert '"default_permission": "deny"' in conf and "enable_mtls" in conf and '"cert_common_names"' in conf
+    for secret in ("users.txt", "secrets.json", "credentials/agent_G3.json", "credentials/host_b.json",
+                   "tls/agent_G3.key", "tls/router.key"):
         assert (policy / secret).stat().st_mode & 0o777 == 0o600, secret
     router = subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--config", str(policy / "zenohd.json5")],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -280,7 +280,7 @@ def test_a_remote_agent_joins_through_an_external_tls_router(tmp_path, model):
     with stopped_at_exit(router):
         wait_for(lambda: port_accepts(port), 10, "the router")
         g3 = load_credential(policy / "credentials" / "agent_G3.json")
-        stranger = trustme.CA().issue_cert("fedgrid-client")  # signed by another CA
+        stranger = trustme.CA().issue_cert("fedgrid-client", common_name="agent/G3")  # signed by another CA
         stranger.cert_chain_pems[0].write_to_path(str(tmp_path / "stranger.pem"))
         stranger.private_key_pem.write_to_path(str(tmp_path / "stranger.key"))
         with pytest.raises(zenoh.ZError):  # the right password, a certificate the router's CA did not sign

@@ -7,7 +7,9 @@ center, aggregator and G2 on A (``testbed up --connect A --remote agent/G3,agent
 and G4 on B in every phase, started there by B's launcher (``testbed host b --connect B``).
 Under lockstep the model and the trajectory are the in-process run's, bit for bit. Once on
 loopback, once with B, its launcher and its agents in a network namespace joined to the root
-namespace by a veth pair (skipped where the machine does not allow it)."""
+namespace by a veth pair (skipped where the machine does not allow it). These links are plain
+TCP (``--insecure-link``); over mutual TLS, with the hub known by its certificate:
+``test_linked_tls.py``."""
 
 import json
 import os
@@ -78,9 +80,10 @@ def linked_policy(tmp_path: Path, a: str, b: str, raw: dict = RAW):
     """The scenario file, the run's secrets (with a launcher on host ``b``) and both routers'
     configurations (A at ``a``, B at ``b``)."""
     f = write_scenario(tmp_path / "linked.yaml", raw)
-    secrets = secrets_for(f, linked=True, hosts=("b",))
-    conf_a = write_router_config(secrets, tmp_path / "a", a)
-    conf_b = write_router_config(secrets_for(tmp_path / "a"), tmp_path / "b", b, connect_to=a)  # from A's directory
+    secrets = secrets_for(f, linked=True, hosts=("b",))  # plain TCP on loopback or a veth pair: --insecure-link
+    conf_a = write_router_config(secrets, tmp_path / "a", a, insecure_link=True)
+    conf_b = write_router_config(secrets_for(tmp_path / "a"), tmp_path / "b", b, connect_to=a,  # from A's directory
+                                 insecure_link=True)
     assert conf_b.stat().st_mode & 0o777 == 0o600  # it holds the router's password
     assert not (tmp_path / "a" / "credentials" / "router.json").exists()
     for conf in (conf_a, conf_b):  # both routers drop a flood on arrival (after the file's comment line)
@@ -124,43 +127,6 @@ def test_the_link_carries_the_run_and_each_router_holds_its_clients(tmp_path):
             open_client(a, Credential(ROUTER_USER, "wrong", run)).close()
         with pytest.raises(zenoh.ZError):  # B knows no router user at all: nobody links to it
             open_client(b, secrets.credential(ROUTER_USER)).close()
-
-
-def test_the_link_works_over_mutual_tls(tmp_path):
-    """Both routers listen on ``tls/``, B links to A over mutual TLS (its certificate, as a
-    client of A, is its listening one): G2's put on B reaches the plant on A."""
-    import trustme
-
-    from fedgrid.testbed.shells.bus import Tls
-
-    ca = trustme.CA()
-    ca.cert_pem.write_to_path(str(tmp_path / "ca.pem"))
-    tls = {}
-    for name, cert in (("router", ca.issue_cert("127.0.0.1")), ("client", ca.issue_cert("fedgrid-client"))):
-        cert.cert_chain_pems[0].write_to_path(str(tmp_path / f"{name}.pem"))
-        cert.private_key_pem.write_to_path(str(tmp_path / f"{name}.key"))
-        tls[name] = Tls(str(tmp_path / "ca.pem"), str(tmp_path / f"{name}.pem"), str(tmp_path / f"{name}.key"))
-    pa, pb = free_port(), free_port()
-    a, b = f"tls/127.0.0.1:{pa}", f"tls/127.0.0.1:{pb}"
-    f = write_scenario(tmp_path / "linked.yaml", RAW)
-    secrets = secrets_for(f, linked=True)
-    conf_a = write_router_config(secrets, tmp_path / "a", a, tls["router"])
-    conf_b = write_router_config(secrets, tmp_path / "b", b, tls["router"], connect_to=a)
-    assert '"connect_certificate"' in conf_b.read_text() and '"connect_certificate"' not in conf_a.read_text()
-    with ExitStack() as stack:
-        for conf, port, name in ((conf_a, pa, "a"), (conf_b, pb, "b")):
-            router(stack, conf, tmp_path / f"{name}.log")
-            wait_for(lambda port=port: accepts("127.0.0.1", port), 10, f"router {name}")
-        plant = open_client(a, secrets.credential("plant"), tls["client"])
-        stack.callback(plant.close)
-        g2 = open_client(b, secrets.credential("agent/G2"), tls["client"])
-        stack.callback(g2.close)
-        got = []
-        plant.declare_subscriber(key(secrets.run_id, "act/*"), lambda smp: got.append(str(smp.key_expr)))
-        time.sleep(1.0)
-        g2.put(key(secrets.run_id, "act/G2"), b"x")
-        wait_for(lambda: got, 5, "G2's put through the TLS link")
-        assert got == [key(secrets.run_id, "act/G2")]
 
 
 FL_RAW = {"name": "linked_fl", "plant": {"horizon": 3.0, "metrics_window": 3.0},
@@ -285,9 +251,10 @@ def test_router_config_writes_the_hub_and_the_linked_router(tmp_path):
 
     f = write_scenario(tmp_path / "s.yaml", RAW)
     a, b = tmp_path / "a", tmp_path / "b"
-    assert run_cli("router-config", str(f), "--out", str(a), "--listen", "tcp/127.0.0.1:17447", "--linked").returncode == 0
+    assert run_cli("router-config", str(f), "--out", str(a), "--listen", "tcp/127.0.0.1:17447", "--linked",
+                   "--insecure-link").returncode == 0
     r = run_cli("router-config", str(a), "--out", str(b), "--listen", "tcp/127.0.0.1:17448",
-                "--connect-to", "tcp/127.0.0.1:17447")
+                "--connect-to", "tcp/127.0.0.1:17447", "--insecure-link")
     assert r.returncode == 0, r.stderr
     conf = json.loads(re.sub(r"^//.*\n", "", (b / "zenohd.json5").read_text()))
     assert conf["connect"]["endpoints"] == ["tcp/127.0.0.1:17447"] and (b / "zenohd.json5").stat().st_mode & 0o777 == 0o600

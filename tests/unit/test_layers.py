@@ -21,8 +21,8 @@ LAYERS = [
     ("tools", ["fedgrid.testbed.tools", "fedgrid.testbed"]),
 ]
 # heavy or optional: imported where they are used (networkx: 0.2 s of every process's start-up
-# for the hop tables only a few of them compute)
-HEAVY = {"torch", "zenoh", "matplotlib", "rich", "ray", "networkx"}
+# for the hop tables only a few of them compute; cryptography: 0.2 s, for TLS certificates only)
+HEAVY = {"torch", "zenoh", "matplotlib", "rich", "ray", "networkx", "cryptography"}
 
 
 def layer_of(module: str) -> int:
