@@ -12,10 +12,14 @@ its own liveliness token, all under the run's key prefix ``tb/<run_id>/``.
 A run over two linked routers (two hosts: router B ``connect``s to router A, the run's hub)
 has one more user, ``router`` (``Secrets.new(..., linked=True)``), the one B presents to A.
 Zenoh's ``usrpwd`` authenticates only the side that opens a link, so A knows B by that user
-name while B knows A only by its Zenoh id, fixed in A's configuration (``Secrets.hub_zid``,
-derived from the router's password, not guessable without the secrets). Both may do
-everything under ``tb/<run_id>/`` on that link (``ROUTER_LINK``); each client stays held by
-its own router's rules, on the way in and on the way out.
+name; over mutual TLS (``access_control(..., certs=True, hub_tls=True)``) A also requires B's
+certificate to name ``router`` and B knows A by a certificate naming ``hub_common_name(run)``
+(and its Zenoh id, fixed in A's configuration: ``Secrets.hub_zid``, derived from the router's
+password). Over plain TCP B knows A by that id only, which nothing authenticates
+(``router-config`` allows it only with ``--insecure-link``). Both may do everything under
+``tb/<run_id>/`` on that link (``ROUTER_LINK``); each client stays held by its own router's
+rules, on the way in and on the way out. Over TLS every user's subject also requires a
+certificate whose common name is its user name (``certs=True``).
 
 The secrets file (``secrets.json``, mode 0600) holds every password of a run; nothing else in
 a run directory, its logs or its events ever does. A process gets its own ``Credential``

@@ -11,7 +11,9 @@ else's actions on the plant's link); without it the bus is open
 ``--config FILE`` runs a router from a ``zenohd`` configuration instead (what ``testbed
 router-config`` writes), as a stand-in for an external ``zenohd``, the second of two linked
 routers included (its config ``connect``s to the first). With secrets for linked routers
-(``access.ROUTER_USER``) the embedded router is the hub: its Zenoh id is ``Secrets.hub_zid``.
+(``access.ROUTER_USER``) the embedded router is the hub: its Zenoh id is ``Secrets.hub_zid``
+(it listens on plain TCP: a second router linking to it needs ``router-config
+--insecure-link``; over TLS the hub is a ``--config`` router).
 SIGUSR1 / SIGUSR2 make it hang (``procutil.install_hang_injection``): it closes its Zenoh
 session (it routes nothing more) and its process deadlocks (state ``S``) or spins (``R``).
 """

@@ -7,7 +7,12 @@ Writes into ``DIR`` (files with secrets are 0600):
   dictionary, the run's deny-by-default ``access_control`` (the same one ``testbed up``'s
   embedded router enforces, generated from the protocol's topic table), its rate caps
   (``access.rate_caps``: each agent's actions at most ``protocol.STEP_HZ`` a second), and
-  mutual TLS when ``--tls-ca/--tls-cert/--tls-key`` are given (the router's certificate);
+  mutual TLS when ``--tls-ca/--tls-cert/--tls-key`` are given (the router's certificate),
+  every user then bound to a certificate naming it (``access.access_control(certs=True)``);
+- ``tls/``: with ``--tls-ca CA --tls-ca-key KEY``, a certificate and key per process
+  (``agent_G5.pem``, ``agent_G5.key``: common name ``agent/G5``) and the router's (``hub.pem``
+  for a hub, ``router.pem`` otherwise, its listening host as alternative name), issued by
+  ``shells.certs``;
 - ``users.txt``: the dictionary it names;
 - ``secrets.json``: every credential of the run, for ``testbed up --connect ... --secrets``;
 - ``credentials/<user>.json``: one per process (``agent_G5.json`` for ``agent/G5``) and per
@@ -27,8 +32,11 @@ against the same dictionary, the router user left out, and access control
 (``access.access_control``, which lets the link carry everything of the run). B's
 ``zenohd.json5`` holds that password: 0600. The roles on B's host connect to B with their
 files from B's ``credentials/``. The command: ``testbed router-config SCENARIO --out a/
---listen tcp/A:7447 --linked``, then ``testbed router-config a/ --out b/ --listen tcp/B:7447
---connect-to tcp/A:7447``.
+--listen tls/A:7447 --linked --tls-ca CA --tls-ca-key KEY``, then ``testbed router-config a/
+--out b/ --listen tls/B:7447 --connect-to tls/A:7447 --tls-ca CA --tls-ca-key KEY``: A's
+certificate names ``hub/<run>``, B's ``router``, and each side's access control requires the
+other's. Over ``tcp/`` endpoints both commands need ``--insecure-link``: B then trusts the
+hub's Zenoh id, which plain TCP does not authenticate, and nothing is encrypted.
 """
 
 from __future__ import annotations
