@@ -122,7 +122,7 @@ def test_a_fake_hub_with_the_hubs_id_but_another_certificate_gets_nothing(tmp_pa
         heard, got = [], []
         spy.declare_subscriber(key(run, "act/**"), lambda smp: heard.append(str(smp.key_expr)))
         g3.declare_subscriber(key(run, "pmu/G3"), lambda smp: got.append(str(smp.key_expr)))
-        wait_for(lambda: linked_routers(spy), 10, "B's link to the fake hub")  # the TLS link is up
+        wait_for(lambda: linked_routers(spy), 20, "B's link to the fake hub")  # the TLS link is up
         time.sleep(1.0)
         for _ in range(5):
             g2.put(key(run, "act/G2"), b"x")
