@@ -32,12 +32,13 @@ def _files(run_dir):
 
 
 def _timeless(out):
-    """summary.md and summary.json's rows and tables without the timings and the folder."""
+    """summary.md and summary.json without the wall times and the output folder's name."""
     md = (out / "summary.md").read_text().replace(str(out), "OUT")
     md = re.sub(r"\| [0-9.]+ \|\n", "| WALL |\n", md)  # the last column of the run table: wall (s)
-    summary = json.loads((out / "summary.json").read_text())
-    rows = [{k: v for k, v in r.items() if k not in ("wall_s",)} for r in summary["rows"]]
-    return md, rows, summary["tables"]
+    summary = json.loads((out / "summary.json").read_text().replace(str(out), "OUT"))
+    for r in summary["rows"]:
+        r.pop("wall_s")
+    return md, summary
 
 
 @pytest.fixture(scope="module")

@@ -35,6 +35,7 @@ def trained(small_model):
 def test_the_rounds_are_recorded_and_checkpointed(trained):
     _, out, stdout = trained
     assert "collect:" in stdout and "train:" in stdout
+    assert "global model not in the cache: no model in the cache (" in stdout  # the miss, in one line
     rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == list(range(1, ROUNDS + 1))
     for r in rows:
