@@ -18,9 +18,10 @@ import numpy as np
 from numba import njit
 
 from fedgrid.agents.features import FeatureScaling
+from fedgrid.agents.initial_draws import normal_draws
 from fedgrid.agents.model_set import ModelSet
-from fedgrid.agents.portable_math import normal_draws
 from fedgrid.plant.atomic_file import atomic_path
+from fedgrid.plant.portable_math import tanh
 
 
 def layer_matrix(coeffs) -> np.ndarray:
@@ -37,7 +38,7 @@ def _layer(h, mat):
     out = np.zeros((h.shape[0], mat.shape[1]))
     for b in range(h.shape[0]):
         for i in range(n_in):
-            u = np.tanh(h[b, i])
+            u = tanh(h[b, i])  # portable (libm's tanh differs by CPU)
             t_prev, t_cur = 1.0, u
             for o in range(mat.shape[1]):
                 out[b, o] += mat[i, o]
@@ -105,7 +106,7 @@ class ModelSpec:
 def initial_params(spec: ModelSpec, seed: int) -> dict[str, np.ndarray]:
     """The model a training starts from: each layer's coefficients ``(in, out, degree + 1)``
     normal with std ``1 / (in (degree + 1))``, drawn layer after layer in C order from
-    ``numpy.random.Generator(PCG64(seed))`` (``portable_math.normal_draws``: the same bits
+    ``numpy.random.Generator(PCG64(seed))`` (``initial_draws.normal_draws``: the same bits
     on every CPU), rounded to float32 (the training's precision), held as float64."""
     rng = np.random.Generator(np.random.PCG64(seed))
     out = {}

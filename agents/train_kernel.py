@@ -13,8 +13,8 @@ x86-64 CPU, alone or beside other clients:
 - numba without ``fastmath``: LLVM may not reassociate float operations nor contract
   ``a * b + c`` into an FMA (``tests/unit/test_train_kernel.py`` checks the machine code
   for FMA instructions);
-- no BLAS, no libm: ``tanh`` is the rational function ``tanh32`` (``+ - * /`` only), one
-  thread.
+- no BLAS, no libm: ``tanh`` is the rational function ``plant.portable_math.tanh32``
+  (``+ - * /`` only), one thread.
 
 Parameters are one flat float32 vector ``theta``: layer ``l`` is the matrix ``W[k, o]``,
 ``k = n * in + i`` (degree-major, the layout of ``policy.layer_matrix``), at
@@ -29,33 +29,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from fedgrid.plant.portable_math import tanh32
+
 BETA1, BETA2, EPS = 0.9, 0.999, 1e-8
 F0, F1 = np.float32(0.0), np.float32(1.0)
-# tanh(x) = x P(x^2) / Q(x^2) on [-7.9053, 7.9053], +-1 beyond to float32 precision (the
-# rational approximation of Eigen's float tanh; max error ~2 ulp of float32)
-TANH_CLAMP = np.float32(7.90531110763549805)
-A1, A3, A5 = np.float32(4.89352455891786e-03), np.float32(6.37261928875436e-04), np.float32(1.48572235717979e-05)
-A7, A9 = np.float32(5.12229709037114e-08), np.float32(-8.60467152213735e-11)
-A11, A13 = np.float32(2.00018790482477e-13), np.float32(-2.76076847742355e-16)
-B0, B2 = np.float32(4.89352518554385e-03), np.float32(2.26843463243900e-03)
-B4, B6 = np.float32(1.18534705686654e-04), np.float32(1.19825839466702e-06)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def tanh32(x):
-    """``tanh`` of a float32, float32, from ``+ - * /`` alone (the same bits everywhere)."""
-    x = min(max(x, -TANH_CLAMP), TANH_CLAMP)
-    x2 = x * x
-    p = x2 * A13 + A11
-    p = x2 * p + A9
-    p = x2 * p + A7
-    p = x2 * p + A5
-    p = x2 * p + A3
-    p = x2 * p + A1
-    q = x2 * B6 + B4
-    q = x2 * q + B2
-    q = x2 * q + B0
-    return (x * p) / q
 
 
 @njit(cache=True, error_model="numpy")

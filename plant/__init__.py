@@ -1,0 +1,3 @@
+from fedgrid.plant.kernel_cache import use_source_keyed_cache
+
+use_source_keyed_cache()  # before any module of the package decorates a kernel

@@ -1,6 +1,10 @@
 """Topology maths of a case at its pre-fault operating point: synchronizing coefficients,
 electrical distances (between machines, from machines to buses; the closeness) and
-slow-coherency areas (pure functions of the case, numpy linear algebra).
+slow-coherency areas (pure functions of the case). K, the distances and the closeness (what
+the ``coupling`` and ``closeness`` strategies weigh by) in portable arithmetic
+(``plant.portable_math``, ``plant.portable_linalg``: the same bits on every CPU); the slow
+coherency's eigenvectors by LAPACK (``eigh``, CPU-dependent in the last bits: they decide
+only the discrete areas, by the largest entry of each row).
 
 Units: angles in rad, powers in pu on the case's base, impedances and admittances in pu,
 ``M_i = 2 H_i / omega_s`` in pu power s^2 / rad, eigenvalues of ``M^-1 K`` in rad^2 / s^2 (the
@@ -27,8 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fedgrid.plant import portable_linalg
 from fedgrid.plant.dynamics import OMEGA_S
 from fedgrid.plant.network import Case, bus_admittance
+from fedgrid.plant.portable_linalg import complex_array
+from fedgrid.plant.portable_math import modulus, sincos_array
 from fedgrid.plant.powerflow import solve_power_flow
 from fedgrid.plant.reduction import Topology, init_machines, reduced_admittance
 
@@ -58,7 +65,8 @@ def synchronizing_matrix(e_internal: np.ndarray, delta: np.ndarray, y_reduced: n
     equation and its signs."""
     ee = np.outer(e_internal, e_internal)
     d = delta[:, None] - delta[None, :]
-    k = -ee * (y_reduced.imag * np.cos(d) - y_reduced.real * np.sin(d))
+    sin_d, cos_d = sincos_array(np.ascontiguousarray(d))
+    k = -ee * (y_reduced.imag * cos_d - y_reduced.real * sin_d)
     np.fill_diagonal(k, 0.0)
     np.fill_diagonal(k, -k.sum(axis=1))
     return k
@@ -97,9 +105,9 @@ def thevenin_distance(y_reduced: np.ndarray) -> np.ndarray:
     Blumsack, IEEE Systems Journal 6(4), 2012; on a resistive network it is Klein and
     Randic's resistance distance, J. Math. Chem. 12, 1993). Symmetric for a symmetric Y,
     zero on the diagonal."""
-    z = np.linalg.inv(y_reduced)
+    z = portable_linalg.inv(y_reduced)
     dz = np.diag(z)
-    return np.abs(dz[:, None] + dz[None, :] - z - z.T)
+    return modulus(dz[:, None] + dz[None, :] - z - z.T)
 
 
 def augmented_impedance(case: Case) -> np.ndarray:
@@ -111,7 +119,7 @@ def augmented_impedance(case: Case) -> np.ndarray:
     pf = solve_power_flow(case)
     machines = init_machines(case, pf)
     n, g = case.n_bus, case.n_gen
-    y_gen = 1.0 / (1j * case.xd_prime)
+    y_gen = complex_array(np.zeros(g), -1.0 / case.xd_prime)  # 1 / (j x'_d)
     internal = n + np.arange(g)
     y = np.zeros((n + g, n + g), dtype=complex)
     y[:n, :n] = bus_admittance(case)
@@ -120,7 +128,7 @@ def augmented_impedance(case: Case) -> np.ndarray:
     y[internal, internal] = y_gen
     y[internal, case.gen_bus] = -y_gen
     y[case.gen_bus, internal] = -y_gen
-    return np.linalg.inv(y)
+    return portable_linalg.inv(y)
 
 
 def bus_distance(case: Case) -> np.ndarray:
@@ -131,7 +139,7 @@ def bus_distance(case: Case) -> np.ndarray:
     n = case.n_bus
     internal = n + np.arange(case.n_gen)
     dz = np.diag(z)
-    return np.abs(dz[internal][:, None] + dz[None, :n] - z[internal, :n] - z[:n, internal].T)
+    return modulus(dz[internal][:, None] + dz[None, :n] - z[internal, :n] - z[:n, internal].T)
 
 
 def electrical_closeness(case: Case) -> np.ndarray:
@@ -185,7 +193,7 @@ def assign_areas(v: np.ndarray, refs: list[int]) -> np.ndarray:
     of their reference machine in the case (the reference machine with the lowest index is
     area 0). Each reference machine is in its own area (its row of L is a unit vector)."""
     ordered = sorted(refs)
-    lmat = v @ np.linalg.inv(v[ordered, :])
+    lmat = portable_linalg.solve(np.ascontiguousarray(v[ordered, :].T), np.ascontiguousarray(v.T)).T  # V V_ref^-1
     return np.argmax(lmat, axis=1)
 
 

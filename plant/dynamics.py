@@ -6,12 +6,17 @@ The network enters through the coupling matrices ``C = E_i E_k G_ik`` and ``S = 
 of the Kron-reduced admittance, so that
 ``P_e,i = sum_k C_ik cos(d_i - d_k) + S_ik sin(d_i - d_k)``
 ``      = cos d_i (C cos d - S sin d)_i + sin d_i (C sin d + S cos d)_i``.
+
+Portable arithmetic: ``sin``/``cos`` of ``plant.portable_math``, every sum in index order,
+numba without ``fastmath`` (no FMA contraction): the same bits on every x86-64 CPU.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from fedgrid.plant.portable_math import sincos
 
 OMEGA_S = 2.0 * np.pi * 60.0  # synchronous speed, rad/s
 
@@ -26,8 +31,10 @@ def coupling(e_internal: np.ndarray, y_reduced: np.ndarray) -> tuple[np.ndarray,
 def electrical_power(delta, c_mat, s_mat):
     """P_e [n_gen] in pu at rotor angles ``delta`` (rad)."""
     n = delta.shape[0]
-    cd = np.cos(delta)
-    sd = np.sin(delta)
+    cd = np.empty(n)
+    sd = np.empty(n)
+    for i in range(n):
+        sd[i], cd[i] = sincos(delta[i])  # portable: libm's sin/cos differ by CPU
     out = np.empty(n)
     for i in range(n):
         a = 0.0

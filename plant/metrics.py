@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from fedgrid.plant.network import Case
+from fedgrid.plant.portable_linalg import matvec
 
 INF = math.inf
 
@@ -106,8 +107,9 @@ def weight_zones(hops: dict[str, int], weights: dict[str, float]) -> dict[str, f
 
 
 def angle_spread_from_coi(delta: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    """``max_i |delta_i - delta_COI|`` per sample (rad); COI weighted by inertia."""
-    coi = delta @ inertia / inertia.sum()
+    """``max_i |delta_i - delta_COI|`` per sample (rad); COI weighted by inertia (a
+    fixed-order sum, not BLAS: the same bits on every CPU)."""
+    coi = matvec(np.ascontiguousarray(delta, dtype=float), np.ascontiguousarray(inertia, dtype=float)) / inertia.sum()
     return np.max(np.abs(delta - coi[:, None]), axis=1)
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from fedgrid.plant.faults import FAULTS_FILE, FaultSpec, parse_fault_table
+from fedgrid.plant.portable_linalg import complex_array
+from fedgrid.plant.portable_math import sincos_array
 
 DEFAULT_CASE = "ieee39"
 SHIPPED_CASES = {  # case name -> package holding its tables
@@ -280,17 +282,22 @@ def bus_admittance(case: Case, branch_on: np.ndarray | None = None) -> np.ndarra
     ``branch_on`` (bool [n_branch]) selects the branches in service; default: the case's.
     """
     on = case.branch_on if branch_on is None else branch_on
-    ys = 1.0 / (case.r + 1j * case.x)
-    t = case.tap * np.exp(1j * case.shift_rad)
-    ytt = ys + 0.5j * case.b
-    yff = ytt / (t * np.conj(t))
-    yft = -ys / np.conj(t)
-    ytf = -ys / t
+    # complex arithmetic as (re, im) pairs of single IEEE operations and the portable
+    # sin/cos (numpy's complex products use an FMA on some CPUs): the same bits everywhere
+    den = case.r * case.r + case.x * case.x
+    ys_r, ys_i = case.r / den, -case.x / den  # 1 / (r + jx)
+    s, c = sincos_array(np.ascontiguousarray(case.shift_rad, dtype=float))
+    t_r, t_i = case.tap * c, case.tap * s  # tap e^(j shift)
+    t2 = t_r * t_r + t_i * t_i
+    yff = complex_array(ys_r / t2, (ys_i + 0.5 * case.b) / t2)  # (ys + j b/2) / |t|^2
+    ytt = complex_array(ys_r, ys_i + 0.5 * case.b)
+    yft = complex_array(-(ys_r * t_r - ys_i * t_i) / t2, -(ys_r * t_i + ys_i * t_r) / t2)  # -ys / conj(t)
+    ytf = complex_array(-(ys_r * t_r + ys_i * t_i) / t2, -(ys_i * t_r - ys_r * t_i) / t2)  # -ys / t
     y = np.zeros((case.n_bus, case.n_bus), dtype=complex)
     f, tb = case.f_bus[on], case.t_bus[on]
     np.add.at(y, (f, f), yff[on])
     np.add.at(y, (tb, tb), ytt[on])
     np.add.at(y, (f, tb), yft[on])
     np.add.at(y, (tb, f), ytf[on])
-    y[np.diag_indices(case.n_bus)] += case.g_shunt + 1j * case.b_shunt
+    y[np.diag_indices(case.n_bus)] += complex_array(case.g_shunt, case.b_shunt)
     return y

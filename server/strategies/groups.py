@@ -70,7 +70,7 @@ def cosine_similarity(vectors: list[np.ndarray]) -> np.ndarray:
     d = np.array(vectors, dtype=np.float64)
     norms = np.linalg.norm(d, axis=1)
     safe = np.where(norms > 0, norms, 1.0)
-    sim = (d @ d.T) / np.outer(safe, safe)
+    sim = (d[:, None, :] * d[None, :, :]).sum(axis=2) / np.outer(safe, safe)  # not BLAS: CPU-independent bits
     sim[norms == 0, :] = 0.0
     sim[:, norms == 0] = 0.0
     return sim

@@ -53,7 +53,7 @@ class IIWMultiKrum(_Inertia, Krum):
         w = np.zeros(len(X))
         w[sel] = self.h(updates)[sel]
         w /= w.sum()
-        return w @ X, w
+        return weighted_rows(w, X), w
 
 
 class IIWClip(_Inertia, NormClip):
@@ -64,4 +64,13 @@ class IIWClip(_Inertia, NormClip):
         D, c = clipped_changes(X, current, self.tau)
         w = self.h(updates) / self.h(updates).sum()
         share = w * c
-        return current + w @ D, share / share.sum()
+        return current + weighted_rows(w, D), share / share.sum()
+
+
+def weighted_rows(w: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``sum_i w_i X_i`` over the rows in order (not BLAS, whose order and FMA use depend on
+    the CPU): the same bits everywhere, as ``base.weighted_mean``."""
+    acc = np.zeros(X.shape[1])
+    for wi, xi in zip(w, X):
+        acc += wi * xi
+    return acc

@@ -40,7 +40,7 @@ def pairwise_sq(X: np.ndarray) -> np.ndarray:
     """Squared Euclidean distances ``[n, n]`` between the rows (exact differences, not the
     Gram trick: two equal rows are at distance 0)."""
     diff = X[:, None, :] - X[None, :, :]
-    return np.einsum("ijk,ijk->ij", diff, diff)
+    return (diff * diff).sum(axis=2)  # a fixed-order reduction, the same bits on every CPU
 
 
 def krum_scores(X: np.ndarray, f: int) -> np.ndarray:

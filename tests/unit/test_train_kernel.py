@@ -1,33 +1,32 @@
-"""The training kernel (``agents.train_kernel``) and the initial draws (``agents.portable_math``):
+"""The training kernel (``agents.train_kernel``) and the initial draws (``agents.initial_draws``):
 their arithmetic is what their docstrings say, bit for bit. One forward/backward of a few
 samples, no training. That the machine code has no FMA and no fast-math flag is checked in
 ``tests/system/test_kernel_machine_code.py`` (it compiles every kernel afresh)."""
-
-import math
 
 import numpy as np
 import pytest
 import torch
 
-from fedgrid.agents import portable_math, train_kernel
+from fedgrid.agents import initial_draws
 from fedgrid.agents.chebykan import ChebyKAN
 from fedgrid.agents.policy import ModelSpec, initial_params
 from fedgrid.agents.train_kernel import backward, forward, tanh32
 from fedgrid.agents.training import flat_params, set_params, unflat_params
+from fedgrid.plant import portable_math as pm
 
 f32 = np.float32
 
 
 def ref_tanh(x):
     """``tanh32`` in numpy float32 scalars, step by step as documented."""
-    x = min(max(f32(x), -train_kernel.TANH_CLAMP), train_kernel.TANH_CLAMP)
+    x = min(max(f32(x), -pm.TANH_CLAMP), pm.TANH_CLAMP)
     x2 = x * x
-    p = x2 * train_kernel.A13 + train_kernel.A11
-    for a in (train_kernel.A9, train_kernel.A7, train_kernel.A5, train_kernel.A3, train_kernel.A1):
+    p = x2 * pm.A13 + pm.A11
+    for a in (pm.A9, pm.A7, pm.A5, pm.A3, pm.A1):
         p = x2 * p + a
-    q = x2 * train_kernel.B6 + train_kernel.B4
-    q = x2 * q + train_kernel.B2
-    q = x2 * q + train_kernel.B0
+    q = x2 * pm.B6 + pm.B4
+    q = x2 * q + pm.B2
+    q = x2 * q + pm.B0
     return (x * p) / q
 
 
@@ -155,10 +154,10 @@ def test_tanh32_is_tanh_to_a_few_float32_ulp_and_odd():
     assert all(ref_tanh(v) == tanh32(v) for v in x[::97])
 
 
-def test_portable_log_is_log_and_the_initial_draws_are_normal_and_fixed():
-    ys = np.geomspace(1e-300, 1e300, 5001)
-    assert max(abs(portable_math.log(y) - math.log(y)) / max(abs(math.log(y)), 1e-300) for y in ys) < 4e-16
-    z = portable_math.normal_draws(np.random.default_rng(0), 200_000)
+def test_the_initial_draws_are_normal_and_fixed():
+    """(The portable ``log`` they use is checked against an exact reference in
+    ``test_portable_math.py``.)"""
+    z = initial_draws.normal_draws(np.random.default_rng(0), 200_000)
     assert abs(z.mean()) < 0.01 and abs(z.std() - 1) < 0.01 and abs(np.mean(z ** 4) - 3) < 0.05
     a, b = initial_params(ModelSpec(), 7), initial_params(ModelSpec(), 7)
     assert all(np.array_equal(a[k], b[k]) for k in a)

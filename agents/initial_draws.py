@@ -5,10 +5,10 @@ torch's ``normal_`` is not (its AVX2 build fills float tensors of 16 or more wit
 vectorized Box-Muller of its own: measured here, ``ATEN_CPU_CAPABILITY=default`` draws other
 initial coefficients than ``avx2``/``avx512``), and libm's ``log`` is not guaranteed to be
 (glibc picks an FMA variant of some functions at load time). Here: PCG64's integers
-(numpy) to uniforms in [0, 1) (exact), Marsaglia's polar method with a ``log`` of ``+ - *
-/`` and ``frexp`` only (correctly rounded or exact by IEEE 754) and ``sqrt`` (correctly
-rounded), in a fixed order, compiled by numba without ``fastmath`` (LLVM neither
-reassociates nor contracts ``a * b + c`` into an FMA). ``log``: within 3e-16 relative.
+(numpy) to uniforms in [0, 1) (exact), Marsaglia's polar method with the portable ``log`` of
+``plant.portable_math`` (``+ - * /`` and ``frexp``) and ``sqrt`` (correctly rounded), in a
+fixed order, compiled by numba without ``fastmath`` (LLVM neither reassociates nor
+contracts ``a * b + c`` into an FMA).
 """
 
 from __future__ import annotations
@@ -18,24 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-LN2_HI = 6.93147180369123816490e-01  # ln 2 split (fdlibm): e * LN2_HI is exact for |e| < 2^20
-LN2_LO = 1.90821492927058770002e-10
-SQRT_HALF = 0.70710678118654752440
-
-
-@njit(cache=True, error_model="numpy")
-def log(x: float) -> float:
-    """Natural log of ``x > 0`` (float64; the draws need no other): ``x = m 2^e`` with
-    ``m`` in [sqrt(1/2), sqrt(2)), ``log m = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``."""
-    m, e = math.frexp(x)
-    if m < SQRT_HALF:
-        m, e = m + m, e - 1
-    s = (m - 1.0) / (m + 1.0)
-    s2 = s * s
-    p = 1.0 / 25.0  # atanh series to s^25: |s| < 0.172, the rest < 1e-20
-    for n in range(23, 0, -2):
-        p = p * s2 + 1.0 / n
-    return e * LN2_HI + (2.0 * s * p + e * LN2_LO)
+from fedgrid.plant.portable_math import log
 
 
 @njit(cache=True, error_model="numpy")
