@@ -32,7 +32,8 @@ PACKAGES = ("fedgrid", "numpy", "scipy", "torch", "eclipse-zenoh", "msgpack", "n
 SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_vnni", "amx_tile", "neon", "asimd")
 SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the checkout an editable install runs from
 ENV_KEYS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "PYTHONHASHSEED", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT",
-            "OPENBLAS_CORETYPE", "GLIBC_TUNABLES")
+            "OPENBLAS_CORETYPE", "GLIBC_TUNABLES", "NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES")
+PLANT_ARITHMETIC = "portable-v1"  # plant.portable_math + plant.portable_linalg; a change of their bits bumps it
 
 
 def _version(package: str) -> str | None:
@@ -88,9 +89,37 @@ def _static() -> dict:
     }
 
 
+def plant_arithmetic() -> dict:
+    """What the simulation's bits depend on and what they do not (``PLANT_ARITHMETIC``): the
+    plant's step, set-up (power flow, Kron reduction), the control laws, the collection,
+    the controller's inference, the metrics and the topology weights compute with the
+    portable ``sin``/``cos``/``atan2``/``exp``/``tanh``/``log`` of ``plant.portable_math``
+    and the fixed-order LU and products of ``plant.portable_linalg`` (numba, no fastmath, no
+    FMA contraction): no BLAS/LAPACK, no libm, no numpy SIMD-dispatched complex or
+    transcendental arithmetic. ``independent_of``: what differs by CPU and no longer moves
+    a result (``openblas_core`` and ``numpy_simd`` are recorded beside, as information);
+    ``depends_on``: what still does."""
+    return {"name": PLANT_ARITHMETIC, "modules": ["fedgrid.plant.portable_math", "fedgrid.plant.portable_linalg"],
+            "blas": None, "libm": False, "fastmath": False, "fma_contraction": False,
+            "independent_of": ["openblas_core (OPENBLAS_CORETYPE)", "glibc libm variant (GLIBC_TUNABLES hwcaps)",
+                               "numpy SIMD dispatch (NPY_DISABLE_CPU_FEATURES)"],
+            "depends_on": ["the versions of numpy (PCG64 streams, its reductions' order) and numba/llvmlite (codegen)",
+                           "slow-coherency areas (strategy coherent): LAPACK eigh, discrete areas only",
+                           "strategy exponents other than 0 and 1 (coupling, closeness): libm pow/log/exp",
+                           "adversaries' noise (numpy's normal: libm exp/log in its tail)"]}
+
+
+def numpy_simd() -> list[str]:
+    """numpy's SIMD targets enabled in this process beyond its baseline (``X86_V3`` ...):
+    information only, the plant's arithmetic does not use them."""
+    umath = getattr(getattr(np, "_core", None) or np.core, "_multiarray_umath", None)
+    features = getattr(umath, "__cpu_features__", {})
+    return [f for f in getattr(umath, "__cpu_dispatch__", []) if features.get(f)]
+
+
 def openblas_core() -> str | None:
     """The kernel set numpy's OpenBLAS picked for this CPU (``SkylakeX``, ``Haswell``, ...):
-    the plant's matrix products and solves round by it. None if it cannot be asked."""
+    information (the plant's arithmetic does not use BLAS). None if it cannot be asked."""
     try:
         libs = sorted((Path(np.__file__).parent.parent / "numpy.libs").glob("*openblas*"))
         lib = ctypes.CDLL(str(libs[0]))
@@ -131,9 +160,11 @@ def provenance() -> dict:
     ``torch_threads``: torch's intra-op threads in this process
     now (None if it never loaded torch; training does not use torch). ``training_kernel``:
     the settings that make a training the same bits on every x86-64 CPU. ``openblas_core``:
-    what the plant's linear algebra runs on (it changes the collected data across CPUs)."""
+    numpy's BLAS kernel set, ``numpy_simd`` its SIMD targets: information, the simulation's
+    bits do not depend on them (``plant_arithmetic``)."""
     torch = sys.modules.get("torch")
     threads = torch.get_num_threads() if torch is not None else None
     code = {"model": fingerprint(code_modules(MODEL_ROOTS)), "run": fingerprint(code_modules(RUN_ROOTS))}
-    return {**_static(), "code": code, "torch_threads": threads, "training_kernel": training_kernel(), "openblas_core": openblas_core(),
+    return {**_static(), "code": code, "torch_threads": threads, "training_kernel": training_kernel(),
+            "plant_arithmetic": plant_arithmetic(), "openblas_core": openblas_core(), "numpy_simd": numpy_simd(),
             "env": {k: os.environ[k] for k in ENV_KEYS if k in os.environ}}

@@ -19,6 +19,10 @@ def test_provenance_names_the_code_the_packages_and_the_machine():
     assert p["cpu"]["logical_cpus"] >= 1 and p["cpu"]["model"] and p["training_kernel"]["threads"] == 1
     assert p["training_kernel"]["fastmath"] is False and p["training_kernel"]["subnormals"] is True
     assert p["openblas_core"] is None or p["openblas_core"].isidentifier()
+    arith = p["plant_arithmetic"]  # the simulation's bits do not follow the BLAS core, libm or numpy's SIMD
+    assert arith["name"] == "portable-v1" and arith["libm"] is False and arith["blas"] is None
+    assert arith["fma_contraction"] is False and any("OPENBLAS_CORETYPE" in x for x in arith["independent_of"])
+    assert isinstance(p["numpy_simd"], list)
     assert p["code"] == {"model": fingerprint(code_modules(MODEL_ROOTS)), "run": fingerprint(code_modules(RUN_ROOTS))}
 
 
