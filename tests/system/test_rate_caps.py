@@ -66,6 +66,6 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
         wait_for(lambda: len(got["G6"]) == sent["G6"], 5, "G6's last action")
         time.sleep(0.5)
     assert sent["G6"] > 20 and len(got["G6"]) == sent["G6"], (sent, len(got["G6"]))  # every one of G6's arrived
-    assert sent["G5"] > 10 * STEP_HZ * FLOOD_S, sent  # a flood well beyond the cap
+    assert sent["G5"] > 3 * STEP_HZ * FLOOD_S, sent  # a flood beyond the cap (a loaded machine puts 80 000/s)
     assert 0 < got["G5"] <= STEP_HZ * (FLOOD_S + 0.5), (got["G5"], sent)
     assert max(got["G6"]) < 0.5, sorted(got["G6"])[-5:]  # s: none waited behind the flood
