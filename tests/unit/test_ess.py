@@ -150,8 +150,8 @@ def test_the_trajectory_file_carries_the_ess_arrays_only_with_ratings(model, tmp
 
 # The metrics' keys before the ESS ratings existed (main at 002ba89), in their order. That
 # the F2 CPFL trajectory and a whole IIWFedAvg pipeline stay bit for bit main's without an
-# ``ess`` section was measured (docs/results.md, "ESS ratings"); a stored hash of a plant
-# trajectory would hold only on this machine's CPU (the power flow's LAPACK kernels follow it).
+# ``ess`` section was measured (docs/results.md, "ESS ratings"); stored hashes of a whole
+# pipeline, the same on every CPU, are in tests/system/test_portable_bits.py.
 MAIN_KEYS = ("generators", "average_stability_time_s", "stabilized", "max_angle_spread_rad", "synchronous",
              "weight_zones_percent", "activation_time_s", "window_s", "units")
 MAIN_GENERATOR_KEYS = ("nadir", "stability_time_s", "df_percent", "hops", "pole_slips")
