@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import os
 import queue
 import statistics
 import subprocess
@@ -32,7 +33,7 @@ from fedgrid.testbed.contracts.names import PLANT, agent_role
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.orchestrator import up
 from fedgrid.testbed.shells.bus import free_port, open_client, port_accepts
-from fedgrid.testbed.shells.procutil import kill, reap, stop
+from fedgrid.testbed.shells.procutil import die_with_parent, kill, reap, stop
 
 
 def bench_scenario(deployment: str, steps: int = 100):
@@ -83,15 +84,17 @@ def floor_steps_per_s(steps: int) -> float:
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    procs = [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint], stdout=subprocess.DEVNULL)]
+    env = {**os.environ, "FEDGRID_PARENT_PID": str(os.getpid())}  # each child dies with the bench (die_with_parent)
+    procs = [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.shells.router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, env=env)]
     try:
         while not port_accepts(port):
             time.sleep(0.05)
         sc = bench_scenario(Mode.CPFL)
         gens, agents = sc.generators, sc.agents
-        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "responder", endpoint, g])
-                  for g in agents]
-        procs += [subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", "idle", endpoint]) for _ in range(2)]
+        for args in [("responder", g) for g in agents] + [("idle",)] * 2:
+            procs.append(subprocess.Popen([sys.executable, "-m", "fedgrid.testbed.tools.bench_transport", args[0],
+                                           endpoint, *args[1:]], env=env))
         s = open_client(endpoint)
         alive = set()
         s.liveliness().declare_subscriber("floor/alive/*", lambda smp: alive.add(str(smp.key_expr)), history=True)
@@ -115,9 +118,10 @@ def floor_steps_per_s(steps: int) -> float:
         time.sleep(0.2)
         s.close()
         return rate
-    finally:
+    finally:  # the responders leave on floor/stop; interrupted before it, they are killed after 5 s in all
+        deadline = time.monotonic() + 5.0
         for p in procs[1:]:
-            if reap(p, 5.0) is None:
+            if reap(p, max(0.0, deadline - time.monotonic())) is None:
                 kill(p)
         stop(procs[0], grace=3.0)
 
@@ -169,6 +173,7 @@ def results_text(r: dict) -> str:
     ])
 
 if __name__ == "__main__":
+    die_with_parent()  # a bench interrupted while it starts its children loses none (an orphan)
     if sys.argv[1] == "responder":
         responder(sys.argv[2], sys.argv[3])
     elif sys.argv[1] == "idle":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -294,6 +295,8 @@ def cmd_router_config(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    # SIGTERM as Ctrl-C: a bench stops the routers and processes it started (its finally blocks)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     if args.what == "transport":
         r = bench_transport.bench_transport(steps=args.steps or 3000, repeats=args.repeats or 5)
         print(bench_transport.results_text(r))

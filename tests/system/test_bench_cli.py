@@ -81,3 +81,26 @@ def test_bench_flood_measures_both_arms_and_the_caps_hold():
     assert with_caps["flood_per_s"] > STEP_HZ and with_caps["reached_per_s"] <= 1.5 * STEP_HZ
     assert without["flood_per_s"] > 0 and r["max_ratio"] is not None
     assert "without caps / with" in results_text(r)
+
+
+def test_sigterm_stops_a_bench_and_every_process_it_started():
+    """SIGTERM is Ctrl-C for a bench: the transport bench's router and responders go with it."""
+    import os
+    import signal
+    import subprocess
+
+    from tests.support import cli_exe, session_members, wait_for
+
+    proc = subprocess.Popen([cli_exe(), "bench", "transport", "--steps", "100000", "--repeats", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        wait_for(lambda: len(session_members(proc.pid)) >= 5, 60, "the bench's router and responders")
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 130
+        wait_for(lambda: not session_members(proc.pid), 10, "every process of the bench to end")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in session_members(proc.pid):  # a failed stop: its leftovers, by their PIDs
+            os.kill(pid, signal.SIGKILL)
