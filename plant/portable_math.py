@@ -11,9 +11,11 @@ machine code). The algorithms are fdlibm's (Sun Microsystems, 1993; as in FreeBS
 Cody-Waite argument reduction with pi/2 in three parts, the minimax polynomials of
 ``__kernel_sin``/``__kernel_cos``/``atan``/``exp``.
 
-Error bounds in the docstrings are measured (``tests/unit/test_portable_math.py``) against
-mpmath at 40 digits over at least 10^5 points per function, in ulp of the true value
-(``ulp(y) = 2^(exponent(y) - 52)``) or relative, and hold as written for the ranges stated.
+Error bounds in the docstrings: the largest error measured against mpmath at 40 digits over
+10^5 random points per function (angles up to 1.6e6 rad, exp's whole range, tanh and atan
+near 0 and far out, log over 1e-300..1e300, atan2 and the modulus in every quadrant at three
+scales), in ulp of the true value (``2^(e - 53)`` for ``frexp``'s exponent ``e``), and the
+bound ``tests/unit/test_portable_math.py`` checks on 5 x 10^3 points each.
 Arguments are plain float64 scalars (the plant's angles in rad, the controller's
 pre-activations, dimensionless).
 """
@@ -34,8 +36,9 @@ SQRT_HALF = 0.70710678118654752440
 @njit(cache=True, error_model="numpy")
 def log(x: float) -> float:
     """Natural log of ``x > 0`` (float64): ``x = m 2^e`` with ``m`` in [sqrt(1/2),
-    sqrt(2)), ``log m = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``. Error: within 1 ulp of
-    the true value (max 0.87 ulp measured), for normal ``x``."""
+    sqrt(2)), ``log m = 2 atanh(s)``, ``s = (m - 1) / (m + 1)``. Error: within 3 ulp of
+    the true value (max 2.79 ulp measured, near ``x = 1`` where the result is small), for
+    normal ``x``."""
     m, e = math.frexp(x)
     if m < SQRT_HALF:
         m, e = m + m, e - 1
@@ -59,7 +62,7 @@ EP4, EP5 = -1.65339022054652515390e-06, 4.13813679705723846039e-08
 def exp(x: float) -> float:
     """``e^x`` (float64), fdlibm's ``__ieee754_exp``: ``x = k ln2 + r``, ``|r| <= ln2 / 2``,
     ``e^r`` by a rational function of a degree-5 minimax polynomial, times ``2^k``. Error:
-    within 1 ulp (max 0.75 ulp measured) for normal results; inf above 709.78, 0 below
+    within 1 ulp (max 0.84 ulp measured) for normal results; inf above 709.78, 0 below
     -745.13, NaN for NaN."""
     if x != x:
         return x
@@ -106,7 +109,7 @@ TQ0, TQ1, TQ2 = 4.84406305325125486048e03, 2.23548839060100448583e03, 1.12811678
 def tanh(x: float) -> float:
     """``tanh x`` (float64), Cephes' scheme: for ``|x| < 0.625`` ``x + x^3 P(x^2) / Q(x^2)``
     (a degree 2/3 rational minimax fit), else ``1 - 2 / (e^(2|x|) + 1)`` with the sign of
-    ``x`` and this module's ``exp``; +-1 beyond ``|x| > 22``. Error: within 2 ulp (max 1.6
+    ``x`` and this module's ``exp``; +-1 beyond ``|x| > 22``. Error: within 2 ulp (max 1.24
     ulp measured)."""
     if x != x:
         return x
@@ -228,7 +231,7 @@ def _kernel_cos(x, y):
 @njit(cache=True, error_model="numpy", inline="always")
 def sincos(x):
     """``(sin x, cos x)`` (float64, ``x`` in rad), one argument reduction for both. Error:
-    within 1 ulp each (max 0.92 ulp measured) for ``|x| < 2^20 pi/2`` (1.6e6 rad); NaN for
+    within 1 ulp each (max 0.75 ulp measured) for ``|x| < 2^20 pi/2`` (1.6e6 rad); NaN for
     inf and NaN."""
     if x - x != 0.0:  # inf, NaN
         return x - x, x - x
@@ -276,7 +279,7 @@ PIO2 = 1.5707963267948965580e00
 def atan(x: float) -> float:
     """``atan x`` (float64, rad), fdlibm's ``atan``: reduction to ``|t| < 7/16`` about
     atan(0.5), atan(1), atan(1.5) or atan(inf), an odd minimax polynomial of degree 23.
-    Error: within 1 ulp (max 0.82 ulp measured)."""
+    Error: within 1 ulp (max 0.79 ulp measured)."""
     if x != x:
         return x
     ax = abs(x)
@@ -309,7 +312,7 @@ def atan(x: float) -> float:
 @njit(cache=True, error_model="numpy")
 def atan2(y: float, x: float) -> float:
     """The angle of the point ``(x, y)`` in (-pi, pi] (rad), fdlibm's ``__ieee754_atan2``
-    (signed zeros as C99's ``atan2``). Error: within 2 ulp (max 1.4 ulp measured) for finite
+    (signed zeros as C99's ``atan2``). Error: within 2 ulp (max 1.35 ulp measured) for finite
     arguments."""
     if x != x or y != y:
         return x + y
@@ -350,7 +353,7 @@ def atan2(y: float, x: float) -> float:
 @njit(cache=True, error_model="numpy", inline="always")
 def cabs(re: float, im: float) -> float:
     """``|re + j im|`` = ``sqrt(re^2 + im^2)`` (no rescaling: for moduli in [1e-150, 1e150],
-    the plant's impedances and voltages). Error: within 1.5 ulp (max 1.1 ulp measured)."""
+    the plant's impedances and voltages). Error: within 1.5 ulp (max 1.13 ulp measured)."""
     return math.sqrt(re * re + im * im)
 
 
