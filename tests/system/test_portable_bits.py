@@ -7,6 +7,7 @@ variables act at library load), each in its own run directory; the numba kernels
 same in all (``plant.kernel_cache``: one compiled cache per source, and numba's target does
 not follow these variables)."""
 
+import fcntl
 import json
 import os
 import subprocess
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from fedgrid.plant.kernel_cache import cache_dir
 from tests.support import ROOT
 from tests.system.test_training_bits import GOLDEN
 
@@ -46,14 +48,33 @@ SETTINGS = {
 }
 
 
+def _pipeline(out: Path, setting: dict) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in CONTROLLED}
+    env.update(setting)
+    return subprocess.run([sys.executable, str(ROOT / "tests" / "support" / "portable_pipeline.py"), str(out)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=150, stdin=subprocess.DEVNULL)
+
+
+@pytest.fixture(scope="module")
+def warm_kernels(tmp_path_factory):
+    """One process compiles the kernels for these sources (a fresh clone, or after an edit of
+    plant/ or agents/) while the others wait, instead of every worker compiling them at once:
+    the tests then run on a warm numba cache."""
+    d = cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    with open(d / "portable_pipeline.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (d / "portable_pipeline.warm").exists():
+            r = _pipeline(tmp_path_factory.mktemp("warm") / "run", {})
+            assert r.returncode == 0, r.stderr[-3000:]
+            (d / "portable_pipeline.warm").touch()
+
+
 @pytest.mark.parametrize("setting", sorted(SETTINGS))
-def test_the_pipeline_and_the_golden_training_make_the_fixed_bits(setting, tmp_path):
+def test_the_pipeline_and_the_golden_training_make_the_fixed_bits(setting, tmp_path, warm_kernels):
     if setting == "openblas_skylakex" and not _has_avx512f():
         pytest.skip("OpenBLAS's SkylakeX kernels need AVX-512 (no avx512f in /proc/cpuinfo)")
-    env = {k: v for k, v in os.environ.items() if k not in CONTROLLED}
-    env.update(SETTINGS[setting])
-    r = subprocess.run([sys.executable, str(ROOT / "tests" / "support" / "portable_pipeline.py"), str(tmp_path / "run")],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=150, stdin=subprocess.DEVNULL)
+    r = _pipeline(tmp_path / "run", SETTINGS[setting])
     assert r.returncode == 0, r.stderr[-3000:]
     got = json.loads(r.stdout.strip().splitlines()[-1])
     moved = [k for k in PIPELINE if got[k] != PIPELINE[k]]
