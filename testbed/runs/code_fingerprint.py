@@ -48,7 +48,8 @@ RUN_ROOTS = MODEL_ROOTS + (
 @cache
 def _package_dir(top: str) -> Path | None:
     """The folder of fedgrid's subpackage ``top`` (``fedgrid.plant``: ``plant/`` of an
-    editable checkout); its ``__init__.py`` is empty, so finding it imports nothing else."""
+    editable checkout), found without importing it (``find_spec`` imports only the parent,
+    the ``fedgrid`` namespace)."""
     try:
         spec = importlib.util.find_spec(top)
     except (ImportError, ValueError):
