@@ -2,8 +2,10 @@
 
 Layer ``i -> o`` of degree d: ``y_o = sum_i sum_{n=0..d} c[i, o, n] T_n(tanh x_i)``, with
 ``T_0 = 1, T_1 = x, T_n = 2 x T_{n-1} - T_{n-2}`` (the recurrence, not ``cos(n acos x)``).
-Coefficients have shape ``(in, out, degree + 1)``. Training uses this torch module; the
-agents' per-step inference is the numpy/numba twin in ``agents.policy``.
+Coefficients have shape ``(in, out, degree + 1)``. This torch module is the reference the
+tests check the numba training kernel (``agents.train_kernel``) and the agents' per-step
+inference (``agents.policy``) against, and a way to inspect a model; training does not use
+it, nor torch.
 """
 
 from __future__ import annotations
@@ -14,9 +16,8 @@ from torch import nn
 
 class ChebyKANLayer(nn.Module):
     """The coefficients are held degree-major, ``weight[n * in + i, o] = c[i, o, n]``, the
-    layout of the forward's one matmul, so that no step copies them (measured: 12-26 %
-    faster training, the same numbers bit for bit); ``coeffs`` and the state dict show them
-    as ``(in, out, degree + 1)``."""
+    layout of the forward's one matmul, so that no step copies them (the kernel holds them in
+    the same layout); ``coeffs`` and the state dict show them as ``(in, out, degree + 1)``."""
 
     def __init__(self, in_features: int, out_features: int, degree: int):
         super().__init__()

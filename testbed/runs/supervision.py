@@ -69,7 +69,7 @@ ROUTER_LOST_S = 3.0  # wall s without a router session
 # blocks its loop for long (local training beats per mini-batch; first-use costs are paid in
 # ``Role.warm_up``, before the loop).
 SILENT_S = 10.0
-START_S = 60.0  # wall s from a (re)start to the first heartbeat: imports, numba, torch, the role's build
+START_S = 60.0  # wall s from a (re)start to the first heartbeat: imports, numba (its kernels compiled or loaded from the cache), the role's build
 
 FAIL, RESTART, RESTART_PHASE = "fail", "restart", "restart the phase"
 POLICY = {
