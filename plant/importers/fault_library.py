@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import networkx as nx
 import numpy as np
 
 from fedgrid.plant.faults import FAULTS_FILE, FaultSpec
@@ -40,6 +39,8 @@ def branch_flows_pu(case: Case) -> np.ndarray:
 
 def heaviest_line_faults(case: Case, n: int = 5) -> dict[str, FaultSpec]:
     """F1..Fn by the rule of this module's docstring (fewer if the case has fewer such lines)."""
+    import networkx as nx  # heavy: only ``testbed case import`` needs it, not every process that parses a scenario
+
     flows = branch_flows_pu(case)
     graph = nx.MultiGraph()
     graph.add_nodes_from(int(b) for b in case.bus_ids)

@@ -10,10 +10,10 @@ import functools
 import hashlib
 import os
 import shutil
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import networkx as nx
 import numpy as np
 
 from fedgrid.plant.faults import GridEvent
@@ -149,10 +149,8 @@ def check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], ca
     """Event times on step boundaries and inside the horizon; clears after faults; trips of
     closed lines; the network stays connected."""
 
-    graph = nx.MultiGraph()  # parallel circuits are edges of their own: a trip opens one of them
-    graph.add_nodes_from(int(b) for b in case.bus_ids)
-    graph.add_edges_from((int(case.bus_ids[f]), int(case.bus_ids[t]))
-                         for f, t, on in zip(case.f_bus, case.t_bus, case.branch_on) if on)
+    buses = [int(b) for b in case.bus_ids]
+    circuits = Counter(_pair(buses[f], buses[t]) for f, t, on in zip(case.f_bus, case.t_bus, case.branch_on) if on)
     faulted: set[int] = set()
     for ev, path in events:
         steps = ev.t / plant.dt
@@ -168,11 +166,39 @@ def check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], ca
             faulted = set() if ev.bus is None else faulted - {ev.bus}
         else:
             for a, b in ev.lines:
-                if not graph.has_edge(a, b):
+                if not circuits[_pair(a, b)]:
                     problems.append(Problem(path + ".lines", "lines that are still closed", f"[{a}, {b}] tripped twice"))
                 else:
-                    graph.remove_edge(a, b)
-            if not nx.is_connected(graph):
-                islands = sorted(min(c) for c in nx.connected_components(graph))
+                    circuits[_pair(a, b)] -= 1  # parallel circuits count apart: a trip opens one of them
+            islands = count_islands(buses, [p for p, n in circuits.items() if n])
+            if islands > 1:
                 problems.append(Problem(path + ".lines", "a network that stays connected (islanding is not modelled)",
-                                        f"{len(islands)} islands after the trip"))
+                                        f"{islands} islands after the trip"))
+
+
+def _pair(a: int, b: int) -> tuple[int, int]:
+    return (a, b) if a <= b else (b, a)
+
+
+def count_islands(buses: list[int], branches: list[tuple[int, int]]) -> int:
+    """The connected parts of the network of ``buses`` joined by ``branches`` (bus pairs)
+    (a search by hand: every process parses its scenario, and networkx costs a process's
+    start-up 0.2 s or more)."""
+    near: dict[int, list[int]] = {b: [] for b in buses}
+    for a, b in branches:
+        near.setdefault(a, []).append(b)
+        near.setdefault(b, []).append(a)
+    seen: set[int] = set()
+    islands = 0
+    for start in near:
+        if start in seen:
+            continue
+        islands += 1
+        seen.add(start)
+        stack = [start]
+        while stack:
+            for b in near[stack.pop()]:
+                if b not in seen:
+                    seen.add(b)
+                    stack.append(b)
+    return islands
