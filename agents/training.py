@@ -11,8 +11,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fedgrid.agents.balance import balanced_index
 from fedgrid.agents.features import FeatureScaling, LocalData, features  # noqa: F401 (re-exported)
 from fedgrid.agents.policy import ModelSpec, layer_matrix
+from fedgrid.agents.targets import with_target
 from fedgrid.agents.train_kernel import train_batches
 
 
@@ -38,6 +40,17 @@ def set_params(model, params: dict[str, np.ndarray]) -> None:
         if tuple(v.shape) != tuple(state[k].shape) or not np.all(np.isfinite(v)):
             raise ValueError(f"parameter {k}: wrong shape or non-finite values")
     model.load_state_dict({k: torch.as_tensor(v, dtype=state[k].dtype) for k, v in params.items()})
+
+
+def fit_arrays(data: LocalData, target: str, balance, spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The features and labels a client's local training fits from its recording ``data``:
+    the labels of ``target`` (``agents.targets``), the rows ``balance`` keeps if it is set
+    (``agents.balance``: the transient whole, the settled tail subsampled), the features of
+    ``spec`` (RoCoF or not, its scaling)."""
+    data = with_target(data, target)
+    if balance is not None:
+        data = data.subset(balanced_index(data.t, balance))
+    return data.xy(spec.use_rocof, spec.scaling)
 
 
 def warm_up() -> None:

@@ -1,35 +1,41 @@
-"""Federated rounds as a pure state machine, with atomic checkpoints (no I/O but files).
+"""Federated rounds as a pure state machine; what it records goes to a store it is handed.
 
 ``FederatedRounds`` decides, for one training run: which round is open, which updates count
 (right round, expected client, first from that client, same names and shapes as the global
 model, finite), when a round closes (everyone expected reported, or the round deadline with
 at least ``min_participants``), what the new global model is (the strategy), and what is
-recorded (``fl_rounds.jsonl``) and checkpointed (``checkpoint.npz``, written atomically
-after every round, before its record line, and holding the whole round history).
-``FederatedRounds.resume`` continues from the last checkpoint and rewrites
-``fl_rounds.jsonl`` from it, so a restarted aggregator loses no completed round and the
-record stays contiguous wherever the crash fell (between checkpoint and record, or before
-the first checkpoint).
+recorded: after every round the checkpoint (every model and the whole round history, as
+arrays) and then the round's record, handed to ``store`` (``store.checkpoint(arrays)``,
+``store.append(record)``; the run directory's ``rundir.RoundFiles`` writes them, atomically
+and durably; None: nothing is recorded). ``FederatedRounds.resume`` continues from the
+store's last checkpoint and has the record rewritten from it, so a restarted aggregator
+loses no completed round and the record stays contiguous wherever the crash fell (between
+checkpoint and record, or before the first checkpoint).
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from fedgrid.agents.model_set import ModelSet
 from fedgrid.agents.policy import per_client_arrays, read_model_set
-from fedgrid.plant.atomic_file import append_durably, atomic_path, write_atomic
 from fedgrid.server.strategies import ClientUpdate, Strategy
 
-# The training outputs in the aggregator's working directory (the run directory), read back
-# through testbed/contracts/rundir.py
-ROUNDS_FILE = "fl_rounds.jsonl"  # one JSON line per closed round (RoundRecord), appended durably
-CHECKPOINT_FILE = "checkpoint.npz"  # every model (ModelSet) and the round history after every round
-MODEL_FILE = "model.npz"  # the final models (agents.policy.save_model, by the aggregator)
+
+class RoundStore(Protocol):
+    """Where the rounds are recorded (``testbed.contracts.rundir.RoundFiles``)."""
+
+    def checkpoint(self, arrays: dict[str, np.ndarray]) -> None: ...
+
+    def append(self, record: dict) -> None: ...
+
+    def rewrite(self, records: list[dict]) -> None: ...
+
+    def read_checkpoint(self) -> dict[str, np.ndarray] | None: ...
 
 
 @dataclass
@@ -44,7 +50,7 @@ class RoundRecord:
 
 class FederatedRounds:
     def __init__(self, strategy: Strategy, initial: dict[str, np.ndarray], expected: list[str], rounds: int,
-                 min_participants: int, workdir: Path):
+                 min_participants: int, store: RoundStore | None = None):
         if not 1 <= min_participants <= len(expected):
             raise ValueError("min_participants must be between 1 and the number of clients")
         self.strategy = strategy
@@ -52,7 +58,7 @@ class FederatedRounds:
         self.expected = list(expected)
         self.rounds = rounds
         self.min_participants = min_participants
-        self.workdir = Path(workdir)
+        self.store = store
         self.completed = 0  # rounds done
         self.updates: dict[str, ClientUpdate] = {}
         self.rejected: dict[str, str] = {}
@@ -125,43 +131,50 @@ class FederatedRounds:
         self.completed += 1
         self.history.append(record)
         self.updates, self.rejected = {}, {}
-        self._checkpoint()
-        self._append_record(record)
+        self._record(record)
         return record
 
-    # --- files ----------------------------------------------------------------------------------
+    # --- what is recorded ------------------------------------------------------------------------
 
-    def _append_record(self, record: RoundRecord) -> None:
-        append_durably(self.workdir / ROUNDS_FILE, json.dumps(record.__dict__) + "\n")
-
-    def _checkpoint(self) -> None:
+    def checkpoint_arrays(self) -> dict[str, np.ndarray]:
+        """The checkpoint after the last closed round: the round, the strategy's name, the
+        round history (JSON), the global model (``p/<name>``) and the per-client models."""
         history = json.dumps([r.__dict__ for r in self.history])
-        with atomic_path(self.workdir / CHECKPOINT_FILE, durable=True) as tmp:
-            extra = per_client_arrays(self.models) if self.models.per_client else {}
-            np.savez(tmp, __round__=np.array(self.completed), __strategy__=np.array(self.strategy.name),
-                     __history__=np.array(history), **{f"p/{k}": v for k, v in self.global_params.items()}, **extra)
+        extra = per_client_arrays(self.models) if self.models.per_client else {}
+        return {"__round__": np.array(self.completed), "__strategy__": np.array(self.strategy.name),
+                "__history__": np.array(history), **{f"p/{k}": v for k, v in self.global_params.items()}, **extra}
+
+    def _record(self, record: RoundRecord) -> None:
+        if self.store is not None:
+            self.store.checkpoint(self.checkpoint_arrays())
+            self.store.append(record.__dict__)
 
     @classmethod
     def resume(cls, strategy: Strategy, initial: dict[str, np.ndarray], expected: list[str], rounds: int,
-               min_participants: int, workdir: Path) -> FederatedRounds:
-        """A fresh state, or the one of the last checkpoint in ``workdir``; either way
-        ``fl_rounds.jsonl`` is rewritten to exactly the checkpointed rounds."""
-        state = cls(strategy, initial, expected, rounds, min_participants, workdir)
-        path = Path(workdir) / CHECKPOINT_FILE
-        if path.exists():
-            with np.load(path) as ck:
-                if str(ck["__strategy__"]) != strategy.name:
-                    raise ValueError(f"checkpoint was made with {ck['__strategy__']}, not {strategy.name}")
-                params = {k[2:]: ck[k] for k in ck.files if k.startswith("p/")}
-                if params.keys() != state.global_params.keys():
-                    raise ValueError("checkpoint does not match the model")
-                models = read_model_set(ck, params)
-                if any(m.keys() != params.keys() for m in models.models):
-                    raise ValueError("checkpoint's per-client models do not match the model")
-                state.models = models
-                state.completed = int(ck["__round__"])
-                state.history = [RoundRecord(**r) for r in json.loads(str(ck["__history__"]))]
-        records = Path(workdir) / ROUNDS_FILE
-        if records.exists() or state.completed:
-            write_atomic(records, "".join(json.dumps(r.__dict__) + "\n" for r in state.history), durable=True)
+               min_participants: int, store: RoundStore) -> FederatedRounds:
+        """A fresh state, or the one of ``store``'s last checkpoint; either way the store's
+        record is rewritten to exactly the checkpointed rounds."""
+        state = cls(strategy, initial, expected, rounds, min_participants, store)
+        ck = store.read_checkpoint()
+        if ck is not None:
+            if str(ck["__strategy__"]) != strategy.name:
+                raise ValueError(f"checkpoint was made with {ck['__strategy__']}, not {strategy.name}")
+            params = {k[2:]: v for k, v in ck.items() if k.startswith("p/")}
+            if params.keys() != state.global_params.keys():
+                raise ValueError("checkpoint does not match the model")
+            models = read_model_set(_Arrays(ck), params)
+            if any(m.keys() != params.keys() for m in models.models):
+                raise ValueError("checkpoint's per-client models do not match the model")
+            state.models = models
+            state.completed = int(ck["__round__"])
+            state.history = [RoundRecord(**r) for r in json.loads(str(ck["__history__"]))]
+        store.rewrite([r.__dict__ for r in state.history])
         return state
+
+
+class _Arrays(dict):
+    """A dict of arrays read like an opened npz (``files``)."""
+
+    @property
+    def files(self) -> list[str]:
+        return list(self)

@@ -37,7 +37,7 @@ from fedgrid.agents.roles.recording import Recording
 from fedgrid.plant.laws import dpfl, feedback_linearizing
 from fedgrid.plant.modes import Mode, Source
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT, SETPOINT, of_stage
-from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT, agent_role
+from fedgrid.testbed.contracts.names import CENTER, agent_role
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario
 
@@ -115,19 +115,20 @@ class AgentRole(Role):
     # --- grid messages ----------------------------------------------------------------------
 
     def handle(self, topic, msg, now):
-        if msg.kind == "fl_global" and topic == "fl/model" and msg.src == AGGREGATOR:
+        # every kind comes from its topic's one sender (the delivery checked it): fl/model the
+        # aggregator's, grid and pmu the plant's, cmd the center's
+        if msg.kind == "fl_global":
             return self._on_model(msg)
-        if msg.kind == "grid" and msg.src == PLANT:
+        if msg.kind == "grid":
             return self._on_grid(msg)
         if msg.body.get("gen") != self.gen or msg.step is None:
             self.rejected += 1
             return []
         if msg.kind == "pmu":
             return self._on_pmu(msg, now)
-        if msg.kind == "cmd" and msg.src == CENTER:
+        if msg.kind == "cmd":
             return self._on_cmd(msg)
-        if self.recording.enabled and ((msg.kind == "pmu_block" and msg.src == PLANT)
-                                       or (msg.kind == "cmd_block" and msg.src == CENTER)):
+        if self.recording.enabled and msg.kind in ("pmu_block", "cmd_block"):
             return self._on_block(msg)
         self.rejected += 1
         return []
@@ -226,6 +227,10 @@ class AgentRole(Role):
 
     def dataset(self) -> LocalData:
         return self.recording.dataset()
+
+    def outputs(self) -> dict:
+        """A recording agent's samples (``training_data``), {} otherwise."""
+        return {"training_data": self.dataset()} if self.recording.enabled else {}
 
     def on_peer(self, peer, alive, now):
         if peer != CENTER:

@@ -20,6 +20,11 @@ global model as usual and, beside it, its personal model towards the round's glo
 architecture, or one assigning models to clients outside the federation, is rejected
 (``rejected``, ``problem``).
 
+A Byzantine client (``scenario.adversaries``, stage ``training``) sends what its
+``TrainingLies`` (``training_lies``) makes of its honest update. Its local training is its
+``work``: the delivery (``shells.delivery``) runs it before the model reaches ``handle``, on a
+pool with the other clients' under ``testbed run``, and hands it the result.
+
 Emulated links: a global model lost on ``aggregator->Gi`` (its fate is a hash of round and
 broadcast attempt, the envelope's ``step``) is dropped; the update carries the attempt of
 the model it answers, so the aggregator can tell its fate on ``Gi->aggregator``.
@@ -27,14 +32,12 @@ the model it answers, so the aggregator can tell its fate on ``Gi->aggregator``.
 
 from __future__ import annotations
 
-from fedgrid.agents import attacks, training
-from fedgrid.agents.balance import balanced_index
+from fedgrid.agents import training
 from fedgrid.agents.model_set import ModelSet
 from fedgrid.agents.policy import ModelSpec
-from fedgrid.agents.targets import with_target
-from fedgrid.agents.training import LocalData, TrainSettings, ditto_update, local_update, round_seed
+from fedgrid.agents.roles.training_lies import TrainingLies
+from fedgrid.agents.training import LocalData, TrainSettings, ditto_update, fit_arrays, local_update, round_seed
 from fedgrid.server.strategies import local_plan
-from fedgrid.testbed.contracts.adversaries import TRAINING, of_stage
 from fedgrid.testbed.contracts.names import AGGREGATOR, agent_role
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
@@ -44,7 +47,7 @@ MODEL_QUERY_RETRY_S = 1.0  # wall s between asks while no global model has arriv
 
 
 class FLClientRole(Role):
-    def __init__(self, gen: str, scenario: Scenario, data: LocalData, peers: dict[str, LocalData] | None = None):
+    def __init__(self, gen: str, scenario: Scenario, data: LocalData, lies: TrainingLies | None = None):
         super().__init__()
         if scenario.training is None:
             raise ValueError(f"{scenario.name} has no training section")
@@ -56,18 +59,11 @@ class FLClientRole(Role):
         self.name = agent_role(gen)
         self.subscriptions = ("fl/global",)
         self.seed = scenario.seed
-        self.scenario_gens = scenario.generators
         self.spec = ModelSpec.from_training(tr)
         self.settings = TrainSettings(tr.epochs, tr.batch_size, tr.learning_rate, tr.fedprox_mu)
-        self.x, self.y = self._xy(data, tr)
-        # a Byzantine client (scenario.adversaries): its attacks, and its colluders' data (alie, ipm:
-        # ``peers``, shared with it on a side channel), to compute their honest updates too
-        self.attacks = of_stage(scenario.adversaries, TRAINING, gen)
-        self.colluders = {g: self._xy(peers[g], tr) for a in self.attacks if a.attack in ("alie", "ipm")
-                          for g in a.gens if g != gen}
-        self.honest_updates: dict[int, dict] = {}  # stale: its own honest updates by round
-        self.poisoned = 0  # updates sent false
-        self._ahead: tuple | None = None  # (params, seed, local_update's result) computed by the shell
+        self.x, self.y = fit_arrays(data, tr.target, tr.balance, self.spec)
+        self.lies = lies  # a Byzantine client's training attacks (scenario.adversaries), None if honest
+        self._handed: tuple | None = None  # (message, its local training's result), run by the delivery
         self.trained_round = 0
         self.last_update: Out | None = None
         self.last_loss: float | None = None
@@ -82,15 +78,10 @@ class FLClientRole(Role):
         self.plan = local_plan(fed.strategy, fed.strategy_params)
         self.model_entry = -1  # the index of the model it last trained from in the round's set; -1 the global one
 
-    def _xy(self, data: LocalData, tr) -> tuple:
-        data = with_target(data, tr.target)  # training.target: the recorded label, or its transient part
-        if tr.balance is not None:  # training.balance: the transient whole, the settled tail subsampled
-            data = data.subset(balanced_index(data.t, tr.balance))
-        return data.xy(self.spec.use_rocof, self.spec.scaling)
-
-    def attack_in(self, r: int):
-        """The training attack this client carries out in round ``r``, or None."""
-        return next((a for a in self.attacks if a.active_round(r)), None)
+    @property
+    def poisoned(self) -> int:
+        """Updates it sent false."""
+        return self.lies.poisoned if self.lies is not None else 0
 
     def start(self, now):
         return self._ask(now)
@@ -134,37 +125,15 @@ class FLClientRole(Role):
         """The local training a round's models ask for: (function, args)."""
         seed = round_seed(self.seed, self.gen_index, r)
         lam = self.plan.personal_lambda
-        adv = self.attack_in(r)
-        y = attacks.flip_labels(self.y) if adv is not None and adv.attack == "label_flip" else self.y
+        y = self.lies.labels(self.y, r) if self.lies is not None else self.y
         if lam is not None:
             return ditto_update, (self.spec, self.settings, self.x, y, models.params, models.for_client(self.gen),
                                   lam, seed)
         return local_update, (self.spec, self.settings, self.x, y, models.for_client(self.gen), seed)
 
-    def _lie(self, honest: dict, models: ModelSet, r: int) -> dict:
-        """What this client sends in round ``r``: ``honest``, or what its attack makes of it."""
-        adv = self.attack_in(r)
-        if any(a.attack == "stale" for a in self.attacks):
-            self.honest_updates[r] = honest
-        if adv is None:
-            return honest
-        group = None
-        if adv.attack in ("alie", "ipm"):  # every colluder's honest update of this round, in the attack's order
-            group = []
-            for g in adv.gens:
-                if g == self.gen:
-                    group.append(honest)
-                else:
-                    x, y = self.colluders[g]
-                    seed = round_seed(self.seed, self.scenario_gens.index(g), r)
-                    group.append(local_update(self.spec, self.settings, x, y, models.for_client(g), seed, self.pulse)[0])
-        self.poisoned += 1
-        return attacks.poison(adv, honest, models.for_client(self.gen), n_clients=len(self.clients), colluders=group,
-                              history=self.honest_updates, round_=r,
-                              generator=attacks.rng(self.seed, self.gen_index, r, adv.attack))
-
     def handle(self, topic, msg, now):
-        if msg.kind != "fl_global" or msg.src != AGGREGATOR:
+        handed, self._handed = self._handed, None
+        if msg.kind != "fl_global":  # fl/global is the aggregator's (the delivery checked the sender)
             self.rejected += 1
             return []
         r = msg.body["round"]
@@ -184,14 +153,14 @@ class FLClientRole(Role):
             return []
         if r == self.trained_round:
             return [self.last_update._replace(step=msg.step)]
-        fn, args = self._job(models, r)
-        ahead, self._ahead = self._ahead, None
-        if ahead is not None and len(ahead[0]) == len(args) and all(_same(a, b) for a, b in zip(ahead[0], args)):
-            result = ahead[1]
-        else:
+        if handed is not None and handed[0] is msg:
+            result = handed[1]
+        else:  # called without a delivery (a test): the same computation, here
+            fn, args = self._job(models, r)
             result = fn(*args, self.pulse)
         new_params, self.last_loss, train_s = result[:3]
-        new_params = self._lie(new_params, models, r)
+        if self.lies is not None:
+            new_params = self.lies.lie(new_params, models, r, self.pulse)
         self.train_s += train_s
         self.trained_round = r
         self.model_entry = models.entry(self.gen)
@@ -202,18 +171,19 @@ class FLClientRole(Role):
         return [self.last_update]
 
     def work(self, topic, msg):
-        """The local training a new round's global model would start (``local_update``, or
+        """The local training a new round's global model starts (``local_update``, or
         ``ditto_update``)."""
         b = msg.body
         r = b.get("round")
-        if (msg.kind != "fl_global" or msg.src != AGGREGATOR or b.get("done") or not isinstance(r, int)
-                or r <= self.trained_round or not isinstance(b.get("params"), dict)):
+        if (msg.kind != "fl_global" or b.get("done") or not isinstance(r, int)
+                or r <= self.trained_round or not isinstance(b.get("params"), dict)
+                or not self.links.peek(AGGREGATOR, self.gen, "fl_global", msg.step, None, r)):  # lost: not trained
             return None
         models = self._models(b)
         return None if models is None else self._job(models, r)
 
-    def take_work(self, args, result) -> None:
-        self._ahead = (args, result)
+    def take_work(self, msg, result) -> None:
+        self._handed = (msg, result)
 
     def warm_up(self) -> None:
         training.warm_up()
@@ -224,7 +194,3 @@ class FLClientRole(Role):
                 "model_entry": self.model_entry, "poisoned": self.poisoned,
                 **self.links.stats()}
 
-
-def _same(a, b) -> bool:
-    """The same argument of a local training: the same object, or an equal number."""
-    return a is b or (isinstance(a, (int, float)) and isinstance(b, (int, float)) and a == b)

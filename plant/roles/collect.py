@@ -94,7 +94,7 @@ class CollectPlantRole(PlantRole):
     def handle(self, topic, msg, now):
         gen = msg.body.get("gen")
         a, b, _ = self.blocks[self.block] if self.block >= 0 else (None, None, None)
-        if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or msg.src != self.agent_of.get(gen):
+        if self.state != "stepping" or msg.kind != "ack" or topic[4:] != gen or gen not in self.agent_of:
             self.rejected += 1
             return []
         if msg.step != a or msg.body["n"] != b - a or gen not in self.intake.pending:

@@ -74,7 +74,6 @@ class PlantRole(Role):
         self.delta_star = model.machines.delta0.copy()
         self.topo_version = 0
         self.state = "syncing"
-        self.failure: str | None = None  # the run could not be run (a process not ready)
         self.ended: str | None = None  # the run ended before its horizon: the state left the model's bounds
         self.setpoint_bound = setpoint_bound(model.machines.p_mech)  # pu (plant.limits)
         self.saturated: dict[str, int] = {}  # per generator: set-points beyond the bound, saturated
@@ -83,7 +82,6 @@ class PlantRole(Role):
         self.beyond: set[str] = set()  # the machines whose speed left the model's sense (reported once each)
         self.deadline: float | None = None
         self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
-        self.events: list[Event] = []
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -93,6 +91,16 @@ class PlantRole(Role):
         p = self.plant
         rk4_step(p.delta.copy(), p.omega.copy(), np.zeros_like(p.omega), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m,
                  p.dt)
+
+    @property
+    def stepping(self) -> bool:
+        return self.state in ("stepping", "done")
+
+    def outputs(self) -> dict:
+        """The trajectory and how the phase ended (``rundir.write_role_outputs``)."""
+        return {"trajectory": self.trajectory,
+                "result": {"status": self.state, "reason": self.failure, "ended": self.ended, "steps": self.plant.k,
+                           "rejected_role": self.rejected, "repeated_actions": dict(self.repeated)}}
 
     @property
     def alive(self) -> set[str]:
@@ -160,7 +168,7 @@ class PlantRole(Role):
     # --- messages -----------------------------------------------------------------------------
 
     def on_message(self, topic, msg, now):
-        if self.peers.spoke(msg.src):  # the shell checked that ``src`` owns the topic
+        if self.peers.spoke(msg.src):  # the delivery checked that ``src`` owns the topic
             self.events.append(self._event("peer_back", f"{msg.src} is back (liveliness, then its own {msg.kind})",
                                            peer=msg.src))
         if msg.kind == "ready":
@@ -192,7 +200,7 @@ class PlantRole(Role):
                 return []
             source = Source.CPFL if msg.step is not None and msg.step >= self.k_act else Source.NONE
             return self._on_action(gen, msg.step, msg.body["p_u"], source, now)
-        if msg.kind == "act" and msg.src == self.agent_of.get(gen):
+        if msg.kind == "act" and gen in self.agent_of:  # act/<gen> is its agent's (the delivery checked)
             return self._on_action(gen, msg.step, msg.body["p_u"], msg.body["source"], now)
         self.rejected += 1
         return []

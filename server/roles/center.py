@@ -27,7 +27,7 @@ from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.reduction import Topology
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT
-from fedgrid.testbed.contracts.names import CENTER, PLANT
+from fedgrid.testbed.contracts.names import CENTER
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario, check_model
 
@@ -80,9 +80,7 @@ class CenterRole(Role):
         return [Out("grid", "get", {})]
 
     def handle(self, topic, msg, now):
-        if msg.src != PLANT:  # frames and breaker states come from the plant (the PDC) only
-            self.rejected += 1
-            return []
+        # frames and breaker states: their topics are the plant's (the delivery checked the sender)
         if msg.kind == "pdc" and msg.step is not None:
             return self._on_frame(msg, now)
         if msg.kind == "grid":

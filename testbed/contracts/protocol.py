@@ -37,6 +37,7 @@ import re
 from functools import lru_cache
 from typing import NamedTuple
 
+from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import AGENT_TEMPLATE, AGGREGATOR, CENTER, MONITOR, ORCHESTRATOR, PLANT, agent_role
 from fedgrid.testbed.contracts.wire import Message
 
@@ -138,30 +139,35 @@ def key(run_id: str, topic: str) -> str:
     """The Zenoh key of ``topic`` in run ``run_id``."""
     return f"tb/{run_id}/{topic}"
 
+# What each slot or wildcard of a pattern matches: one key segment, one or more, or a launcher
 _SLOTS = {"{gen}": r"(?P<gen>[^/]+)", "{ref}": r"(?P<ref>[^/]+)", "{role}": r"(?P<role>.+)",
-          "{host}": r"(?P<host>host/[^/]+)"}
+          "{host}": r"(?P<host>host/[^/]+)", "**": r".+", "*": r"[^/]+"}
+_PIECES = re.compile(r"(\{gen\}|\{ref\}|\{role\}|\{host\}|\*\*|\*)")
 
 
+@lru_cache(maxsize=1024)
 def _regex(pattern: str) -> re.Pattern:
-    parts = re.split(r"(\{gen\}|\{ref\}|\{role\}|\{host\})", pattern)
-    return re.compile("".join(_SLOTS.get(p, re.escape(p)) for p in parts) + "$")
+    return re.compile("".join(_SLOTS.get(p, re.escape(p)) for p in _PIECES.split(pattern)) + "$")
 
 
-_COMPILED = tuple((_regex(t.pattern), t) for t in TOPICS)
+def match(pattern: str, topic: str) -> dict[str, str] | None:
+    """The one key matcher: whether ``topic`` is a key of ``pattern`` (None if not) and what
+    its slots hold. A subscription's wildcards read as Zenoh's: ``*`` is one key segment
+    (``pmu/*`` matches ``pmu/G3``), ``**`` one or more (``ctl/ready/**`` matches
+    ``ctl/ready/agent/G3``); a ``TOPICS`` row's slots: ``{gen}`` and ``{ref}`` one segment,
+    ``{role}`` one or more, ``{host}`` ``host/<name>``. Anything else matches itself."""
+    m = _regex(pattern).match(topic)
+    return None if m is None else m.groupdict()
+
+
+def topic_matches(pattern: str, topic: str) -> bool:
+    """Whether a subscription ``pattern`` reaches ``topic`` (``match``)."""
+    return _regex(pattern).match(topic) is not None
 
 
 @lru_cache(maxsize=4096)
 def _rows(topic: str) -> tuple[tuple[Topic, dict], ...]:
-    return tuple((t, m.groupdict()) for rx, t in _COMPILED if (m := rx.match(topic)))
-
-
-def topic_matches(pattern: str, topic: str) -> bool:
-    """``pmu/*`` matches ``pmu/G3``, ``ctl/ready/**`` also ``ctl/ready/agent/G3``; otherwise exact."""
-    if pattern.endswith("/**"):
-        return topic.startswith(pattern[:-2]) and len(topic) > len(pattern) - 2
-    if pattern.endswith("/*"):
-        return topic.startswith(pattern[:-1]) and "/" not in topic[len(pattern) - 1:]
-    return pattern == topic
+    return tuple((t, slots) for t in TOPICS if (slots := match(t.pattern, topic)) is not None)
 
 
 def kinds_for_topic(topic: str) -> frozenset[str]:
@@ -184,6 +190,7 @@ def pace_interval(topic: str, how: str = "put") -> float | None:
     return None if cap is None else PACE_FACTOR / cap
 
 
+@lru_cache(maxsize=8192)
 def sender_ok(topic: str, src: str) -> bool:
     """Whether process ``src`` owns ``topic`` (may send on it), by ``TOPICS``."""
     for t, slots in _rows(topic):
@@ -204,7 +211,17 @@ def _no_pulse(now: float | None = None) -> None:
 
 
 class Role:
-    """Base of every role: answers ``sync`` with ``ready`` and stops on ``end``."""
+    """Base of every role: answers ``sync`` with ``ready`` and stops on ``end``.
+
+    What a shell may read from a role, and nothing else: ``name``, ``subscriptions``,
+    ``queryable``, ``done``, ``failure``, ``stepping``, ``notes`` (taken and cleared), ``events`` (only
+    grows: the shell records and publishes the new ones), ``stats()`` (its telemetry) and,
+    at the end of its phase, ``outputs()`` (what the run directory keeps of it,
+    ``rundir.write_role_outputs``). It drives the role through ``warm_up``, ``start``,
+    ``on_message``, ``on_peer``, ``on_timer`` (at ``next_deadline()``), ``answer``,
+    ``flooded``, ``work`` / ``take_work``, and sets ``pulse``; the rules of what reaches a
+    role are the shells' one ``shells.delivery.Delivery``: a message a role gets comes from
+    the owner of its topic (``sender_ok``), so no role checks ``msg.src``."""
 
     name: str = "role"
     subscriptions: tuple[str, ...] = ("ctl/sync", "ctl/end")
@@ -212,9 +229,23 @@ class Role:
 
     def __init__(self) -> None:
         self.done = False
+        self.failure: str | None = None  # why the role's phase could not be run (the process exits 3)
         self.rejected = 0  # messages dropped by the role's own checks (stale, duplicate, unexpected)
         self.notes: list[str] = []  # log lines for the shell to write (and clear)
+        self.events: list[Event] = []  # what happened, in order (the shell records and publishes the new ones)
         self.pulse = _no_pulse  # a long computation inside a handler calls it now and then (the shell's heartbeat)
+
+    @property
+    def stepping(self) -> bool:
+        """Whether the role's phase is under way (the plant: stepping, or done stepping); the
+        shell notes when it first is (``started_wall``)."""
+        return False
+
+    def outputs(self) -> dict:
+        """What the role leaves in the run directory at the end of its phase, by name
+        (``rundir.write_role_outputs``): the plant's ``trajectory`` and ``result``, a
+        recording agent's ``training_data``; {} for the others."""
+        return {}
 
     def answer(self, topic: str) -> list[Out]:
         """Replies to a query on ``queryable``."""
@@ -237,18 +268,19 @@ class Role:
 
     def work(self, topic: str, msg: Message) -> tuple | None:
         """The heavy, pure computation ``on_message(topic, msg)`` would do, as ``(function,
-        args)`` (picklable; None: none). A shell with workers may run several roles' at once
-        and hand each result back with ``take_work`` before it delivers the message; the role
-        computes it itself otherwise, with the same result."""
+        args)`` (picklable; None: none). The delivery runs it before it delivers the message
+        (on the shell's pool, several roles' at once, or in place with ``pulse`` as a last
+        argument) and hands the result back with ``take_work(msg, result)``; the role uses
+        it in ``on_message`` for that very message. The result is the same wherever it ran."""
         return None
 
-    def take_work(self, args: tuple, result) -> None:
+    def take_work(self, msg: Message, result) -> None:
         pass
 
     def warm_up(self) -> None:
-        """First-use costs of the role's heavy code (numba's kernels, torch's first optimizer
-        step), paid once before the shell's loop starts, not inside a handler (where they
-        would silence the heartbeat for seconds on a loaded machine)."""
+        """First-use costs of the role's heavy code (numba's kernels), paid once before the
+        shell's loop starts, not inside a handler (where they would silence the heartbeat for
+        seconds on a loaded machine)."""
 
     def on_peer(self, peer: str, alive: bool, now: float) -> list[Out]:
         return []

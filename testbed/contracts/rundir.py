@@ -30,15 +30,13 @@ import numpy as np
 import yaml
 
 from fedgrid.agents.features import LocalData
-from fedgrid.plant.atomic_file import atomic_path, write_atomic
-from fedgrid.server.rounds import CHECKPOINT_FILE as CHECKPOINT_FILE  # re-exported: readers import them from here
-from fedgrid.server.rounds import MODEL_FILE as MODEL_FILE
-from fedgrid.server.rounds import ROUNDS_FILE as ROUNDS_FILE
+from fedgrid.agents.model_set import ModelSet
+from fedgrid.agents.policy import ModelSpec, load_model_set, save_model
+from fedgrid.plant.atomic_file import append_durably, atomic_path, write_atomic
 from fedgrid.testbed.contracts.events import Event
-from fedgrid.testbed.contracts.names import Phase
+from fedgrid.testbed.contracts.names import PLANT, Phase, gen_of
 
-# The run directory's names (the training outputs ROUNDS_FILE, CHECKPOINT_FILE and MODEL_FILE
-# are server/rounds.py's: the aggregator writes them)
+# The run directory's names
 SCENARIO_FILE = "scenario.yaml"  # the resolved scenario
 TRAJECTORY_FILE = "trajectory.npz"  # the plant's trajectory (TRAJECTORY_KEYS)
 METRICS_FILE = "metrics.json"
@@ -51,6 +49,11 @@ PROVENANCE_FILE = "provenance.json"  # what produced the run (testbed/runs/prove
 TRAINING_DIR = "training"  # the collect phase's outputs (the training run)
 LOGS_DIR = "logs"  # testbed up: one log per process (logs/<phase>/ for collect and train)
 ROLE_EVENTS_DIR = "role_events"
+ROUNDS_FILE = "fl_rounds.jsonl"  # one JSON line per closed round (server.rounds.RoundRecord), appended durably
+CHECKPOINT_FILE = "checkpoint.npz"  # every model (ModelSet) and the round history after every round
+MODEL_FILE = "model.npz"  # the final models (agents.policy's format, written by write_model)
+TRAINING_DATA_DIR = "data"  # under training/: one <Gi>.npz per recording agent
+TRAINING_RUN_PREFIX = "run"  # under training/: run1/, run2/, ... with several training faults
 
 
 def default_run_dir(name: str, root: Path = Path("logs")) -> Path:
@@ -219,8 +222,9 @@ def finish_collect(run_dir: Path, training_scenario: dict) -> None:
     write_events(tdir / EVENTS_FILE, take_role_events(run_dir, Phase.COLLECT))
 
 
-TRAINING_DATA_DIR = "data"  # under training/: one <Gi>.npz per recording agent
-TRAINING_RUN_PREFIX = "run"  # under training/: run1/, run2/, ... with several training faults
+def data_path(run_dir: Path, gen: str) -> Path:
+    """Where agent ``gen``'s recorded training samples are: ``training/data/<gen>.npz``."""
+    return Path(run_dir) / TRAINING_DIR / TRAINING_DATA_DIR / f"{gen}.npz"
 
 
 def training_run_dir(run_dir: Path, run: int) -> Path:
@@ -252,7 +256,7 @@ def merge_training_data(run_dir: Path, runs: int) -> dict[str, LocalData]:
     for file in sorted(first.glob("*.npz")):
         parts = [LocalData.load(training_run_dir(run_dir, k) / TRAINING_DATA_DIR / file.name) for k in range(runs)]
         merged[file.stem] = LocalData.concat(parts)
-        merged[file.stem].save(Path(run_dir) / TRAINING_DIR / TRAINING_DATA_DIR / file.name)
+        merged[file.stem].save(data_path(run_dir, file.stem))
     return merged
 
 
@@ -294,6 +298,111 @@ def rounds_done(run_dir: Path) -> int:
         return (Path(run_dir) / ROUNDS_FILE).read_bytes().count(b"\n")
     except OSError:
         return 0
+
+
+# --- what the roles leave (both shells write it here: node for its one role, pipeline for all) ----
+
+
+class RoleEvents:
+    """The events of one role in one phase, recorded as they are emitted (``take``): appended
+    to ``role_events_file(out, phase, role)``, so that a role killed mid-phase keeps what it
+    emitted. Without a run directory (``out`` None) nothing is written; ``take`` still hands
+    out the new events (for the shell to publish). ``resume``: add to what an earlier process
+    of the role recorded (the aggregator's ``--resume``); otherwise that is removed."""
+
+    def __init__(self, out: Path | None, phase: str, role: str, resume: bool = False):
+        self.file = role_events_file(out, phase, role) if out is not None else None
+        self.taken = 0
+        if self.file is not None and not resume:
+            self.file.unlink(missing_ok=True)
+
+    def take(self, events: list[Event]) -> list[Event]:
+        """The events of ``events`` (a role's ``Role.events``, which only grows) since the
+        last call, recorded."""
+        if len(events) <= self.taken:
+            return []
+        new, self.taken = events[self.taken:], len(events)
+        if self.file is not None:
+            append_events(self.file, new)
+        return new
+
+
+def write_role_outputs(out: Path, phase: str, role: str, outputs: dict, started_wall: float | None = None,
+                       rejected_wire: dict[str, int] | None = None) -> LocalData | None:
+    """The end-of-phase files of role ``role`` from its ``Role.outputs()``: the plant's
+    ``trajectory.npz`` and ``plant_result.json`` in the phase's directory (``training/`` in
+    collect), a recording agent's ``training/data/<Gi>.npz``. The plant result adds the
+    shell's ``started_wall`` (epoch s when it began stepping; None in one process) and
+    ``rejected_wire`` (messages the shell refused, by reason). Returns a recording agent's
+    data (the in-process train phase takes it from here), else None."""
+    if role == PLANT:
+        where = phase_dir(out, phase)
+        write_trajectory(where, outputs["trajectory"])
+        r = outputs["result"]
+        write_plant_result(where, {"status": r["status"], "reason": r["reason"], "ended": r["ended"],
+                                   "steps": r["steps"], "started_wall": started_wall,
+                                   "rejected_wire": dict(rejected_wire or {}), "rejected_role": r["rejected_role"],
+                                   "repeated_actions": dict(r["repeated_actions"])})
+        return None
+    data = outputs.get("training_data")
+    if data is not None and phase == Phase.COLLECT and gen_of(role) is not None:
+        data.save(data_path(out, gen_of(role)))
+        return data
+    return None
+
+
+def write_model(run_dir: Path, spec: ModelSpec, params: dict[str, np.ndarray], meta: dict,
+                models: ModelSet | None = None) -> None:
+    """``model.npz``: the trained models, in ``agents.policy``'s format (``save_model``)."""
+    save_model(Path(run_dir) / MODEL_FILE, spec, params, meta, models)
+
+
+def read_model(run_dir: Path) -> tuple[ModelSpec, ModelSet, dict] | None:
+    """(spec, every model, meta) of the run directory's ``model.npz``, None without one;
+    ValueError if it does not fit its spec (``agents.policy.load_model_set``)."""
+    path = Path(run_dir) / MODEL_FILE
+    return load_model_set(path) if path.exists() else None
+
+
+class RoundFiles:
+    """The federated rounds' files in ``run_dir``: ``checkpoint.npz`` (written atomically and
+    durably after every round, before its record line) and ``fl_rounds.jsonl`` (one line
+    per closed round, appended durably). The content is ``server.rounds.FederatedRounds``'s;
+    it hands this object what to write (``checkpoint``, ``append``, ``rewrite``) and reads
+    the last checkpoint back (``read_checkpoint``)."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = Path(run_dir)
+
+    @property
+    def checkpoint_file(self) -> Path:
+        return self.run_dir / CHECKPOINT_FILE
+
+    def checkpoint(self, arrays: dict[str, np.ndarray]) -> None:
+        with atomic_path(self.checkpoint_file, durable=True) as tmp:
+            np.savez(tmp, **arrays)
+
+    def append(self, record: dict) -> None:
+        append_durably(self.run_dir / ROUNDS_FILE, json.dumps(record) + "\n")
+
+    def rewrite(self, records: list[dict]) -> None:
+        """``fl_rounds.jsonl`` made exactly ``records`` (a resumed training's checkpointed
+        rounds); left alone when there is none and nothing to write."""
+        file = self.run_dir / ROUNDS_FILE
+        if records or file.exists():
+            write_atomic(file, "".join(json.dumps(r) + "\n" for r in records), durable=True)
+
+    def read_checkpoint(self) -> dict[str, np.ndarray] | None:
+        """Every array of the last checkpoint, None without one."""
+        if not self.checkpoint_file.exists():
+            return None
+        with np.load(self.checkpoint_file) as ck:
+            return {k: ck[k] for k in ck.files}
+
+
+def write_scenario_text(path: Path, text: str) -> None:
+    """``scenario.yaml`` as received (a launcher on another host is handed the resolved text)."""
+    write_atomic(Path(path) / SCENARIO_FILE, text)
 
 
 @dataclass

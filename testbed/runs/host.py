@@ -34,11 +34,16 @@ import signal
 import sys
 from pathlib import Path
 
-from fedgrid.plant.atomic_file import write_atomic
 from fedgrid.testbed.contracts.access import AccessError, Credential, credential_file, load_credential
 from fedgrid.testbed.contracts.names import ORCHESTRATOR, Phase, host_user
 from fedgrid.testbed.contracts.protocol import Out, Role
-from fedgrid.testbed.contracts.rundir import SCENARIO_FILE, keep_training_run, logs_dir, merge_training_data
+from fedgrid.testbed.contracts.rundir import (
+    SCENARIO_FILE,
+    keep_training_run,
+    logs_dir,
+    merge_training_data,
+    write_scenario_text,
+)
 from fedgrid.testbed.contracts.scenario import load_scenario
 from fedgrid.testbed.contracts.wire import Message
 from fedgrid.testbed.runs.supervisor import ForkLauncher, Group, PopenLauncher
@@ -107,7 +112,7 @@ class HostRole(Role):
 
     def _start_role(self, role: str, body: dict) -> None:
         phase, run = body["phase"], body["training_run"]
-        write_atomic(self.out / SCENARIO_FILE, body["scenario"])
+        write_scenario_text(self.out, body["scenario"])
         self._keep_recordings(phase, run)
         argv = [sys.executable, *ForkLauncher.NODE, role, "--run-id", self.run_id, "--connect", self.connect,
                 "--scenario", str(self.out / SCENARIO_FILE), "--out", str(self.out), "--phase", phase]

@@ -518,7 +518,7 @@ def _on_telemetry(sample, run: Run, telemetry: dict, prefix: str) -> None:
 
 def _on_event(sample, run: Run) -> None:
     """A role's event on the bus, for the observers (each role records its own events in
-    the run directory, ``shells.phase_outputs``)."""
+    the run directory, ``rundir.write_role_outputs``)."""
     try:
         msg = wire.decode(sample.payload.to_bytes(), frozenset({"event"}))
     except wire.DecodeError:

@@ -1,7 +1,7 @@
 """``testbed run`` in one process: the phase driver (``phases``) with the in-process shell.
 
 Phase outputs in the run directory, written by the same functions as under ``testbed up``
-(``shells.phase_outputs``, ``rundir``): ``training/`` (the training run's scenario,
+(``rundir``): ``training/`` (the training run's scenario,
 trajectory, events, ``plant_result.json`` and ``data/<Gi>.npz`` per agent),
 ``fl_rounds.jsonl``, ``checkpoint.npz``, ``model.npz``; then the execution's files. The
 recorded data go from the collect phase to the train phase in memory (the files are the
@@ -17,14 +17,13 @@ from pathlib import Path
 from fedgrid.agents.features import LocalData
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.events import Event
-from fedgrid.testbed.contracts.names import PLANT, Phase
+from fedgrid.testbed.contracts.names import PLANT, Phase, gen_of
 from fedgrid.testbed.contracts.protocol import Role
-from fedgrid.testbed.contracts.rundir import finish_collect, take_run_events, write_scenario
+from fedgrid.testbed.contracts.rundir import finish_collect, take_run_events, write_role_outputs, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
 from fedgrid.testbed.runs.phases import drive
 from fedgrid.testbed.runs.run_metrics import finish_run_dir
 from fedgrid.testbed.shells.inprocess import run_phase
-from fedgrid.testbed.shells.phase_outputs import RoleEvents, write_role_outputs
 from fedgrid.testbed.shells.workers import train_workers, worker_pool
 
 
@@ -64,14 +63,15 @@ class InProcessPhases:
             self.stats.update({name: role.stats() for name, role in roles.items()})
 
     def _outputs(self, phase: str, roles: dict[str, Role], append: bool = False) -> None:
-        """Every role's events and end-of-phase files, as each node writes its own. A
-        recording agent's data go to ``data``, after those of the earlier training runs
-        with ``append`` (the same concatenation as the merged files)."""
+        """Every role's end-of-phase files, as each node writes its own (their events were
+        recorded as they were emitted). A recording agent's data go to ``data``, after those
+        of the earlier training runs with ``append`` (the same concatenation as the merged
+        files)."""
         for name, role in roles.items():
-            RoleEvents(self.out, phase, name).take(role)
-            data = write_role_outputs(self.out, phase, role)
+            data = write_role_outputs(self.out, phase, name, role.outputs())
             if data is not None:
-                self.data[role.gen] = LocalData.concat([self.data[role.gen], data]) if append else data
+                gen = gen_of(name)
+                self.data[gen] = LocalData.concat([self.data[gen], data]) if append else data
 
 
 def _train_single_threaded(scenario: Scenario, model: GridModel, out: Path, data: dict[str, LocalData]):

@@ -7,10 +7,10 @@ handed (an inherited pipe from ``testbed up``, or a 0600 file for a role on anot
 Receive path: subscriber callbacks put raw samples on the inbox (``inbox.FairInbox``: one
 bounded lane per topic, drained in turn, so that a sender flooding its own topic is dropped
 and named, ``role.flooded``, and the others are served as before; a sample larger than its
-topic's kinds may be, ``wire.MAX_BYTES``, is refused there, before it is copied); the main thread decodes and
-validates each one (a bad one, or one whose ``src`` does not own its topic: ``wrong_src``, is
-dropped, counted by reason, and logged), then hands it to the role; what
-the role returns is encoded and published. Queries (``get``) and their replies, and queries
+topic's kinds may be, ``wire.MAX_BYTES``, is refused there, before it is copied); the main
+thread decodes and validates each one (a bad one is dropped, counted by reason, and logged)
+and hands it to the role through the delivery rules both shells share (``shells.delivery``:
+sender binding, peers, work, floods); what the role returns is encoded and published. Queries (``get``) and their replies, and queries
 to a role's queryable, go through the same queue. Control-loop topics use congestion
 control BLOCK, telemetry and events DROP. Every put and query on a key the router caps waits,
 if it must, until ``PACE_FACTOR`` / ``max_hz`` has passed since the last one there
@@ -20,10 +20,10 @@ main loop, and from within a long handler through ``role.pulse`` (an FL client's
 training beats after every mini-batch), so it stops exactly when the main thread stops
 making progress. SIGUSR1 / SIGUSR2 inject a deadlock / a busy loop (``procutil``; sent before
 the handlers are installed, in the first moments of the process, they kill it instead). The
-role's events are recorded as they are emitted and published on ``events``; at the end the
-plant writes ``trajectory.npz`` and ``plant_result.json`` (under ``training/`` in the collect
-phase), and a recording agent its ``training/data/<Gi>.npz`` (``phase_outputs``, as under
-``testbed run``).
+role's events are recorded as they are emitted and published on ``events/<role>``; at the
+end its ``outputs()`` go to the run directory (``rundir.write_role_outputs``, as under
+``testbed run``): the plant's ``trajectory.npz`` and ``plant_result.json`` (under
+``training/`` in the collect phase), a recording agent's ``training/data/<Gi>.npz``.
 """
 
 from __future__ import annotations
@@ -35,25 +35,24 @@ import os
 import sys
 import time
 import traceback
-from collections import Counter
 from pathlib import Path
 
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.access import AccessError, Credential, load_credential, read_credential_fd
-from fedgrid.testbed.contracts.names import PHASES, PLANT, Phase
-from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, sender_ok
+from fedgrid.testbed.contracts.names import PHASES, Phase
+from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic
+from fedgrid.testbed.contracts.rundir import RoleEvents, write_role_outputs
 from fedgrid.testbed.contracts.scenario import ScenarioError, grid_model, load_scenario
 from fedgrid.testbed.shells.bus import Tls, add_tls_arguments, key, open_client, tls_from
+from fedgrid.testbed.shells.delivery import Delivery
 from fedgrid.testbed.shells.inbox import QUERIES, FairInbox, RateGate
 from fedgrid.testbed.shells.pacing import Pacer
-from fedgrid.testbed.shells.phase_outputs import RoleEvents, write_role_outputs
 from fedgrid.testbed.shells.phase_roles import build_role
 from fedgrid.testbed.shells.procutil import Stop, die_with_parent, install_hang_injection, raise_on_signals
 
 TELEMETRY_PERIOD_S = 0.5
 QUERY_TIMEOUT_MS = 2000
 QUERY = "?"  # inbox marker of a query to the role's queryable
-LOG_FIRST_REJECTS = 20  # per reason; after that one line per 1000
 
 
 class ZenohShell:
@@ -61,7 +60,7 @@ class ZenohShell:
                  gens: tuple[str, ...] | None = None, credential: Credential | None = None, tls: Tls | None = None,
                  events: RoleEvents | None = None):
         self.role = role
-        self.events = events or RoleEvents(None, "", role.name)  # the role's events: recorded, then published
+        self.delivery = Delivery(role, events, lambda line: log.warning("%s", line))
         self.credential, self.tls = credential, tls
         self.gens = gens  # the run's generators: what the decoder checks arrays and names against
         self.run_id = run_id
@@ -73,16 +72,12 @@ class ZenohShell:
         self.pacer = Pacer()  # the send clock of every capped key (protocol.pace_interval)
         self.events_topic = f"events/{role.name}"
         self._caps: dict[str, int] = {}  # per key: the largest payload its topic's kinds may be (wire.max_bytes)
-        self.rejects: Counter[str] = Counter()
         self.handler_errors = 0
-        self.received = 0
         self.sent = 0
         self.seq = 0
         self._publishers: dict[str, object] = {}
         self.started_wall: float | None = None  # when the role began stepping (plant), wall clock
         self._kinds: dict[str, frozenset[str]] = {}
-        self.received_by_topic: Counter[str] = Counter()
-        self.malformed_by_topic: Counter[str] = Counter()
         self.session = None
         self.beats = 0  # telemetry messages sent: the heartbeat the orchestrator's watchdog counts
         self.next_telemetry = 0.0  # monotonic s
@@ -116,11 +111,9 @@ class ZenohShell:
             self.pacer.wait(o.topic)
             self._publisher(o.topic).put(self._encode(o))
             self.sent += 1
-        if self.role.notes:
-            for line in self.role.notes:
-                self.log.info("%s", line)
-            self.role.notes.clear()
-        for ev in self.events.take(self.role):
+        for line in self.delivery.take_notes():
+            self.log.info("%s", line)
+        for ev in self.delivery.take_events():
             self.pacer.wait(self.events_topic)
             self._publisher(self.events_topic).put(self._encode(Out(self.events_topic, "event",
                                                                     {"kind": ev.kind, "what": ev.what[:400]}, ev.step, ev.t)))
@@ -158,13 +151,6 @@ class ZenohShell:
         peer_key, alive = str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT
         self.inbox.put_peer(peer_key, alive, (None, (peer_key, alive)))
 
-    def reject(self, topic: str, reason: str, detail: str) -> None:
-        self.rejects[reason] += 1
-        self.malformed_by_topic[topic] += 1
-        n = self.rejects[reason]
-        if n <= LOG_FIRST_REJECTS or n % 1000 == 0:
-            self.log.warning("rejected message on %s: %s (%s, %d so far)", topic, reason, detail[:120], n)
-
     # --- the loop ---------------------------------------------------------------------------------
 
     def run(self) -> None:
@@ -189,8 +175,8 @@ class ZenohShell:
             self.session.close()
 
     def _loop(self) -> None:
-        role = self.role
-        self.send(role.start(time.monotonic()))
+        role, delivery = self.role, self.delivery
+        self.send(delivery.start(time.monotonic()))
         alive_prefix = self.prefix + "alive/"
         while not role.done:
             now = time.monotonic()
@@ -209,7 +195,7 @@ class ZenohShell:
                             peer = peer_key[len(alive_prefix):]
                             if peer != role.name:
                                 self.log.info("peer %s %s", peer, "alive" if alive else "gone")
-                                self.send(role.on_peer(peer, alive, now))
+                            self.send(delivery.peer(peer, alive, now))
                     else:
                         self._deliver(key_expr, data, now)
                 except Stop:
@@ -220,10 +206,8 @@ class ZenohShell:
             floods = self.inbox.floods()
             if floods:
                 self._flooded(floods, now)
-            deadline = role.next_deadline()
-            if deadline is not None and now >= deadline:
-                self.send(role.on_timer(now))
-            if self.started_wall is None and getattr(role, "state", None) in ("stepping", "done"):
+            self.send(delivery.timer(now))
+            if self.started_wall is None and role.stepping:
                 self.started_wall = time.time()
                 self.log.info("started stepping")
             self.pulse(now)
@@ -231,9 +215,7 @@ class ZenohShell:
     def _flooded(self, floods: dict[str, int], now: float) -> None:
         for key_expr, n in floods.items():
             topic = f"queries to {self.role.queryable}" if key_expr == QUERIES else key_expr.removeprefix(self.prefix)
-            self.rejects["flood"] += n
-            self.malformed_by_topic[topic] += n
-            self.send(self.role.flooded(topic, n, self.inbox.dropped[key_expr], now))
+            self.send(self.delivery.flood(topic, n, self.inbox.dropped[key_expr], now))
 
     def pulse(self, now: float | None = None) -> None:
         """Send the telemetry (the heartbeat) if it is due: from the loop, and from within a
@@ -249,29 +231,25 @@ class ZenohShell:
         if kinds is None:
             kinds = self._kinds[topic] = kinds_for_topic(topic)
         if data is None:
-            self.reject(topic, "oversize", f"more than {wire.max_bytes(kinds)} bytes, refused unread")
+            self.delivery.reject(topic, "oversize", f"more than {wire.max_bytes(kinds)} bytes, refused unread")
             return
         try:
             msg = wire.decode(data, kinds, self.gens)
         except wire.DecodeError as exc:
-            self.reject(topic, exc.reason, str(exc))
+            self.delivery.reject(topic, exc.reason, str(exc))
             return
-        if not sender_ok(topic, msg.src):  # e.g. G5's credential speaking for G6, were an ACL loosened
-            self.reject(topic, "wrong_src", f"{msg.src!r} does not send on {topic}")
-            return
-        self.received += 1
-        self.received_by_topic[topic] += 1
-        self.send(self.role.on_message(topic, msg, now))
+        self.send(self.delivery.message(topic, msg, now))
 
     def send_telemetry(self) -> None:
         self.beats += 1
         stats = {k: v for k, v in self.role.stats().items() if isinstance(v, (int, float, str, bool))}
-        stats.update({"pid": os.getpid(), "beat": self.beats, "received": self.received, "sent": self.sent,
-                      "handler_errors": self.handler_errors, "rejected_wire": sum(self.rejects.values()), "wall_time": time.time(),
+        d = self.delivery
+        stats.update({"pid": os.getpid(), "beat": self.beats, "received": d.received, "sent": self.sent,
+                      "handler_errors": self.handler_errors, "rejected_wire": sum(d.rejects.values()), "wall_time": time.time(),
                       "started_wall": self.started_wall, "paced": self.pacer.waited, "paced_s": self.pacer.waited_s})
-        stats.update({f"rejected_{r}": n for r, n in self.rejects.items()})
-        stats.update({f"recv:{t}": n for t, n in self.received_by_topic.items()})
-        stats.update({f"malformed:{t}": n for t, n in self.malformed_by_topic.items()})
+        stats.update({f"rejected_{r}": n for r, n in d.rejects.items()})
+        stats.update({f"recv:{t}": n for t, n in d.received_by_topic.items()})
+        stats.update({f"malformed:{t}": n for t, n in d.refused_by_topic.items()})
         self.send([_telemetry(self.role.name, stats)])
 
 
@@ -329,9 +307,9 @@ def _run(args, log: logging.Logger) -> int:
     except (ScenarioError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    role.warm_up()  # before the loop: its first-use costs must not silence the heartbeat
     shell = ZenohShell(role, args.run_id, args.connect, log, scenario.generators, credential, tls,
                        RoleEvents(out, args.phase, args.role, resume=args.resume))
+    shell.delivery.warm_up()  # before the loop: its first-use costs must not silence the heartbeat
     try:
         shell.run()
     except Stop:
@@ -342,10 +320,11 @@ def _run(args, log: logging.Logger) -> int:
         log.error("cannot connect to the router at %s as %s: %s", args.connect, credential.user if credential else
                   "an anonymous client", str(exc).split(" at ")[0])
         return 2
-    data = write_role_outputs(out, args.phase, role, shell.started_wall, shell.rejects) if out else None
+    data = (write_role_outputs(out, args.phase, role.name, role.outputs(), shell.started_wall, shell.delivery.rejects)
+            if out else None)
     if data is not None:
         log.info("recorded %d samples", len(data))
-    if args.role == PLANT and role.failure:
+    if role.failure:
         log.error("run failed: %s", role.failure)
         return 3
     log.info("%s done (%s)", role.name, json.dumps(role.stats()))

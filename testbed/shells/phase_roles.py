@@ -12,14 +12,17 @@ from pathlib import Path
 
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.roles.agent import AgentRole
+from fedgrid.agents.roles.fl_client import FLClientRole
+from fedgrid.agents.roles.training_lies import training_lies
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.collect import CollectPlantRole
 from fedgrid.plant.roles.plant import PlantRole
-from fedgrid.server.roles.aggregator import AggregatorRole
 from fedgrid.server.roles.center import CenterRole
+from fedgrid.server.roles.model_server import ModelServer
+from fedgrid.server.roles.round_runner import RoundRunner
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PHASES, PLANT, Phase, agent_role, gen_of
 from fedgrid.testbed.contracts.protocol import Role
-from fedgrid.testbed.contracts.rundir import TRAINING_DIR
+from fedgrid.testbed.contracts.rundir import data_path
 from fedgrid.testbed.contracts.scenario import Scenario
 
 
@@ -48,17 +51,13 @@ def phase_roles(phase: str, scenario: Scenario) -> tuple[str, ...]:
     raise ValueError(f"unknown phase {str(phase)!r} ({', '.join(PHASES)})")
 
 
-def data_path(workdir: Path, gen: str) -> Path:
-    """Where agent ``gen`` keeps its recorded training samples."""
-    return Path(workdir) / TRAINING_DIR / "data" / f"{gen}.npz"
-
-
 def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | None = None, phase: str = Phase.EXECUTE,
                workdir: Path | None = None, resume: bool = False, data: dict[str, LocalData] | None = None,
                training_run: int = 0) -> Role:
-    """One role of a phase by its name: plant, center, aggregator or agent/<Gi>. An FL
-    client trains on its own entry of ``data`` (recordings by generator) if given, else on
-    its recording in ``workdir``; a colluding Byzantine client also gets its colluders'
+    """One role of a phase by its name: plant, center, aggregator (the round runner in
+    train, the model server in execute) or agent/<Gi>. An FL client trains on its own entry
+    of ``data`` (recordings by generator) if given, else on its recording in ``workdir``; a
+    Byzantine one gets its training attacks, a colluding one its colluders' data too
     (``scenario.adversaries``). In collect the roles run training run ``training_run``
     (0-based, of ``training.runs``)."""
     names = phase_roles(phase, scenario)
@@ -72,15 +71,11 @@ def build_role(name: str, scenario: Scenario, model: GridModel, clock: str | Non
     if name == CENTER:
         return CenterRole(grid, model)
     if name == AGGREGATOR:
-        return AggregatorRole(scenario, phase, workdir, resume)
+        return RoundRunner(scenario, workdir, resume) if phase == Phase.TRAIN else ModelServer(scenario, workdir)
     gen = gen_of(name)
     if phase == Phase.TRAIN:
-        from fedgrid.agents.roles.fl_client import FLClientRole
-
         def recording(g: str) -> LocalData:
             return data[g] if data and g in data else LocalData.load(data_path(workdir or Path("."), g))
 
-        colluders = {g for a in scenario.adversaries if gen in a.gens and a.attack in ("alie", "ipm") for g in a.gens}
-        return FLClientRole(gen, scenario, recording(gen), {g: recording(g) for g in colluders - {gen}})
-
+        return FLClientRole(gen, scenario, recording(gen), training_lies(gen, scenario, recording))
     return AgentRole(gen, grid, record=phase == Phase.COLLECT)

@@ -26,9 +26,8 @@ import numpy as np
 from fedgrid.agents.balance import run_starts
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import LearnedPolicy, load_model
-from fedgrid.testbed.contracts.rundir import MODEL_FILE, SCENARIO_FILE, read_trajectory
+from fedgrid.testbed.contracts.rundir import MODEL_FILE, SCENARIO_FILE, data_path, read_trajectory
 from fedgrid.testbed.contracts.scenario import load_scenario
-from fedgrid.testbed.shells.phase_roles import data_path
 
 REST_S = 100.0  # s: the end of each training run taken as "at rest"
 T_PROBES = (1.0, 300.0, 1000.0)  # s: where Pa_hat(0, 0, 0, t) is shown

@@ -10,9 +10,11 @@ from fedgrid.agents.policy import LearnedPolicy, ModelSpec, initial_params, load
 from fedgrid.agents.roles.fl_client import FLClientRole
 from fedgrid.agents.training import get_params
 from fedgrid.plant.network import load_ieee39
-from fedgrid.server.roles.aggregator import AggregatorRole
+from fedgrid.server.roles.model_server import ModelServer
+from fedgrid.server.roles.round_runner import RoundRunner
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.contracts.wire import Message
+from fedgrid.testbed.shells.delivery import Delivery
 
 CLIENTS = ["G2", "G3", "G4"]
 
@@ -60,7 +62,7 @@ def test_policy_rejects_parameters_of_another_architecture():
 
 
 def test_a_round_closes_when_every_client_reported(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     first = agg.start(0.0)
     assert first[0].kind == "fl_global" and first[0].body["round"] == 1 and first[0].body["done"] == 0
     assert update(agg, "G2", params_like(agg, 1.0)) == []
@@ -76,15 +78,19 @@ def test_a_round_closes_when_every_client_reported(tmp_path):
 
 
 def test_bad_updates_are_rejected_and_logged(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     agg.start(0.0)
     good = params_like(agg, 1.0)
     name = next(iter(good))
     update(agg, "G2", {**good, name: np.zeros((1, 1, 1))})  # wrong shape
     update(agg, "G3", {**good, name: np.full_like(good[name], np.inf)})  # non-finite
     update(agg, "G4", good, rnd=7)  # stale / future round
-    update(agg, "G2", good, src="agent/G3")  # someone else's topic
+    body = {"gen": "G3", "round": 1, "params": good, "n_samples": 100, "loss": 0.1}
+    agg.on_message("fl/update/G2", Message("fl_update", "agent/G2", 1, None, None, body), 0.0)  # another's gen
     assert agg.rejected == 4 and agg.rounds.updates == {}
+    delivery = Delivery(agg)  # someone else's topic: the delivery rules refuse it before the role sees it
+    delivery.message("fl/update/G2", Message("fl_update", "agent/G3", 1, None, None, {**body, "gen": "G2"}), 0.0)
+    assert delivery.rejects["wrong_src"] == 1 and agg.rejected == 4 and agg.rounds.updates == {}
     assert any("wrong shape" in n for n in agg.notes) and any("non-finite" in n for n in agg.notes)
     update(agg, "G2", good)
     update(agg, "G2", good)  # the same client again: dropped without a line
@@ -92,7 +98,7 @@ def test_bad_updates_are_rejected_and_logged(tmp_path):
 
 
 def test_round_timeout_closes_with_enough_and_waits_without(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     agg.start(0.0)
     update(agg, "G2", params_like(agg, 1.0))
     again = agg.on_timer(10.0)  # one of at least two: the round stays open, the model goes out again
@@ -105,25 +111,25 @@ def test_round_timeout_closes_with_enough_and_waits_without(tmp_path):
 
 
 def test_the_last_round_writes_the_model_and_says_done(tmp_path):
-    agg = AggregatorRole(scenario(rounds=1), "train", tmp_path)
+    agg = RoundRunner(scenario(rounds=1), tmp_path)
     agg.start(0.0)
     for g in CLIENTS:
         out = update(agg, g, params_like(agg, 0.5))
     assert agg.done and out[0].body["done"] == 1
     spec, params, meta = load_model(tmp_path / "model.npz")
     assert meta["rounds"] == 1 and all(np.all(v == 0.5) for v in params.values())
-    served = AggregatorRole(scenario(rounds=1), "execute", tmp_path).answer("fl/model")
+    served = ModelServer(scenario(rounds=1), tmp_path).answer("fl/model")
     assert served[0].topic == "fl/model" and served[0].body["done"] == 1
 
 
 def test_a_restart_needs_resume_and_continues_after_the_checkpoint(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     agg.start(0.0)
     for g in CLIENTS:
         update(agg, g, params_like(agg, 1.0))
     with pytest.raises(ValueError, match="--resume"):
-        AggregatorRole(scenario(), "train", tmp_path)
-    again = AggregatorRole(scenario(), "train", tmp_path, resume=True)
+        RoundRunner(scenario(), tmp_path)
+    again = RoundRunner(scenario(), tmp_path, resume=True)
     assert again.rounds.completed == 1 and again.start(0.0)[0].body["round"] == 2
     assert any("resumed from the checkpoint after round 1" in n for n in again.notes)
     update(again, "G2", params_like(again, 1.0), rnd=1)  # an update of the finished round, re-sent
@@ -200,7 +206,7 @@ def kinds(agg):
 
 
 def test_a_client_that_never_joined_is_waited_for_only_during_the_join_window(tmp_path):
-    agg = AggregatorRole(scenario(round_timeout_s=60.0), "train", tmp_path)  # join window: start_timeout_s, 30 s
+    agg = RoundRunner(scenario(round_timeout_s=60.0), tmp_path)  # join window: start_timeout_s, 30 s
     agg.start(0.0)
     for g in ("G2", "G3"):
         agg.on_peer(f"agent/{g}", True, 0.5)
@@ -215,7 +221,7 @@ def test_a_client_that_never_joined_is_waited_for_only_during_the_join_window(tm
 
 
 def test_a_client_gone_mid_round_is_not_waited_for_and_rejoins_when_back(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     agg.start(0.0)
     for g in CLIENTS:
         agg.on_peer(f"agent/{g}", True, 0.1)
@@ -232,7 +238,7 @@ def test_a_client_gone_mid_round_is_not_waited_for_and_rejoins_when_back(tmp_pat
 
 
 def test_a_client_that_timed_out_is_not_waited_for_until_it_answers(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)
+    agg = RoundRunner(scenario(), tmp_path)
     agg.start(0.0)
     for g in CLIENTS:
         agg.on_peer(f"agent/{g}", True, 0.1)
@@ -250,7 +256,7 @@ def test_a_client_that_timed_out_is_not_waited_for_until_it_answers(tmp_path):
 
 
 def test_min_participants_still_holds_when_clients_are_gone(tmp_path):
-    agg = AggregatorRole(scenario(), "train", tmp_path)  # min_participants 2
+    agg = RoundRunner(scenario(), tmp_path)  # min_participants 2
     agg.start(0.0)
     for g in CLIENTS:
         agg.on_peer(f"agent/{g}", True, 0.1)

@@ -12,10 +12,10 @@ from fedgrid.agents.policy import load_model
 from fedgrid.plant import control
 from fedgrid.plant.reduction import Topology
 from fedgrid.plant.trajectory import step_index
-from fedgrid.testbed.contracts.rundir import read_run_dir
+from fedgrid.testbed.contracts.rundir import data_path, read_run_dir
 from fedgrid.testbed.contracts.scenario import parse_scenario
 from fedgrid.testbed.runs.model_cache import model_key
-from fedgrid.testbed.shells.phase_roles import build_role, data_path, phase_roles, phases
+from fedgrid.testbed.shells.phase_roles import build_role, phase_roles, phases
 from fedgrid.testbed.shells.procutil import kill
 from fedgrid.testbed.shells.workers import WORKERS_ENV
 from tests.support import cli_exe, run_cli, session_members, short_training, wait_for, write_scenario

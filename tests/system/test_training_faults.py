@@ -9,9 +9,8 @@ import yaml
 from fedgrid.agents.balance import run_starts
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.policy import load_model
-from fedgrid.testbed.contracts.rundir import read_plant_result, training_run_dir
+from fedgrid.testbed.contracts.rundir import data_path, read_plant_result, training_run_dir
 from fedgrid.testbed.contracts.scenario import load_scenario
-from fedgrid.testbed.shells.phase_roles import data_path
 from tests.support import run_cli, short_training, write_scenario
 
 FAULTS = ["F1", "T1"]

@@ -19,10 +19,10 @@ from fedgrid.testbed.contracts.access import (
     read_private,
     write_private,
 )
-from fedgrid.testbed.contracts.protocol import Role, kinds_for_topic, sender_ok
+from fedgrid.testbed.contracts.protocol import Out, Role, kinds_for_topic, sender_ok
 from fedgrid.testbed.contracts.scenario import grid_model, parse_scenario
 from fedgrid.testbed.contracts.wire import Message
-from fedgrid.testbed.shells.inprocess import InProcessShell
+from fedgrid.testbed.shells.inprocess import InProcessShell, StalledError
 from fedgrid.testbed.shells.node import ZenohShell
 from fedgrid.testbed.shells.phase_roles import build_role, phase_roles
 
@@ -154,16 +154,34 @@ class _Recorder(Role):
         return []
 
 
-def test_the_shell_rejects_a_message_whose_sender_does_not_own_its_topic():
+def test_the_zenoh_shell_rejects_a_message_whose_sender_does_not_own_its_topic():
     role = _Recorder()
     shell = ZenohShell(role, "run1", "tcp/127.0.0.1:1", logging.getLogger("test"), ("G1", *AGENTS))
     shell.send = lambda outs: None
     forged = wire.encode("act", "agent/G5", 1, 3, 0.03, {"gen": "G6", "p_u": 4.0, "source": "dpfl"})
     shell._deliver("tb/run1/act/G6", forged, 0.0)
-    assert shell.rejects["wrong_src"] == 1 and role.got == []
+    assert shell.delivery.rejects["wrong_src"] == 1 and role.got == []
     real = wire.encode("act", "agent/G6", 2, 3, 0.03, {"gen": "G6", "p_u": 0.5, "source": "dpfl"})
     shell._deliver("tb/run1/act/G6", real, 0.0)
     assert role.got == [("act/G6", "agent/G6")]
+
+
+class _Forger(Role):
+    """Agent G5 acting for itself and for G6."""
+
+    name = "agent/G5"
+
+    def start(self, now):
+        return [Out(f"act/{g}", "act", {"gen": g, "p_u": 0.5, "source": "dpfl"}, step=0) for g in ("G5", "G6")]
+
+
+def test_the_in_process_shell_binds_the_sender_by_the_same_rule():
+    role = _Recorder()
+    role.subscriptions = ("act/*",)
+    shell = InProcessShell([role, _Forger()])
+    with pytest.raises(StalledError):  # nothing more to do once both actions are delivered
+        shell.run(role)
+    assert role.got == [("act/G5", "agent/G5")] and shell.deliveries[0].rejects["wrong_src"] == 1
 
 
 def _ready(plant, name, now=0.0):

@@ -13,6 +13,7 @@ from fedgrid.agents import attacks
 from fedgrid.agents.features import LocalData
 from fedgrid.agents.roles.agent import AgentRole
 from fedgrid.agents.roles.fl_client import FLClientRole
+from fedgrid.agents.roles.training_lies import training_lies
 from fedgrid.agents.training import local_update, round_seed
 from fedgrid.plant.roles.reference_loop import run_scenario
 from fedgrid.server.roles.center import CenterRole
@@ -45,8 +46,7 @@ def _global(rnd: int, value: float = 0.1) -> Message:
 def _client(gen, adversaries):
     sc = _training(adversaries)
     data = {g: _data(i) for i, g in enumerate(CLIENTS)}
-    colluders = {g for a in sc.adversaries if gen in a.gens for g in a.gens} - {gen}
-    return FLClientRole(gen, sc, data[gen], {g: data[g] for g in colluders})
+    return FLClientRole(gen, sc, data[gen], training_lies(gen, sc, data.__getitem__))
 
 
 def _send(role, rnd, value=0.1):

@@ -181,7 +181,7 @@ def primed(tmp_path_factory):
     n = 200
     data = LocalData(rng.normal(size=n), rng.normal(size=n), rng.normal(size=n), np.arange(n) * 0.01, rng.normal(size=n))
     for g in sc.federation.clients:
-        from fedgrid.testbed.shells.phase_roles import data_path
+        from fedgrid.testbed.contracts.rundir import data_path
 
         path = data_path(work, g)
         path.parent.mkdir(parents=True, exist_ok=True)

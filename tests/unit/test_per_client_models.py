@@ -32,6 +32,7 @@ from fedgrid.server.strategies import (
 from fedgrid.server.strategies.groups import cosine_groups, cosine_similarity
 from fedgrid.testbed.contracts import wire
 from fedgrid.testbed.contracts.protocol import kinds_for_topic
+from fedgrid.testbed.contracts.rundir import RoundFiles
 from fedgrid.testbed.contracts.scenario import parse_scenario
 
 SPEC = ModelSpec((4, 3, 1), 2)
@@ -183,7 +184,7 @@ def test_dittos_proximal_step_points_from_the_personal_model_to_the_global_one()
 
 
 def test_rounds_under_ditto_need_a_personal_model_in_every_update(tmp_path):
-    s = FederatedRounds(Ditto(), model(0.0), ["G2", "G3"], 2, 1, tmp_path)
+    s = FederatedRounds(Ditto(), model(0.0), ["G2", "G3"], 2, 1, RoundFiles(tmp_path))
     assert s.offer(update("G2", 1, model(1.0))) == "no personal model"
     bad = model(1.0)
     bad["layers.0.coeffs"] = np.full((4, 3, 3), np.nan)
@@ -196,12 +197,12 @@ def test_rounds_under_ditto_need_a_personal_model_in_every_update(tmp_path):
 
 def test_checkpoint_and_resume_keep_every_clients_model(tmp_path):
     clients = ["G2", "G3", "G4"]
-    s = FederatedRounds(FedPer(), model(0.0), clients, 3, 1, tmp_path)
+    s = FederatedRounds(FedPer(), model(0.0), clients, 3, 1, RoundFiles(tmp_path))
     for c, v in zip(clients, (1.0, 2.0, 6.0)):
         assert s.offer(update(c, 1, model(v))) is None
     s.close()
     assert s.models.per_client
-    r = FederatedRounds.resume(FedPer(), model(0.0), clients, 3, 1, tmp_path)
+    r = FederatedRounds.resume(FedPer(), model(0.0), clients, 3, 1, RoundFiles(tmp_path))
     assert r.completed == 1 and r.models.assign == s.models.assign
     for c in clients:
         assert all(np.array_equal(r.models.for_client(c)[k], s.models.for_client(c)[k]) for k in NAMES)
@@ -221,10 +222,10 @@ def test_a_resumed_clustered_training_ends_with_the_models_of_an_uninterrupted_o
         return state
 
     strategy = ClusteredFL({c: 1.0 for c in clients}, clusters=2, split_round=1)
-    whole = play(FederatedRounds(strategy, model(0.0), clients, 3, 1, tmp_path / "a"), 3)
+    whole = play(FederatedRounds(strategy, model(0.0), clients, 3, 1, RoundFiles(tmp_path / "a")), 3)
     (tmp_path / "b").mkdir()
-    play(FederatedRounds(strategy, model(0.0), clients, 3, 1, tmp_path / "b"), 2)  # then the aggregator dies
-    resumed = play(FederatedRounds.resume(strategy, model(0.0), clients, 3, 1, tmp_path / "b"), 3)
+    play(FederatedRounds(strategy, model(0.0), clients, 3, 1, RoundFiles(tmp_path / "b")), 2)  # then the aggregator dies
+    resumed = play(FederatedRounds.resume(strategy, model(0.0), clients, 3, 1, RoundFiles(tmp_path / "b")), 3)
     assert resumed.models.assign == whole.models.assign == {"G2": 0, "G3": 0, "G4": 1, "G10": 1}
     assert same_set(resumed.models, whole.models)
     save_model(tmp_path / "a.npz", SPEC, whole.global_params, {}, whole.models)
@@ -238,7 +239,7 @@ def same_set(a: ModelSet, b: ModelSet) -> bool:
 
 
 def test_a_single_model_strategys_checkpoint_has_no_per_client_entries(tmp_path):
-    s = FederatedRounds(FedAvg(), model(0.0), ["G2"], 1, 1, tmp_path)
+    s = FederatedRounds(FedAvg(), model(0.0), ["G2"], 1, 1, RoundFiles(tmp_path))
     s.offer(update("G2", 1, model(1.0)))
     s.close()
     with np.load(tmp_path / "checkpoint.npz") as ck:
@@ -420,13 +421,13 @@ def test_an_fl_client_counts_a_bad_model_set_and_does_not_train():
 
 
 def test_the_aggregator_serves_every_model_in_execution(tmp_path):
-    from fedgrid.server.roles.aggregator import AggregatorRole
+    from fedgrid.server.roles.model_server import ModelServer
 
     sc = parse_scenario({"name": "x", "training": {"hidden": [3], "degree": 2}, "deployment": {"default": "nn"},
                          "federation": {"strategy": "fedper", "clients": ["G2", "G3"]}})
     ms = ModelSet.of_clients(model(0.5), {"G2": model(1.0), "G3": model(2.0)})
     save_model(tmp_path / "model.npz", SPEC, ms.params, {"rounds": 2, "strategy": "fedper"}, ms)
-    (out,) = AggregatorRole(sc, "execute", tmp_path).answer("fl/model")
+    (out,) = ModelServer(sc, tmp_path).answer("fl/model")
     msg = wire.decode(wire.encode(out.kind, "aggregator", 1, out.step, None, out.body), kinds_for_topic("fl/model"), GENS)
     assert msg.body["assign"] == {"G2": 0, "G3": 1} and np.all(msg.body["models"][1]["layers.0.coeffs"] == 2.0)
     fetch = ModelFetch(sc, "G3")
@@ -462,7 +463,7 @@ def test_an_fl_client_takes_the_work_ahead_result_for_its_own_entry_and_sends_th
         else:  # trains from its own entry
             assert args[4] is msg.body["models"][1]
         done = (model(7.0), 0.25, 0.0) + ((model(8.0),) if strategy == "ditto" else ())
-        role.take_work(args, done)  # what a pool worker computed: handle takes it, trains nothing
+        role.take_work(msg, done)  # what a pool worker computed for this message: handle takes it, trains nothing
         (out,) = role.handle("fl/global", msg, 0.0)
         assert out.body["params"]["layers.0.coeffs"].flat[0] == 7.0 and out.body["loss"] == 0.25
         assert ("personal" in out.body) == (strategy == "ditto") and role.model_entry == 1

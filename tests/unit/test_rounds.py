@@ -7,6 +7,7 @@ import pytest
 
 from fedgrid.server.rounds import FederatedRounds
 from fedgrid.server.strategies import ClientUpdate, FedAvg, IIWFedAvg
+from fedgrid.testbed.contracts.rundir import RoundFiles
 
 CLIENTS = ["G2", "G3", "G4"]
 H = {"G2": 30.3, "G3": 35.8, "G4": 28.6}
@@ -31,7 +32,7 @@ def run_rounds(state, until=None):
 
 
 def test_rounds_record_and_checkpoint_every_round(tmp_path):
-    s = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 4, 2, tmp_path))
+    s = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 4, 2, RoundFiles(tmp_path)))
     rows = [json.loads(line) for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == [1, 2, 3, 4]
     assert rows[0]["participants"] == CLIENTS
@@ -43,7 +44,7 @@ def test_rounds_record_and_checkpoint_every_round(tmp_path):
 
 
 def test_bad_updates_are_rejected_and_change_nothing(tmp_path):
-    s = FederatedRounds(FedAvg(), INIT, CLIENTS, 2, 2, tmp_path)
+    s = FederatedRounds(FedAvg(), INIT, CLIENTS, 2, 2, RoundFiles(tmp_path))
     good = local("G2", 1, INIT, 1.0)
     assert s.offer(good) is None
     assert s.offer(good) == "duplicate"
@@ -63,10 +64,10 @@ def test_bad_updates_are_rejected_and_change_nothing(tmp_path):
 
 
 def test_resume_after_a_crash_loses_no_round_and_ends_equal(tmp_path):
-    reference = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 6, 3, tmp_path / "ref"))
-    crashed = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 6, 3, tmp_path / "run"), until=3)
+    reference = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 6, 3, RoundFiles(tmp_path / "ref")))
+    crashed = run_rounds(FederatedRounds(IIWFedAvg(H), INIT, CLIENTS, 6, 3, RoundFiles(tmp_path / "run")), until=3)
     del crashed  # the aggregator process dies after round 3
-    resumed = FederatedRounds.resume(IIWFedAvg(H), INIT, CLIENTS, 6, 3, tmp_path / "run")
+    resumed = FederatedRounds.resume(IIWFedAvg(H), INIT, CLIENTS, 6, 3, RoundFiles(tmp_path / "run"))
     assert resumed.current == 4 and len(resumed.history) == 3
     run_rounds(resumed)
     rows = [json.loads(line)["round"] for line in (tmp_path / "run" / "fl_rounds.jsonl").read_text().splitlines()]
@@ -76,16 +77,16 @@ def test_resume_after_a_crash_loses_no_round_and_ends_equal(tmp_path):
 
 
 def test_resume_refuses_a_checkpoint_of_another_strategy(tmp_path):
-    run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 1, 1, tmp_path))
+    run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 1, 1, RoundFiles(tmp_path)))
     with pytest.raises(ValueError):
-        FederatedRounds.resume(IIWFedAvg(H), INIT, CLIENTS, 2, 1, tmp_path)
+        FederatedRounds.resume(IIWFedAvg(H), INIT, CLIENTS, 2, 1, RoundFiles(tmp_path))
 
 
 def test_a_crash_between_checkpoint_and_record_loses_no_record(tmp_path):
-    run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path), until=3)
+    run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, RoundFiles(tmp_path)), until=3)
     lines = (tmp_path / "fl_rounds.jsonl").read_text().splitlines()
     (tmp_path / "fl_rounds.jsonl").write_text("\n".join(lines[:2]) + "\n")  # round 3 checkpointed, not recorded
-    resumed = FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path)
+    resumed = FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 5, 3, RoundFiles(tmp_path))
     rows = [json.loads(line)["round"] for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
     assert resumed.completed == 3 and rows == [1, 2, 3]
 
@@ -93,16 +94,16 @@ def test_a_crash_between_checkpoint_and_record_loses_no_record(tmp_path):
 def test_records_without_any_checkpoint_are_dropped_on_resume(tmp_path):
     (tmp_path / "fl_rounds.jsonl").write_text(json.dumps({"round": 1, "participants": [], "weights": {},
                                                           "mean_local_loss": 0.0, "rejected": {}}) + "\n")
-    resumed = run_rounds(FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 2, 3, tmp_path))
+    resumed = run_rounds(FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 2, 3, RoundFiles(tmp_path)))
     rows = [json.loads(line)["round"] for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
     assert rows == [1, 2] and resumed.done
 
 
 def test_a_record_written_after_the_last_checkpoint_is_dropped_on_resume(tmp_path):
-    s = run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path), until=2)
+    s = run_rounds(FederatedRounds(FedAvg(), INIT, CLIENTS, 5, 3, RoundFiles(tmp_path)), until=2)
     with open(tmp_path / "fl_rounds.jsonl", "a") as fh:  # round 3 recorded, then a crash
         fh.write(json.dumps({"round": 3, "participants": [], "weights": {}, "mean_local_loss": 0.0,
                              "rejected": {}}) + "\n")
-    resumed = run_rounds(FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 5, 3, tmp_path))
+    resumed = run_rounds(FederatedRounds.resume(FedAvg(), INIT, CLIENTS, 5, 3, RoundFiles(tmp_path)))
     rows = [json.loads(line)["round"] for line in (tmp_path / "fl_rounds.jsonl").read_text().splitlines()]
     assert rows == [1, 2, 3, 4, 5] and resumed.done and s.completed == 2

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from fedgrid.plant.coherency import electrical_closeness
 from fedgrid.plant.network import load_case, load_ieee39
-from fedgrid.server.roles.aggregator import AggregatorRole
+from fedgrid.server.roles.round_runner import RoundRunner
 from fedgrid.server.strategies import (
     REGISTRY,
     ClientUpdate,
@@ -164,7 +164,7 @@ def test_the_aggregator_builds_it_from_the_scenarios_case(tmp_path):
     sc = parse_scenario({"name": "three_fl", "grid": {"case": str(case_dir), "fault": FAULT},
                          "deployment": {"default": "nn"}, "training": {"fault": FAULT, "horizon": 5.0},
                          "federation": {"strategy": "coupling", "rounds": 2}})
-    role = AggregatorRole(sc, "train", tmp_path / "work")
+    role = RoundRunner(sc, tmp_path / "work")
     assert isinstance(role.strategy, CouplingWeighted) and REGISTRY["coupling"] is CouplingWeighted
     assert role.strategy.weights(updates(("G2", "G3"))) == pytest.approx({"G2": 0.528956, "G3": 0.471044}, abs=2e-6)
 
@@ -217,7 +217,7 @@ def test_the_aggregator_builds_closeness_from_the_scenarios_case(tmp_path):
                          "deployment": {"default": "nn"}, "training": {"fault": FAULT, "horizon": 5.0},
                          "federation": {"strategy": "closeness", "rounds": 1,
                                         "strategy_params": {"closeness_exponent": 2}}})
-    role = AggregatorRole(sc, "train", tmp_path / "work")
+    role = RoundRunner(sc, tmp_path / "work")
     assert isinstance(role.strategy, ClosenessWeighted) and role.strategy.b == 2.0
     c = dict(zip(("G1", "G2", "G3"), electrical_closeness(load_case(case_dir))))
     total = c["G2"] ** 2 + c["G3"] ** 2

@@ -12,11 +12,16 @@ from fedgrid.agents.features import LocalData
 from fedgrid.plant.faults import PAPER_FAULTS
 from fedgrid.plant.network import load_ieee39
 from fedgrid.testbed.contracts.names import Phase
-from fedgrid.testbed.contracts.rundir import TRAINING_DIR, keep_training_run, merge_training_data, training_run_dir
+from fedgrid.testbed.contracts.rundir import (
+    TRAINING_DIR,
+    data_path,
+    keep_training_run,
+    merge_training_data,
+    training_run_dir,
+)
 from fedgrid.testbed.contracts.scenario import TRAINING_FIELDS, ScenarioError, parse_scenario
 from fedgrid.testbed.runs.model_cache import key_material, model_key
 from fedgrid.testbed.runs.phases import collect
-from fedgrid.testbed.shells.phase_roles import data_path
 from tests.support import short_training
 
 IEEE39_FAULTS = load_ieee39().faults  # F1..F5, T1..T4 (plant/data/ieee39/faults.csv)

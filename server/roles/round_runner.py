@@ -1,13 +1,14 @@
-"""The FL aggregator role (sans-IO).
+"""The aggregator of the train phase: the federated rounds (sans-IO).
 
-Training (``phase="train"``): runs ``FederatedRounds`` for the scenario's federation
+It runs ``FederatedRounds`` for the scenario's federation
 settings. It broadcasts the global model of the open round on ``fl/global``, takes updates
 on ``fl/update/<Gi>`` (the sender must be that agent; the rest of the checks are
 ``FederatedRounds.offer``'s), closes the round when every client reported or at the round
 timeout (with at least ``min_participants``; otherwise the round stays open, the model is
 broadcast again and the timeout restarts), and after the last round broadcasts the final
-model with ``done = 1`` and leaves. The working directory gets ``fl_rounds.jsonl``,
-``checkpoint.npz`` after every round, and ``model.npz`` at the end. ``resume=True``
+model with ``done = 1`` and leaves. The run directory gets ``fl_rounds.jsonl`` and
+``checkpoint.npz`` after every round, and ``model.npz`` at the end (``rundir.RoundFiles``,
+``rundir.write_model``). ``resume=True``
 continues from the checkpoint there; without it an existing checkpoint is an error, so
 that no run silently continues another one.
 
@@ -27,8 +28,8 @@ which clients can answer and closes the round as soon as they all have (with at 
 ``min_participants``), without waiting for the timeout; an update lost on its link is
 dropped and counted. Only the timeout itself (too few can answer) costs wall time.
 
-Execution (``phase="execute"``): serves the trained model (``model.npz``) to agents that
-(re)join. Both phases answer ``get fl/model`` with the current global model.
+It answers ``get fl/model`` with the open round's model. The execute phase's aggregator is
+``ModelServer`` (``model_server``), which serves the trained one.
 
 Per-client models (a strategy whose ``aggregate_models`` returns them: clustered, FedPer,
 Ditto): every ``fl_global`` (broadcast and reply) carries, beside the global ``params``, the
@@ -40,41 +41,31 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from fedgrid.agents.model_set import ModelSet
-from fedgrid.agents.policy import ModelSpec, initial_params, load_model_set, save_model
+from fedgrid.agents.policy import ModelSpec, initial_params
 from fedgrid.plant.network import load_case
-from fedgrid.server.rounds import CHECKPOINT_FILE, MODEL_FILE, FederatedRounds
+from fedgrid.server.roles.model_server import model_body
+from fedgrid.server.rounds import FederatedRounds
 from fedgrid.server.strategies import ClientUpdate, Context, make_strategy
 from fedgrid.testbed.contracts.events import Event
-from fedgrid.testbed.contracts.names import AGGREGATOR, Phase, agent_role, gen_of
+from fedgrid.testbed.contracts.names import AGGREGATOR, Phase, gen_of
 from fedgrid.testbed.contracts.netem import Links
 from fedgrid.testbed.contracts.protocol import Out, Role
+from fedgrid.testbed.contracts.rundir import RoundFiles, write_model
 from fedgrid.testbed.contracts.scenario import Scenario
 
 
-def model_body(round_: int, models: ModelSet, done: int) -> dict:
-    """An ``fl_global`` body: the global model, and the per-client models when there are."""
-    body = {"round": round_, "params": models.params, "done": done}
-    if models.per_client:
-        body.update(models=list(models.models), assign=dict(models.assign))
-    return body
-
-
-class AggregatorRole(Role):
+class RoundRunner(Role):
     name = AGGREGATOR
     subscriptions = ("ctl/sync", "ctl/end", "fl/update/*")
     queryable = "fl/model"
 
-    def __init__(self, scenario: Scenario | None = None, phase: str = Phase.EXECUTE, workdir: Path | None = None,
-                 resume: bool = False):
+    def __init__(self, scenario: Scenario, workdir: Path | None = None, resume: bool = False):
         super().__init__()
-        self.phase = phase
-        self.rounds: FederatedRounds | None = None
-        self.params: dict[str, np.ndarray] | None = None  # the global model served in execution
-        self.models: ModelSet | None = None  # every model served in execution
-        self.served_round = 0
+        if scenario.training is None or scenario.federation is None:
+            raise ValueError(f"{scenario.name} has no training and federation sections to train with")
+        fed = scenario.federation
+        self.workdir = Path(workdir or ".")
+        self.spec = ModelSpec.from_training(scenario.training)
         self.deadline: float | None = None
         self.waits = 0
         self.resent = 0
@@ -85,62 +76,41 @@ class AggregatorRole(Role):
         self.reachable: set[str] = set()  # clients whose model and answer get through this attempt
         self.lost_in_round: set[str] = set()
         self.partial_rounds = 0
-        self.events: list[Event] = []  # client_lost / client_back: the shell records and publishes them
         self.present: set[str] = set()  # clients whose liveliness token is up
         self.joined: set[str] = set()  # clients seen present at least once
         self.unresponsive: set[str] = set()  # timed out in a round: not waited for until they answer
         self.absent_reported: set[str] = set()  # clients announced lost (client_back when they return)
         self.join_deadline: float | None = None
-        self.links = Links(scenario.network if scenario is not None else (), scenario.seed if scenario is not None else 0)
-        if scenario is None or scenario.training is None:
-            return
-        self.workdir = Path(workdir or ".")
-        self.spec = ModelSpec.from_training(scenario.training)
-        if phase == Phase.TRAIN:
-            fed = scenario.federation
-            case = load_case(scenario.case)  # the inertia constants of the scenario's case
-            inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
-            self.strategy = make_strategy(fed.strategy, Context(fed.clients, inertia, case), fed.strategy_params)
-            if not resume and (self.workdir / CHECKPOINT_FILE).exists():
-                raise ValueError(f"{self.workdir / CHECKPOINT_FILE} exists: pass --resume to continue it")
-            self.rounds = FederatedRounds.resume(self.strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
-                                                 fed.rounds, fed.min_participants, self.workdir)
-            self.timeout = fed.round_timeout_s
-            self.join_timeout = scenario.runtime.start_timeout_s
-            if self.rounds.completed:
-                self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
-                                  f"of {fed.rounds}: round {self.rounds.current} is open")
-        elif (self.workdir / MODEL_FILE).exists():
-            spec, self.models, meta = load_model_set(self.workdir / MODEL_FILE)
-            self.params = self.models.params
-            if spec != self.spec:
-                raise ValueError(f"{self.workdir / MODEL_FILE} was trained for {spec}, the scenario wants {self.spec}")
-            self.served_round = int(meta.get("rounds", 0))
-        else:
-            self.notes.append(f"no trained model in {self.workdir / MODEL_FILE}: agents that need one will not get "
-                              "ready (train it first: testbed up/run without --remote, or --retrain)")
+        self.links = Links(scenario.network, scenario.seed)
+        case = load_case(scenario.case)  # the inertia constants of the scenario's case
+        inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
+        self.strategy = make_strategy(fed.strategy, Context(fed.clients, inertia, case), fed.strategy_params)
+        files = RoundFiles(self.workdir)
+        if not resume and files.checkpoint_file.exists():
+            raise ValueError(f"{files.checkpoint_file} exists: pass --resume to continue it")
+        self.rounds = FederatedRounds.resume(self.strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
+                                             fed.rounds, fed.min_participants, files)
+        self.timeout = fed.round_timeout_s
+        self.join_timeout = scenario.runtime.start_timeout_s
+        if self.rounds.completed:
+            self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
+                              f"of {fed.rounds}: round {self.rounds.current} is open")
 
     # --- what is served -----------------------------------------------------------------------
 
     def _global(self) -> Out:
-        if self.rounds is not None:
-            r = self.rounds
-            return Out("fl/global", "fl_global", model_body(min(r.current, r.rounds), r.models, int(r.done)),
-                       step=self.attempt)
-        return Out("fl/global", "fl_global", model_body(self.served_round, self.models, 1))
+        r = self.rounds
+        return Out("fl/global", "fl_global", model_body(min(r.current, r.rounds), r.models, int(r.done)),
+                   step=self.attempt)
 
     def answer(self, topic: str) -> list[Out]:
-        """The reply to ``get fl/model``: the current global model (none before there is one)."""
-        if self.rounds is None and self.params is None:
-            return []
+        """The reply to ``get fl/model``: the open round's global model."""
         return [self._global()._replace(topic=topic)]
 
     # --- training -----------------------------------------------------------------------------
 
     def start(self, now):
         self.opened = self.started = now
-        if self.rounds is None:
-            return []
         if self.rounds.done:
             return self._finish()
         self.join_deadline = now + self.join_timeout
@@ -156,9 +126,8 @@ class AggregatorRole(Role):
                 and (c in self.present or (joining and c not in self.joined))}
 
     def _event(self, kind: str, client: str, what: str) -> None:
-        r = self.rounds
-        self.events.append(Event(None, None, kind, what, client=client, round=r.current if r is not None else None,
-                                 phase=self.phase))
+        self.events.append(Event(None, None, kind, what, client=client, round=self.rounds.current,
+                                 phase=Phase.TRAIN))
         self.notes.append(what)
 
     def _lost(self, client: str, why: str) -> None:
@@ -173,7 +142,7 @@ class AggregatorRole(Role):
     def on_peer(self, peer, alive, now):
         client = gen_of(peer)
         r = self.rounds
-        if r is None or r.done or client not in r.expected:
+        if r.done or client not in r.expected:
             return []
         if alive:
             self.present.add(client)
@@ -189,7 +158,7 @@ class AggregatorRole(Role):
     def _maybe_close(self, now) -> list[Out]:
         """Close the open round if everyone it waits for has answered (and enough did)."""
         r = self.rounds
-        if r is None or r.done or self.deadline is None:
+        if r.done or self.deadline is None:
             return []
         enough = len(r.updates) >= r.min_participants
         return self._close(now) if r.complete() or (enough and self.waited_for(now) <= r.updates.keys()) else []
@@ -204,9 +173,7 @@ class AggregatorRole(Role):
         return [self._global()]
 
     def handle(self, topic, msg, now):
-        r = self.rounds
-        if r is None or msg.kind != "fl_update" or topic != f"fl/update/{msg.body['gen']}" \
-                or msg.src != agent_role(msg.body["gen"]):
+        if msg.kind != "fl_update" or topic != f"fl/update/{msg.body['gen']}":  # its sender is that agent (the shell)
             self.rejected += 1
             return []
         b = msg.body
@@ -240,7 +207,7 @@ class AggregatorRole(Role):
         return self._maybe_close(now)
 
     def on_timer(self, now):
-        if self.rounds is None or self.deadline is None:
+        if self.deadline is None:
             return []
         if self.join_deadline is not None and now >= self.join_deadline:
             self.join_deadline = None  # who has not joined by now is absent
@@ -285,8 +252,8 @@ class AggregatorRole(Role):
         r = self.rounds
         if now is not None:
             self.train_wall_s = now - self.started
-        save_model(self.workdir / MODEL_FILE, self.spec, r.global_params,
-                   {"rounds": r.completed, "strategy": self.strategy.name}, r.models)
+        write_model(self.workdir, self.spec, r.global_params, {"rounds": r.completed, "strategy": self.strategy.name},
+                    r.models)
         self.deadline = None
         self.done = True
         return [self._global()]
@@ -298,16 +265,15 @@ class AggregatorRole(Role):
 
     def stats(self) -> dict:
         r = self.rounds
-        out = {"phase": self.phase, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
+        out = {"phase": Phase.TRAIN, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
                "partial_rounds": self.partial_rounds, "absent": len(self.absent_reported), **self.links.stats()}
-        if r is not None:
-            out.update(round=r.completed, rounds=r.rounds, strategy=self.strategy.name, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
-                       last_loss=r.history[-1].mean_local_loss if r.history else None)
-            if r.models.per_client:
-                out["models"] = len(r.models.models)  # the distinct per-client (or per-group) models
-            if r.history:
-                last = r.history[-1]
-                out["participants"] = len(last.participants)
-                out.update({f"weight:{g}": w for g, w in last.weights.items()})
-                out["excluded"] = ", ".join(last.excluded)  # the clients the strategy left out (robust rules)
+        out.update(round=r.completed, rounds=r.rounds, strategy=self.strategy.name, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
+                   last_loss=r.history[-1].mean_local_loss if r.history else None)
+        if r.models.per_client:
+            out["models"] = len(r.models.models)  # the distinct per-client (or per-group) models
+        if r.history:
+            last = r.history[-1]
+            out["participants"] = len(last.participants)
+            out.update({f"weight:{g}": w for g, w in last.weights.items()})
+            out["excluded"] = ", ".join(last.excluded)  # the clients the strategy left out (robust rules)
         return out
