@@ -21,7 +21,6 @@ from itertools import pairwise
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.plant import PlantRole
 from fedgrid.plant.roles.reference_loop import run_scenario
-from fedgrid.plant.simulator import Plant
 from fedgrid.testbed.contracts.protocol import Out
 from fedgrid.testbed.contracts.scenario import Scenario
 
@@ -40,10 +39,10 @@ class CollectPlantRole(PlantRole):
 
     def _simulate(self) -> None:
         result = run_scenario(self.scenario, self.model)
-        self.trajectory = result.trajectory
+        self.grid.trajectory = result.trajectory
         self.events += [e for e in result.events if e.kind != "end"]
-        switches = sorted({e.step for e in result.events if e.kind in ("fault", "clear", "trip")})
-        n = self.scenario.plant.n_steps + 1
+        switches = sorted(result.grid_bodies)
+        n = len(result.trajectory.delta)  # the horizon's steps, or fewer if the state left the model's bounds
         cuts = sorted({0, n, *switches, *range(0, n, BLOCK_STEPS)})
         version, blocks = 0, []
         for a, b in pairwise(cuts):
@@ -51,26 +50,7 @@ class CollectPlantRole(PlantRole):
                 version += 1
             blocks.append((a, b, version))
         self.blocks = blocks
-        self._topologies = self._topology_bodies(switches)
-
-    def _topology_bodies(self, switches: list[int]) -> dict[int, dict]:
-        """The ``grid`` body after each switching step (replayed on a scratch plant)."""
-
-        scratch = Plant(self.model, self.scenario.plant.dt, self.scenario.machine_damping, list(self.scenario.events))
-        bodies = {}
-        real = self.plant
-        for version, k in enumerate(switches, start=1):
-            scratch.k = k  # only the event clock matters here: the state is not integrated
-            scratch.switch()
-            self.plant = scratch
-            self.topo_version = version
-            if k >= self.k_act and self.scenario.plant.setpoint == "activation":
-                self.delta_star = self.trajectory.delta[self.k_act].copy()
-            bodies[k] = self._grid_body()
-        self.plant = real
-        self.topo_version = 0
-        self.delta_star = self.model.machines.delta0.copy()
-        return bodies
+        self._topologies = result.grid_bodies  # the ``grid`` body after each switching step
 
     def _begin_step(self, now: float) -> list[Out]:
         self.block += 1
@@ -78,7 +58,7 @@ class CollectPlantRole(PlantRole):
         tr = self.trajectory
         out: list[Out] = []
         if a in self._topologies:
-            self.topo_version = version
+            self.grid.topo_version = version
             out.append(Out("grid", "grid", self._topologies[a], step=a, t=a * self.scenario.plant.dt))
         t = a * self.scenario.plant.dt
         out.append(Out("pdc_block", "pdc_block", {"delta": tr.delta[a:b], "omega": tr.omega[a:b], "topo": version},

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from fedgrid.plant.dynamics import rk4_step
-from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, saturate, setpoint_bound, state_problem
+from fedgrid.plant.limits import saturate, setpoint_bound
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import SOURCE_CODE, Source
 from fedgrid.plant.roles.clocks import make_clock
@@ -37,9 +37,9 @@ from fedgrid.plant.roles.field_links import field_links
 from fedgrid.plant.roles.intake import ActionIntake
 from fedgrid.plant.roles.peers import Peers
 from fedgrid.plant.roles.reference import ReferenceMachine
+from fedgrid.plant.roles.stepper import GridStepper
 from fedgrid.plant.simulator import Plant
 from fedgrid.plant.trajectory import Trajectory
-from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT, agent_role, gen_of
 from fedgrid.testbed.contracts.protocol import Out, Role
 from fedgrid.testbed.contracts.scenario import Scenario, check_model
@@ -70,18 +70,13 @@ class PlantRole(Role):
         self.clock = make_clock(clock or rt.clock, rt.step_deadline_s, len(scenario.generators), ps.dt, rt.speed)
         self.network = field_links(scenario)
         self.intake = ActionIntake(len(scenario.generators))
-        self.plant = Plant(model, ps.dt, scenario.machine_damping, list(scenario.events), scenario.ess_ratings)
-        self.delta_star = model.machines.delta0.copy()
-        self.topo_version = 0
+        self.grid = GridStepper(scenario, model, self.events)  # the grid from step to step (its events are ours)
         self.state = "syncing"
-        self.ended: str | None = None  # the run ended before its horizon: the state left the model's bounds
         self.setpoint_bound = setpoint_bound(model.machines.p_mech)  # pu (plant.limits)
         self.saturated: dict[str, int] = {}  # per generator: set-points beyond the bound, saturated
         self.answered: dict[str, int] = {}  # per generator: the latest step its agent sent an action for
         self.repeated: dict[str, int] = {}  # per generator: actions for a step it had answered already
-        self.beyond: set[str] = set()  # the machines whose speed left the model's sense (reported once each)
         self.deadline: float | None = None
-        self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -91,6 +86,20 @@ class PlantRole(Role):
         p = self.plant
         rk4_step(p.delta.copy(), p.omega.copy(), np.zeros_like(p.omega), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m,
                  p.dt)
+
+    @property
+    def plant(self) -> Plant:
+        """The simulated grid (``grid.plant``)."""
+        return self.grid.plant
+
+    @property
+    def trajectory(self) -> Trajectory:
+        return self.grid.trajectory
+
+    @property
+    def ended(self) -> str | None:
+        """Why the run ended before its horizon (the state left the model's bounds), or None."""
+        return self.grid.ended
 
     @property
     def stepping(self) -> bool:
@@ -126,7 +135,7 @@ class PlantRole(Role):
 
     def answer(self, topic: str) -> list[Out]:
         """``get grid``: the breaker state and delta* in force now."""
-        return [Out("grid", "grid", self._grid_body(), step=self.plant.k, t=self.plant.t)]
+        return [Out("grid", "grid", self.grid.grid_body(), step=self.plant.k, t=self.plant.t)]
 
     # --- life cycle ---------------------------------------------------------------------------
 
@@ -270,20 +279,13 @@ class PlantRole(Role):
     def _begin_step(self, now: float) -> list[Out]:
         plant, k, intake = self.plant, self.plant.k, self.intake
         out: list[Out] = []
-        switched = plant.switch()
+        switched = self.grid.open()
         t = plant.t
-        if k == self.k_act and self.scenario.plant.setpoint == "activation":
-            self.delta_star = plant.delta.copy()
         if switched:
-            self.topo_version += 1
-            for ev in switched:
-                self.events.append(self._event(ev.kind, ev.describe()))
-            out.append(Out("grid", "grid", self._grid_body(), step=k, t=t))
-        if k == self.k_act:
-            self.events.append(self._event("control_on", "controllers active"))
+            out.append(Out("grid", "grid", self.grid.grid_body(), step=k, t=t))
         for kind, what in self.network.fault_events.get(k, ()):
             self.events.append(self._event(kind, what))
-        topo = self.topo_version
+        topo = self.grid.topo_version
         alive, unresponsive = self.alive, intake.unresponsive
         intake.open()
         intake.pending = {g for g, name in self.agent_of.items() if name in alive and g not in unresponsive}
@@ -319,7 +321,7 @@ class PlantRole(Role):
     def _ref_fallback(self) -> None:
         """The reference's set-point as the plant computes it (its mode, or its fallback)."""
         i, p = self.reference.i, self.plant
-        self.intake.set(i, *self.reference.local(p.k, p.omega[i], p.delta[i] - self.delta_star[i]))
+        self.intake.set(i, *self.reference.local(p.k, p.omega[i], p.delta[i] - self.grid.delta_star[i]))
 
     def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
         self.intake.missing(self.index[gen])
@@ -332,29 +334,14 @@ class PlantRole(Role):
         out: list[Out] = []
         intake, ref = self.intake, self.reference
         while True:
-            plant, k = self.plant, self.plant.k
+            k = self.plant.k
             ref_held = ref.commanded and CENTER in self.alive and k >= self.k_act
             self.clock.settle(intake, self.agent_cols, ref.i if ref_held else None)
             intake.pending = set()
-            tr = self.trajectory
-            tr.delta[k] = plant.delta
-            tr.omega[k] = plant.omega
-            tr.p_u[k] = intake.p_u
-            tr.source[k] = intake.src
-            if plant.ess is not None:  # what the ESS delivers of the set-points (plant.ess), and its charge
-                tr.record_ess(k, plant.applied(intake.p_u), plant.soc)
-            if k == self.scenario.plant.n_steps:
-                self.done = True
-                self.state = "done"
-                self.deadline = None
-                self.events.append(self._event("end", "horizon reached"))
-                return out + [Out("ctl/end", "end", {"reason": "horizon reached"})]
-            plant.step(intake.p_u)
-            problem = state_problem(plant.delta, plant.omega, self.scenario.generators, plant.t)
-            if problem is not None:
-                return out + self._end_early(problem)
-            for i in beyond_bound(plant.omega):
-                self._beyond(self.scenario.generators[i], float(plant.omega[i]))
+            if not self.grid.close(intake.p_u, intake.src):  # the horizon, or the state left the model's bounds
+                self.done, self.state, self.deadline = True, "done", None
+                reason = "horizon reached" if self.ended is None else f"diverged: {self.ended}"[:200]
+                return out + [Out("ctl/end", "end", {"reason": reason})]
             out += self._begin_step(now)
             if not self.clock.complete(intake):
                 return out
@@ -362,39 +349,10 @@ class PlantRole(Role):
                 self.deadline = now  # hung, not gone: let the shell read its inbox (it may be back) every step
                 return out
 
-    def _end_early(self, problem: str) -> list[Out]:
-        """The state left the model's bounds (``plant.limits``): record it and end the run;
-        the trajectory ends at this sample, so no metric can call the run stable."""
-        plant, k = self.plant, self.plant.k
-        tr = self.trajectory
-        tr.delta[k], tr.omega[k] = plant.delta, plant.omega
-        tr.source[k] = Source.MISSING.code
-        self.trajectory = tr.head(k + 1)
-        self.ended = problem
-        self.done, self.state, self.deadline = True, "done", None
-        self.events.append(self._event("diverged", f"run ended: {problem}"))
-        return [Out("ctl/end", "end", {"reason": f"diverged: {problem}"[:200]})]
-
-    def _beyond(self, gen: str, omega: float) -> None:
-        if gen not in self.beyond:
-            self.beyond.add(gen)
-            self.events.append(self._event("beyond_model", f"|omega_{gen}| = {abs(omega):.4g} rad/s exceeds "
-                                           f"{OMEGA_LIMIT_RAD_S:.1f} rad/s (half the synchronous speed): the classical "
-                                           "model no longer describes it", gen=gen))
-
     # --- helpers ------------------------------------------------------------------------------
 
-    def _event(self, kind: str, what: str, **extra) -> Event:
-        return Event(self.plant.t, self.plant.k, kind, what, **extra)
-
-    def _grid_body(self) -> dict:
-        case = self.model.case
-        topo = self.plant.topology
-        tripped = np.array([[case.bus_ids[case.f_bus[b]], case.bus_ids[case.t_bus[b]]] for b in sorted(topo.tripped)],
-                           dtype=np.int64).reshape(-1, 2)
-        faults = np.array([[case.bus_ids[bus], 0.0 if z is None else z.real, 0.0 if z is None else z.imag]
-                           for bus, z in topo.faults], dtype=np.float64).reshape(-1, 3)
-        return {"version": self.topo_version, "tripped": tripped, "faults": faults, "delta_star": self.delta_star.copy()}
+    def _event(self, kind: str, what: str, **extra):
+        return self.grid.event(kind, what, **extra)
 
     def snapshot(self) -> dict:
         """Per generator, for observers (the monitor): omega (rad/s), delta - delta* (rad), the
@@ -404,7 +362,7 @@ class PlantRole(Role):
         out = {}
         for i, g in enumerate(self.scenario.generators):
             out[f"w:{g}"] = float(p.omega[i])
-            out[f"dev:{g}"] = float(p.delta[i] - self.delta_star[i])
+            out[f"dev:{g}"] = float(p.delta[i] - self.grid.delta_star[i])
             out[f"pu:{g}"] = float(tr.p_u[k, i])
             out[f"src:{g}"] = Source.from_code(int(tr.source[k, i])).value
             out[f"wan:{g}"] = self.network.wan_state(g, p.t)

@@ -17,7 +17,7 @@ from pathlib import Path
 from fedgrid.agents.features import LocalData
 from fedgrid.plant.model import GridModel
 from fedgrid.testbed.contracts.events import Event
-from fedgrid.testbed.contracts.names import PLANT, Phase, gen_of
+from fedgrid.testbed.contracts.names import Phase, gen_of
 from fedgrid.testbed.contracts.protocol import Role
 from fedgrid.testbed.contracts.rundir import finish_collect, take_run_events, write_role_outputs, write_scenario
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
@@ -36,7 +36,6 @@ class InProcessPhases:
     out: Path
     model: GridModel
     say: Callable[[str], None] = lambda line: None
-    plant: object = None  # the execution's plant role (trajectory, events)
     stats: dict[str, dict] = field(default_factory=dict)  # every role's counters (train/<role> for training)
     data: dict[str, LocalData] = field(default_factory=dict)  # the collect phase's recordings, by generator
     disturbed: list[str] = field(default_factory=list)  # nothing disturbs a run in one process
@@ -59,7 +58,6 @@ class InProcessPhases:
         else:
             roles, _ = run_phase(sc, Phase.EXECUTE, self.model, workdir=out)
             self._outputs(Phase.EXECUTE, roles)
-            self.plant = roles[PLANT]
             self.stats.update({name: role.stats() for name, role in roles.items()})
 
     def _outputs(self, phase: str, roles: dict[str, Role], append: bool = False) -> None:

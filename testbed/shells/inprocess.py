@@ -126,7 +126,7 @@ class InProcessShell:
                 for d in self.deliveries:
                     self._take(d)
                 return
-            deadlines = [t for r in self.roles if (t := r.next_deadline()) is not None]
+            deadlines = [t for d in self.deliveries if (t := d.role.next_deadline()) is not None]
             if not deadlines:
                 raise StalledError("nothing in flight and no role waits on a deadline")
             self.now = max(self.now, min(deadlines))
