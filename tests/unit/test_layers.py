@@ -149,14 +149,19 @@ def heavy_modules() -> set[str]:
     return heavy
 
 
-def _why_heavy(module: str, heavy: set[str]) -> str:
-    """``module``'s chain of top-level imports down to a heavy package."""
-    top, chain = top_imports(), [module]
-    while chain[-1].split(".")[0] not in HEAVY:
-        names = top[chain[-1]]
-        chain.append(next((n for n in sorted(names) if n.split(".")[0] in HEAVY), None)
-                     or next(n for n in sorted(names) if n in heavy))
-    return " -> ".join(chain)
+def _why_heavy(module: str) -> str:
+    """The shortest chain of top-level imports from ``module`` to a heavy package."""
+    top, paths = top_imports(), {module: [module]}
+    queue = [module]
+    while queue:
+        m = queue.pop(0)
+        for n in sorted(top.get(m, ())):
+            if n.split(".")[0] in HEAVY:
+                return " -> ".join([*paths[m], n])
+            if n not in paths and n in top:
+                paths[n] = [*paths[m], n]
+                queue.append(n)
+    return module
 
 
 def test_the_heavy_modules_are_the_few_that_need_a_heavy_package():
@@ -169,7 +174,7 @@ def test_the_heavy_modules_are_the_few_that_need_a_heavy_package():
     assert "fedgrid.agents.training" not in heavy
     joined = sorted(heavy - HEAVY_MODULES)
     assert not joined, "heavy at import (move the heavy import into the function that needs it):\n" + "\n".join(
-        _why_heavy(m, heavy) for m in joined)
+        _why_heavy(m) for m in joined)
     assert heavy == HEAVY_MODULES, f"no longer heavy (drop them from HEAVY_MODULES): {sorted(HEAVY_MODULES - heavy)}"
     assert len(heavy) < 0.05 * len(modules())
 
