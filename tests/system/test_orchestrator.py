@@ -7,9 +7,12 @@ import time
 import pytest
 
 from fedgrid.testbed.contracts.scenario import parse_scenario
+from fedgrid.testbed.runs import supervisor
 from fedgrid.testbed.runs.observer import RunObserver
 from fedgrid.testbed.runs.orchestrator import Group, PhaseFailed, Run, _supervise
-from tests.support import pid_alive
+from fedgrid.testbed.runs.supervisor import log_name
+from fedgrid.testbed.shells.procutil import reap, signal_process
+from tests.support import pid_alive, wait_for
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
 
@@ -105,13 +108,14 @@ def test_a_paused_plant_or_router_fails_the_run_naming_it(tmp_path, victim):
     run.router.start("router", SLEEPER)
     target = group.procs["plant"] if victim == "plant" else run.router.procs["router"]
     target.send_signal(signal.SIGSTOP)
-    t0 = time.monotonic()
     with pytest.raises(PhaseFailed) as failed:
         _supervise(run, group, "execute", "plant")
-    took = time.monotonic() - t0
     name = "the plant" if victim == "plant" else "the Zenoh router"
     assert failed.value.reason.startswith(name) and "stopped (state T" in failed.value.reason
-    assert took < 10
+    # failed by the pause, first: the paused plant killed as hung (the router left to stop_all), and nothing else
+    # ended or restarted before
+    assert target.poll() == (-signal.SIGKILL if victim == "plant" else None) and group.procs["agent/G2"].poll() is None
+    assert [(e["kind"], e["process"]) for e in run.events] == [("process_hung", victim)]
     group.stop_all()
     run.router.stop_all()
     assert not any(pid_alive(p.pid) for p in [*group.procs.values(), *run.router.procs.values()])
@@ -130,16 +134,19 @@ def test_an_agent_killed_in_collection_restarts_the_phase(tmp_path):
     group.stop_all()
 
 
-def test_stop_all_escalates_to_sigkill(tmp_path):
+def test_stop_all_escalates_to_sigkill(tmp_path, monkeypatch):
+    """A child that ignores SIGTERM gets SIGKILL once its grace is over, not its own end."""
     group = Group(tmp_path / "logs")
     stubborn = group.start("center", [sys.executable, "-c",
                                       "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
                                       "print('ready', flush=True); time.sleep(60)"])
-    time.sleep(0.5)
-    t0 = time.monotonic()
-    group.stop_all(grace=0.5)
-    assert stubborn.returncode == -signal.SIGKILL
-    assert time.monotonic() - t0 < 5
+    wait_for(lambda: "ready" in (tmp_path / "logs" / log_name("center")).read_text(), 60, "the SIGTERM handler")
+    sent, waits = [], []
+    monkeypatch.setattr(supervisor, "signal_process", lambda proc, sig: sent.append(sig) or signal_process(proc, sig))
+    monkeypatch.setattr(supervisor, "reap", lambda proc, timeout: waits.append(timeout) or reap(proc, timeout))
+    assert group.stop_all(grace=0.5) == []
+    assert sent == [signal.SIGCONT, signal.SIGTERM, signal.SIGKILL] and stubborn.returncode == -signal.SIGKILL
+    assert len(waits) == 2 and waits[0] <= 0.5  # SIGKILL after the grace asked for, then reaped
     assert not pid_alive(stubborn.pid)
 
 

@@ -285,21 +285,26 @@ def test_a_remote_role_starts_through_the_launcher_that_serves_it(tmp_path):
     assert h.wait(1.0) == -signal.SIGKILL and h.state() is None
 
 
-def test_a_launcher_that_leaves_takes_its_processes_with_it(tmp_path):
+def test_a_launcher_that_leaves_takes_its_processes_with_it(tmp_path, monkeypatch):
     """Its processes end as killed, and their restart is a lost process at once: the
     supervision does not wait for a launcher to come back (only before a first start)."""
-    import time
-
+    said = []
     fake = FakeHost()
-    rl = launcher(fake)
+    rl = RemoteLauncher(fake, "r", ("agent/G3",), "name: x\n", LocalOnly(), hint="--connect B", say=said.append)
     fake.alive(True)
     fake.report()
     h = rl.start("agent/G3", ARGV, tmp_path / "x.log", {}, ())
     fake.alive(False)
     assert h.poll() == LOST_RC and rl.serving() == {}
-    t0 = time.monotonic()
-    assert rl.start("agent/G3", ARGV, tmp_path / "x.log", {}, ()).poll() == LOST_RC
-    assert time.monotonic() - t0 < 0.1
+    sent = len(fake.sent)
+
+    def no_wait(timeout=None):
+        raise AssertionError(f"the restart waited ({timeout} s) for a launcher to come back")
+
+    monkeypatch.setattr(rl.cond, "wait", no_wait)  # every wait of the launcher is on its condition
+    again = rl.start("agent/G3", ARGV, tmp_path / "x.log", {}, ())
+    assert again.poll() == LOST_RC and again.pid == -1
+    assert len(fake.sent) == sent and said[-1] == "agent/G3: no launcher serves it now"  # nothing asked of a host
 
 
 def test_a_refused_or_unanswered_launch_is_a_lost_process_and_no_launcher_an_error(tmp_path, monkeypatch):
