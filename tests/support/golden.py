@@ -8,14 +8,12 @@ third client: every path of ``agents.train_kernel`` (both loop nests of the weig
 gradient, a short last batch, the proximal term) and of the initial draws. ``python -m
 tests.support.golden`` prints its hash (a subprocess under another numba target).
 
-The rounds are the roles' rounds: ``server.rounds.FederatedRounds`` (what the aggregator
-role runs) opens, checks and closes them; each client trains from the model the round sent
+The rounds are the roles' rounds: ``server.rounds.FederatedRounds`` (what the aggregator's
+round runner, ``server/roles/round_runner.py``, runs) opens, checks and closes them (with no
+store: nothing is recorded); each client trains from the model the round sent
 it (``models.for_client``) with the seed the FL client takes, ``round_seed(scenario seed,
 its column among the case's generators, the open round)`` (``agents/roles/fl_client.py``).
 """
-
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
@@ -43,9 +41,9 @@ def client_settings(index: int) -> TrainSettings:
     return TrainSettings(epochs=2, batch_size=64, learning_rate=1e-2, fedprox_mu=0.5 if index == 2 else 0.0)
 
 
-def golden_rounds(workdir: Path, rounds: int = 2, seed: int = 0) -> FederatedRounds:
-    """The federation after ``rounds`` rounds, its checkpoint and record in ``workdir``."""
-    state = FederatedRounds(FedAvg(), initial_params(GOLDEN_SPEC, seed), list(CLIENTS), rounds, len(CLIENTS), workdir)
+def golden_rounds(rounds: int = 2, seed: int = 0) -> FederatedRounds:
+    """The federation after ``rounds`` rounds."""
+    state = FederatedRounds(FedAvg(), initial_params(GOLDEN_SPEC, seed), list(CLIENTS), rounds, len(CLIENTS))
     while not state.done:
         r = state.current
         for i, gen in enumerate(CLIENTS):
@@ -60,8 +58,7 @@ def golden_rounds(workdir: Path, rounds: int = 2, seed: int = 0) -> FederatedRou
 
 def golden_training(rounds: int = 2, seed: int = 0) -> dict[str, np.ndarray]:
     """The global model after ``rounds`` rounds."""
-    with tempfile.TemporaryDirectory(prefix="golden-") as d:
-        return golden_rounds(Path(d), rounds, seed).global_params
+    return golden_rounds(rounds, seed).global_params
 
 
 def golden_hash() -> str:
