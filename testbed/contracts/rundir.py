@@ -33,6 +33,7 @@ from fedgrid.agents.features import LocalData
 from fedgrid.agents.model_set import ModelSet
 from fedgrid.agents.policy import ModelSpec, load_model_set, save_model
 from fedgrid.plant.atomic_file import append_durably, atomic_path, write_atomic
+from fedgrid.testbed.contracts.access import SECRETS_FILE, write_private
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import PLANT, Phase, gen_of
 
@@ -398,6 +399,33 @@ class RoundFiles:
             return None
         with np.load(self.checkpoint_file) as ck:
             return {k: ck[k] for k in ck.files}
+
+
+TRAINED_FILES = (MODEL_FILE, ROUNDS_FILE)  # what a trained model is (what the model cache keeps of a run)
+TRAINING_OUTPUTS = (CHECKPOINT_FILE, ROUNDS_FILE, MODEL_FILE)  # what a training leaves
+
+
+def restore_trained(source: Path, run_dir: Path) -> None:
+    """A trained model's files (``TRAINED_FILES``) copied from ``source`` (a model cache
+    entry) into the run directory, each atomically."""
+    for name in TRAINED_FILES:
+        with atomic_path(Path(run_dir) / name) as tmp:
+            shutil.copyfile(Path(source) / name, tmp)
+
+
+def clear_training_outputs(run_dir: Path) -> None:
+    """An earlier training's files removed, before a new training."""
+    for name in TRAINING_OUTPUTS:
+        (Path(run_dir) / name).unlink(missing_ok=True)
+
+
+def write_secrets(run_dir: Path, text: str) -> Path:
+    """``secrets.json`` (0600, atomically): the run's passwords, while it runs."""
+    return write_private(Path(run_dir) / SECRETS_FILE, text)
+
+
+def remove_secrets(run_dir: Path) -> None:
+    (Path(run_dir) / SECRETS_FILE).unlink(missing_ok=True)
 
 
 def write_scenario_text(path: Path, text: str) -> None:

@@ -39,12 +39,12 @@ from fedgrid.server.strategies import REGISTRY as STRATEGIES
 from fedgrid.server.strategies import resolve as resolve_strategy
 from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.names import Phase
-from fedgrid.testbed.contracts.rundir import MODEL_FILE, ROUNDS_FILE
+from fedgrid.testbed.contracts.rundir import TRAINED_FILES, restore_trained
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.code_fingerprint import MODEL_ROOTS, changed_modules, code_modules, fingerprint
 from fedgrid.testbed.runs.provenance import provenance
 
-CACHED_FILES = (MODEL_FILE, ROUNDS_FILE)
+CACHED_FILES = TRAINED_FILES
 KEY_FILE = "key.json"  # an entry's key material, as hashed
 PROVENANCE_FILE = "provenance.json"  # the training run's provenance, with "scenario" and "stored"
 
@@ -112,9 +112,8 @@ def lookup(root: Path, scenario: Scenario) -> Path | None:
 
 
 def restore(cached: Path, run_dir: Path) -> None:
-    """Copy a cached model into a run directory."""
-    for f in CACHED_FILES:
-        shutil.copyfile(cached / f, Path(run_dir) / f)
+    """Copy a cached model into a run directory (``rundir.restore_trained``)."""
+    restore_trained(cached, run_dir)
 
 
 def store(root: Path, run_dir: Path, scenario: Scenario) -> Path:

@@ -37,7 +37,7 @@ from pathlib import Path
 from secrets import token_hex
 
 from fedgrid.testbed.contracts import rundir, wire
-from fedgrid.testbed.contracts.access import SECRETS_FILE, Secrets, write_private
+from fedgrid.testbed.contracts.access import Secrets
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import ORCHESTRATOR, PLANT, ROUTER, Phase
 from fedgrid.testbed.contracts.outages import OutagePlan
@@ -50,10 +50,12 @@ from fedgrid.testbed.contracts.rundir import (
     logs_dir,
     phase_dir,
     read_plant_result,
+    remove_secrets,
     rounds_done,
     take_run_events,
     write_processes,
     write_scenario,
+    write_secrets,
     write_telemetry,
 )
 from fedgrid.testbed.contracts.scenario import Scenario, grid_model
@@ -261,7 +263,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
     out = out or default_run_dir(scenario.name)
     write_scenario(out, scenario.to_dict())
     if secrets is not None:  # for the monitor and `testbed router-config RUN_DIR`; removed when the run ends
-        write_private(out / SECRETS_FILE, secrets.to_json())
+        write_secrets(out, secrets.to_json())
     router = Group(out / LOGS_DIR)
     telemetry: dict[str, dict] = {}  # the last telemetry of every process
     progress = progress or RunObserver()
@@ -350,7 +352,7 @@ def up(scenario: Scenario, out: Path | None = None, connect: str | None = None, 
                 run.launcher.close()
             if session is not None:
                 session.close()
-            (out / SECRETS_FILE).unlink(missing_ok=True)
+            remove_secrets(out)
     fatal = [u for u in (run.unkillable if run is not None else []) if u["process"] in (ROUTER, PLANT)]
     if fatal and result.code != 130:
         result.code = 1

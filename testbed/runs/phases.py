@@ -31,17 +31,9 @@ from typing import Protocol
 
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import Phase
-from fedgrid.testbed.contracts.rundir import (
-    CHECKPOINT_FILE,
-    MODEL_FILE,
-    ROUNDS_FILE,
-    keep_training_run,
-    merge_training_data,
-)
+from fedgrid.testbed.contracts.rundir import clear_training_outputs, keep_training_run, merge_training_data
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs import model_cache
-
-TRAINING_OUTPUTS = (CHECKPOINT_FILE, ROUNDS_FILE, MODEL_FILE)  # removed before a new training
 
 
 class PhaseShell(Protocol):
@@ -76,8 +68,7 @@ def _model(scenario, out, shell, retrain, cache, say, event) -> str:
         say(f"global model from the cache ({cached.name}): collection and training skipped")
         return "cache"
     say("global model not in the cache: " + ("--retrain" if retrain else model_cache.miss_reason(cache, scenario)))
-    for stale in TRAINING_OUTPUTS:
-        (out / stale).unlink(missing_ok=True)
+    clear_training_outputs(out)
     collect(scenario, out, shell)
     shell.run_phase(Phase.TRAIN)
     if shell.disturbed:
