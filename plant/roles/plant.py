@@ -97,41 +97,19 @@ class PlantRole(Role):
         return self.grid.trajectory
 
     @property
-    def ended(self) -> str | None:
-        """Why the run ended before its horizon (the state left the model's bounds), or None."""
-        return self.grid.ended
-
-    @property
     def stepping(self) -> bool:
         return self.state in ("stepping", "done")
 
     def outputs(self) -> dict:
         """The trajectory and how the phase ended (``rundir.write_role_outputs``)."""
         return {"trajectory": self.trajectory,
-                "result": {"status": self.state, "reason": self.failure, "ended": self.ended, "steps": self.plant.k,
+                "result": {"status": self.state, "reason": self.failure, "ended": self.grid.ended, "steps": self.plant.k,
                            "rejected_role": self.rejected, "repeated_actions": dict(self.repeated)}}
 
     @property
     def alive(self) -> set[str]:
         """The peers that count as alive now (``peers``)."""
         return self.peers.alive
-
-    @property
-    def returning(self) -> set[str]:
-        return self.peers.returning
-
-    @property
-    def expected(self) -> set[str]:
-        return self.peers.expected
-
-    @property
-    def missing_actions(self) -> int:
-        """Set-points that did not arrive (applied as 0), so far (``intake``)."""
-        return self.intake.missing_actions
-
-    @property
-    def late_actions(self) -> int:
-        return self.intake.late_actions
 
     def answer(self, topic: str) -> list[Out]:
         """``get grid``: the breaker state and delta* in force now."""
@@ -340,7 +318,7 @@ class PlantRole(Role):
             intake.pending = set()
             if not self.grid.close(intake.p_u, intake.src):  # the horizon, or the state left the model's bounds
                 self.done, self.state, self.deadline = True, "done", None
-                reason = "horizon reached" if self.ended is None else f"diverged: {self.ended}"[:200]
+                reason = "horizon reached" if self.grid.ended is None else f"diverged: {self.grid.ended}"[:200]
                 return out + [Out("ctl/end", "end", {"reason": reason})]
             out += self._begin_step(now)
             if not self.clock.complete(intake):

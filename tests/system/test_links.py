@@ -68,7 +68,7 @@ def test_link_down_cuts_both_directions_exactly_in_its_window(model, clean):
     assert all(src[k] == SRC["cpfl"] for k in range(k_act, 301) if k not in window)
     assert roles["agent/G6"].stats()["link:center->G6:cmd:dropped"] == 100
     assert roles["plant"].stats()["link:G6->center:pmu:dropped"] == 100
-    assert roles["plant"].missing_actions == 0 and roles["plant"].late_actions == 0
+    assert roles["plant"].intake.missing_actions == 0 and roles["plant"].intake.late_actions == 0
     marks = [(e["kind"], e["step"]) for e in roles["plant"].events if e["kind"].startswith("link_")]
     assert marks == [("link_fault", 100), ("link_restored", 200)]
     # nobody else is touched

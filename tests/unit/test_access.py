@@ -200,10 +200,10 @@ def test_a_liveliness_token_alone_never_makes_the_plant_count_a_peer(model):
     assert plant.state == "stepping" and plant.alive == {"agent/G2", "agent/G7"}
     plant.on_peer("agent/G7", False, 0.1)
     plant.on_peer("agent/G7", True, 0.2)  # its token is back: not alive until it speaks itself
-    assert "agent/G7" not in plant.alive and "agent/G7" in plant.returning
+    assert "agent/G7" not in plant.alive and "agent/G7" in plant.peers.returning
     act = Message("act", "agent/G7", 5, plant.plant.k, None, {"gen": "G7", "p_u": 0.0, "source": "dpfl"})
     plant.on_message("act/G7", act, 0.3)
-    assert "agent/G7" in plant.alive and not plant.returning
+    assert "agent/G7" in plant.alive and not plant.peers.returning
     assert [e["peer"] for e in plant.events if e["kind"] == "peer_back"] == ["agent/G7"]
 
 

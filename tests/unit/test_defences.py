@@ -67,7 +67,7 @@ def test_a_non_finite_state_ends_the_run_with_its_reason(model):
     plant = roles[0]
     plant.plant.omega[4] = math.nan  # as if a set-point had made it so
     shell.run(plant)
-    assert plant.done and plant.failure is None and "is not finite at t = 0.01 s" in plant.ended  # one step spreads it to all
+    assert plant.done and plant.failure is None and "is not finite at t = 0.01 s" in plant.grid.ended  # one step spreads it to all
     assert len(plant.trajectory.t) == 2  # the record ends at the first non-finite sample
     assert [e.kind for e in plant.events if e.kind == "diverged"] == ["diverged"]
 

@@ -189,13 +189,13 @@ def primed(tmp_path_factory):
     roles = {}
     plant = build_role("plant", sc, model)
     plant.start(0.0)
-    for name in sorted(plant.expected):
+    for name in sorted(plant.peers.expected):
         plant.on_message(f"ctl/ready/{name}", Message("ready", name, 1, None, None, {"role": name}), 0.0)
     assert plant.state == "stepping"
     roles["plant"] = plant
     collect = build_role("plant", sc, model, phase="collect")
     collect.start(0.0)
-    for name in sorted(collect.expected):
+    for name in sorted(collect.peers.expected):
         collect.on_message(f"ctl/ready/{name}", Message("ready", name, 1, None, None, {"role": name}), 0.0)
     roles["collect plant"] = collect
     center = build_role("center", sc, model)

@@ -114,7 +114,7 @@ def test_another_reference_machine_is_driven_by_the_plant(case, reference, mode)
     model = grid_model(sc)
     plant_role = build_role("plant", sc, model)
     assert plant_role.subscriptions == ("ctl/ready/**", "act/*", f"cmd/{reference}")
-    assert plant_role.expected == {"center", "aggregator", *(f"agent/{g}" for g in sc.agents)}
+    assert plant_role.peers.expected == {"center", "aggregator", *(f"agent/{g}" for g in sc.agents)}
     with pytest.raises(ValueError):
         build_role(f"agent/{reference}", sc, model)
     plant = run_in_process(sc, model)
