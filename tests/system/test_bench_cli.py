@@ -78,7 +78,9 @@ def test_bench_flood_measures_both_arms_and_the_caps_hold():
     r = bench_flood(seconds=1.0, repeats=1)
     (without,), (with_caps,) = r["arms"]["without caps"], r["arms"]["with caps"]
     assert with_caps["round_trips"] > 0 and with_caps["lost"] == 0
-    assert with_caps["flood_per_s"] > STEP_HZ and with_caps["reached_per_s"] <= 1.5 * STEP_HZ
+    # the router dropped part of the flood (both rates are over the same seconds: fewer reached than were sent),
+    # and what reached the plant kept to the cap; how fast this machine floods is the bench's to say
+    assert 0 < with_caps["reached_per_s"] < with_caps["flood_per_s"] and with_caps["reached_per_s"] <= 1.5 * STEP_HZ
     assert without["flood_per_s"] > 0 and r["max_ratio"] is not None
     assert "without caps / with" in results_text(r)
 

@@ -2,6 +2,7 @@
 by pid and start time, and the CI sample of real trials under ``testbed up``."""
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -9,6 +10,8 @@ import sys
 import pytest
 
 from fedgrid.testbed.contracts.scenario import load_scenario
+from fedgrid.testbed.shells.procutil import stop
+from fedgrid.testbed.tools.chaos import runner
 from fedgrid.testbed.tools.chaos.checks import check_run
 from fedgrid.testbed.tools.chaos.plan import Shot, Trial
 from fedgrid.testbed.tools.chaos.record import RunRecord
@@ -47,7 +50,9 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain):
+def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain, monkeypatch):
+    stops = []
+    monkeypatch.setattr(runner.procutil, "stop", lambda proc, grace, *a, **k: stops.append(grace) or stop(proc, grace, *a, **k))
     script = tmp_path / "hung_up.py"
     script.write_text(HUNG_UP)
     with socket.socket() as s:
@@ -57,7 +62,10 @@ def test_a_hung_run_is_stopped_and_no_process_of_it_is_left(tmp_path, plain):
     trial = Trial(1, "execute", (Shot("agent/G2", "kill", 0.2), Shot("center", "kill", 0.3)))
     record = run_up([sys.executable, str(script), str(run_dir), str(port)], run_dir, trial, bound=3.0,
                     stop_grace_s=0.5)
-    assert record.hung and 3.0 < record.wall_s < 10 and record.stdout == "up\n"
+    assert record.hung and record.stdout == "up\n"
+    # stopped after the bound (a floor on the runner's own clock, whatever the machine's speed), by the
+    # runner: one stop with the grace asked for, then SIGKILL (the stand-in ignores SIGTERM), never its own end
+    assert record.wall_s > 3.0 and stops == [0.5] and record.code == -signal.SIGKILL
     assert sorted(record.seen.values()) == ["agent/G2", "orchestrator", "router"]
     assert [(s["victim"], s["sent"], s["missed"]) for s in record.shots] == [
         ("agent/G2", True, None), ("center", False, "no center in processes.json")]

@@ -4,7 +4,6 @@ import json
 import os
 import re
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -141,13 +140,11 @@ def test_an_agent_killed_before_it_joined_is_restarted_and_no_round_waits_for_it
     with stopped_at_exit(proc):
         info = wait_for(lambda: (i := processes_or_none(out)) and i["phase"] == "train" and i, 300, "the train phase")
         os.kill(info["pids"]["agent/G2"], signal.SIGKILL)
-        t0 = time.monotonic()
         stdout, stderr = proc.communicate(timeout=600)
-        took = time.monotonic() - t0
     assert proc.returncode == 0, stdout[-3000:] + stderr
     log = (out / "logs" / "train" / "aggregator.log").read_text()
-    assert "closes at its timeout" not in log and "waiting again" not in log
-    assert took < 60.0 + 60.0  # the execution (2 s) and the rest of training, well within one round timeout more
+    # no round reached its timeout: none closed there, none waited again, nobody was found not answering one
+    assert "closes at its timeout" not in log and "waiting again" not in log and "did not answer round" not in log
     rows = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rows] == list(range(1, rounds + 1))
     assert "G2" in rows[-1]["participants"]  # back in the federation

@@ -1,9 +1,11 @@
 """The router's rate caps (``access.rate_caps``) on a real embedded router, as ``testbed up``
 starts it: agent G5, signed in with its own credential, puts stale actions on ``act/G5`` as
-fast as one process can for 1 s while G6 and the plant play lockstep (a frame on ``pmu/G6``,
-G6's action on ``act/G6``, the next frame). The plant's session receives at most ``STEP_HZ``
-a second of G5's (the router drops the rest on arrival, before they queue on the plant's
-link) and every one of G6's, without a flood's delay. The whole
+fast as one process can for at least 1 s and ``STEPS`` lockstep steps of G6 and the plant (a
+frame on ``pmu/G6``, G6's action on ``act/G6``, the next frame). The plant's session receives at
+most ``STEP_HZ`` a second of G5's (the router drops the rest on arrival, before they queue on
+the plant's link) and every one of G6's, none behind a flood: while a frame and its action
+travel, no more of G5's reach the plant than the cap lets through in half a second (counted,
+not timed; how fast the plant steps beside a flood is ``testbed bench flood``'s). The whole
 attack over ``testbed up``: tests/system/test_compromised_host.py."""
 
 import threading
@@ -21,7 +23,8 @@ from tests.system.test_two_routers import accepts, embedded_router
 
 pytestmark = pytest.mark.system
 
-FLOOD_S = 1.0
+FLOOD_S = 1.0  # s of flood at least
+STEPS = 20  # lockstep steps of G6 during the flood, at least
 
 
 def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
@@ -35,7 +38,8 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
         for s in (plant, g5, g6):
             stack.callback(s.close)
         run = secrets.run_id
-        got, sent = {"G5": 0, "G6": []}, {"G5": 0, "G6": 0}
+        got, sent = {"G5": 0, "G6": 0, "behind": []}, {"G5": 0, "G6": 0}
+        at_frame = [0]  # G5's received when the plant put the last frame
         pmu = plant.declare_publisher(key(run, "pmu/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
         act = g6.declare_publisher(key(run, "act/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
         flood = g5.declare_publisher(key(run, "act/G5"))
@@ -45,27 +49,30 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
             if str(sample.key_expr).endswith("G5"):
                 got["G5"] += 1
                 return
-            got["G6"].append(time.monotonic() - float(sample.payload.to_bytes()))
+            got["G6"] += 1
+            got["behind"].append(got["G5"] - at_frame[0])  # G5's that reached the plant while this step travelled
             if not stop.is_set():
+                at_frame[0] = got["G5"]
                 pmu.put(b"frame")
 
         def on_pmu(sample):  # G6: one action per frame
             sent["G6"] += 1
-            act.put(repr(time.monotonic()).encode())
+            act.put(b"action")
 
         plant.declare_subscriber(key(run, "act/*"), on_act)
         g6.declare_subscriber(key(run, "pmu/G6"), on_pmu)
         time.sleep(0.5)  # the declarations reach the router
-        pmu.put(b"frame")
         t0 = time.monotonic()
-        while time.monotonic() - t0 < FLOOD_S:
+        pmu.put(b"frame")
+        while time.monotonic() - t0 < FLOOD_S or got["G6"] < STEPS:
             for _ in range(1000):
                 flood.put(b"stale")
             sent["G5"] += 1000
         stop.set()
-        wait_for(lambda: len(got["G6"]) == sent["G6"], 5, "G6's last action")
-        time.sleep(0.5)
-    assert sent["G6"] > 20 and len(got["G6"]) == sent["G6"], (sent, len(got["G6"]))  # every one of G6's arrived
-    assert sent["G5"] > 3 * STEP_HZ * FLOOD_S, sent  # a flood beyond the cap (a loaded machine puts 80 000/s)
-    assert 0 < got["G5"] <= STEP_HZ * (FLOOD_S + 0.5), (got["G5"], sent)
-    assert max(got["G6"]) < 0.5, sorted(got["G6"])[-5:]  # s: none waited behind the flood
+        wait_for(lambda: got["G6"] == sent["G6"], 60, "G6's last action")
+        time.sleep(0.5)  # G5's last ones through
+        flooded_s = time.monotonic() - t0
+    assert got["G6"] == sent["G6"] >= STEPS, (sent, got["G6"])  # every one of G6's arrived, the flood beside each
+    assert got["G5"] < sent["G5"], (got["G5"], sent)  # a flood beyond the cap: the router dropped some
+    assert 0 < got["G5"] <= STEP_HZ * flooded_s + 1, (got["G5"], sent, flooded_s)  # the cap, over the time it had
+    assert max(got["behind"]) <= STEP_HZ * 0.5, sorted(got["behind"])[-5:]  # no step waited behind the flood
