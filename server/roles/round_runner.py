@@ -1,9 +1,9 @@
 """The aggregator of the train phase: the federated rounds (sans-IO).
 
-It runs ``FederatedRounds`` for the scenario's federation
-settings. It broadcasts the global model of the open round on ``fl/global``, takes updates
-on ``fl/update/<Gi>`` (the sender must be that agent; the rest of the checks are
-``FederatedRounds.offer``'s), closes the round when every client reported or at the round
+It runs ``FederatedRounds`` for the scenario's federation settings. It broadcasts the
+global model of the open round on ``fl/global``, takes updates on ``fl/update/<Gi>`` (the
+delivery binds the sender to that agent, the role that the body names the same client;
+the rest of the checks are ``FederatedRounds.offer``'s), closes the round when every client reported or at the round
 timeout (with at least ``min_participants``; otherwise the round stays open, the model is
 broadcast again and the timeout restarts), and after the last round broadcasts the final
 model with ``done = 1`` and leaves. The run directory gets ``fl_rounds.jsonl`` and
@@ -12,7 +12,7 @@ model with ``done = 1`` and leaves. The run directory gets ``fl_rounds.jsonl`` a
 continues from the checkpoint there; without it an existing checkpoint is an error, so
 that no run silently continues another one.
 
-Absent clients: a round waits only for the clients that can answer it. A client is present
+Absent clients (``attendance``): a round waits only for the clients that can answer it. A client is present
 while its liveliness token is (``on_peer``); one that has not yet joined is waited for until
 ``runtime.start_timeout_s`` after the aggregator started; one that did not answer a round
 within ``round_timeout_s`` is unresponsive and not waited for again until it answers. A
@@ -43,6 +43,7 @@ from pathlib import Path
 
 from fedgrid.agents.policy import ModelSpec, initial_params
 from fedgrid.plant.network import load_case
+from fedgrid.server.roles.attendance import Attendance
 from fedgrid.server.roles.model_server import model_body
 from fedgrid.server.rounds import FederatedRounds
 from fedgrid.server.strategies import ClientUpdate, Context, make_strategy
@@ -76,11 +77,6 @@ class RoundRunner(Role):
         self.reachable: set[str] = set()  # clients whose model and answer get through this attempt
         self.lost_in_round: set[str] = set()
         self.partial_rounds = 0
-        self.present: set[str] = set()  # clients whose liveliness token is up
-        self.joined: set[str] = set()  # clients seen present at least once
-        self.unresponsive: set[str] = set()  # timed out in a round: not waited for until they answer
-        self.absent_reported: set[str] = set()  # clients announced lost (client_back when they return)
-        self.join_deadline: float | None = None
         self.links = Links(scenario.network, scenario.seed)
         case = load_case(scenario.case)  # the inertia constants of the scenario's case
         inertia = {g: float(h) for g, h in zip(case.gen_names, case.inertia_s)}
@@ -91,7 +87,7 @@ class RoundRunner(Role):
         self.rounds = FederatedRounds.resume(self.strategy, initial_params(self.spec, scenario.seed), list(fed.clients),
                                              fed.rounds, fed.min_participants, files)
         self.timeout = fed.round_timeout_s
-        self.join_timeout = scenario.runtime.start_timeout_s
+        self.attendance = Attendance(list(fed.clients), scenario.runtime.start_timeout_s)
         if self.rounds.completed:
             self.notes.append(f"resumed from the checkpoint after round {self.rounds.completed} "
                               f"of {fed.rounds}: round {self.rounds.current} is open")
@@ -113,17 +109,15 @@ class RoundRunner(Role):
         self.opened = self.started = now
         if self.rounds.done:
             return self._finish()
-        self.join_deadline = now + self.join_timeout
+        self.attendance.open_window(now)
         return self._broadcast(now)
 
     # --- who is waited for ----------------------------------------------------------------------
 
     def waited_for(self, now: float) -> set[str]:
-        """The clients the open round waits for: reachable this attempt, not unresponsive, and
-        present (or not yet joined while the join window is open)."""
-        joining = self.join_deadline is not None and now < self.join_deadline
-        return {c for c in self.reachable if c not in self.unresponsive
-                and (c in self.present or (joining and c not in self.joined))}
+        """The clients the open round waits for: reachable this attempt, and waited for by
+        ``attendance``."""
+        return self.attendance.waited_for(self.reachable, now)
 
     def _event(self, kind: str, client: str, what: str) -> None:
         self.events.append(Event(None, None, kind, what, client=client, round=self.rounds.current,
@@ -131,27 +125,26 @@ class RoundRunner(Role):
         self.notes.append(what)
 
     def _lost(self, client: str, why: str) -> None:
-        self.absent_reported.add(client)
+        self.attendance.lost(client)
         self._event("client_lost", client, f"{client} {why}: round {self.rounds.current} and later do not wait for it")
 
     def _back(self, client: str, why: str) -> None:
-        if client in self.absent_reported:
-            self.absent_reported.discard(client)
+        if self.attendance.back(client):
             self._event("client_back", client, f"{client} {why}: waited for again from round {self.rounds.current}")
 
     def on_peer(self, peer, alive, now):
         client = gen_of(peer)
-        r = self.rounds
+        r, who = self.rounds, self.attendance
         if r.done or client not in r.expected:
             return []
         if alive:
-            self.present.add(client)
-            self.joined.add(client)
-            if client not in self.unresponsive:
+            who.present.add(client)
+            who.joined.add(client)
+            if client not in who.unresponsive:
                 self._back(client, "is back (liveliness)")
             return []
-        if client in self.present:
-            self.present.discard(client)
+        if client in who.present:
+            who.present.discard(client)
             self._lost(client, "is gone (liveliness)")
         return self._maybe_close(now)
 
@@ -178,8 +171,8 @@ class RoundRunner(Role):
             return []
         b = msg.body
         gen, rnd = b["gen"], b["round"]
-        if gen in self.unresponsive:  # it answers again (whatever the round): wait for it again
-            self.unresponsive.discard(gen)
+        if gen in self.attendance.unresponsive:  # it answers again (whatever the round): wait for it again
+            self.attendance.unresponsive.discard(gen)
             self._back(gen, "answers again")
         copies = self.links.fate(gen, AGGREGATOR, "fl_update", msg.step, None, rnd)
         if not copies:
@@ -209,17 +202,17 @@ class RoundRunner(Role):
     def on_timer(self, now):
         if self.deadline is None:
             return []
-        if self.join_deadline is not None and now >= self.join_deadline:
-            self.join_deadline = None  # who has not joined by now is absent
-            for c in sorted(set(self.rounds.expected) - self.joined):
-                self._lost(c, f"has not joined within {self.join_timeout:g} s")
+        who = self.attendance
+        if who.join_deadline is not None and now >= who.join_deadline:
+            for c in who.close_window():  # who has not joined by now is absent
+                self._lost(c, f"has not joined within {who.join_timeout_s:g} s")
             if now < self.deadline:
                 return self._maybe_close(now)
         if now < self.deadline:
             return []
         r = self.rounds
         for c in sorted(self.waited_for(now) - r.updates.keys()):
-            self.unresponsive.add(c)
+            who.unresponsive.add(c)
             self._lost(c, f"did not answer round {r.current} within {self.timeout:g} s")
         if len(r.updates) >= r.min_participants:
             missing = sorted(set(r.expected) - set(r.updates))
@@ -259,14 +252,14 @@ class RoundRunner(Role):
         return [self._global()]
 
     def next_deadline(self):
-        if self.join_deadline is not None and self.deadline is not None and self.joined != set(self.rounds.expected):
-            return min(self.deadline, self.join_deadline)
+        if self.deadline is not None and self.attendance.window_open_for_some():
+            return min(self.deadline, self.attendance.join_deadline)
         return self.deadline
 
     def stats(self) -> dict:
         r = self.rounds
         out = {"phase": Phase.TRAIN, "rejected": self.rejected, "waits": self.waits, "resent": self.resent,
-               "partial_rounds": self.partial_rounds, "absent": len(self.absent_reported), **self.links.stats()}
+               "partial_rounds": self.partial_rounds, "absent": len(self.attendance.absent), **self.links.stats()}
         out.update(round=r.completed, rounds=r.rounds, strategy=self.strategy.name, updates_in=len(r.updates), train_wall_s=self.train_wall_s,
                    last_loss=r.history[-1].mean_local_loss if r.history else None)
         if r.models.per_client:
