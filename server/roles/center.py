@@ -22,10 +22,10 @@ from __future__ import annotations
 import numpy as np
 
 from fedgrid.agents.attacks import Measurements
-from fedgrid.plant import control
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.reduction import Topology
+from fedgrid.server.roles.cpfl_law import CpflLaw
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT
 from fedgrid.testbed.contracts.names import CENTER
 from fedgrid.testbed.contracts.protocol import Out, Role
@@ -43,24 +43,18 @@ class CenterRole(Role):
         check_model(scenario, model)
         self.dt = scenario.plant.dt
         self.model = model
-        ps = scenario.plant
         self.gens = scenario.generators  # the columns of the frames and of every array here
         self.n_gen = n = len(self.gens)
         self.i_ref = scenario.reference_index  # the plant's own machine: no cmd_block in a block collection
         self.cmd_topics = tuple(f"cmd/{g}" for g in self.gens)
-        self.alpha, self.beta = ps.alpha, ps.beta
-        self.k_act = scenario.activation_step
-        self.setpoint = ps.setpoint
-        self.p_mech = model.machines.p_mech
+        self.law = CpflLaw(scenario, model)
         self.delta = model.machines.delta0.copy()
         self.omega = np.zeros(n)
-        self.delta_star = model.machines.delta0.copy()
         self.measured_step = np.full(n, -1)  # step of the last valid measurement per generator
         self.k = -1  # the last step seen
         self.waiting_topo: int | None = None  # a frame waits for this breaker-state version
         self.deadline: float | None = None
         self.version = 0
-        self.c_mat, self.s_mat = model.coupling(Topology())
         self.commands = 0
         self.stale_commands = 0
         self.block = None  # a pdc_block waiting for its breaker state
@@ -68,7 +62,6 @@ class CenterRole(Role):
         self.max_pmu_age = 0  # steps: the oldest value used for the last command
         # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
         self.cmd_to = [i for i, g in enumerate(self.gens) if scenario.deployment.get(g) == Mode.CPFL]
-        control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)  # compile before ready
         # false data on the PDC feed (scenario.adversaries, target pdc): the entries as they come in
         self.fdi: dict[int, Measurements] = {}
         for g in self.gens:
@@ -111,13 +104,13 @@ class CenterRole(Role):
         n = len(delta)
         p_a = np.empty((n, self.n_gen))
         p_u = np.zeros((n, self.n_gen))
+        law = self.law
         for j in range(n):
             k = msg.step + j
-            if k == self.k_act and self.setpoint == "activation":
-                self.delta_star = delta[j].copy()
-            p_a[j] = control.accelerating_power(delta[j], self.c_mat, self.s_mat, self.p_mech)
-            if k >= self.k_act:
-                p_u[j] = control.feedback_linearizing(p_a[j], omega[j], delta[j] - self.delta_star, self.alpha, self.beta)
+            law.at_step(k, delta[j])
+            p_a[j] = law.labels(delta[j])
+            if law.active(k):
+                p_u[j] = law.setpoints(p_a[j], omega[j], delta[j])
         self.k = msg.step + n - 1
         self.commands += n
         t = msg.step * self.dt
@@ -163,17 +156,16 @@ class CenterRole(Role):
         if version < self.version:
             self.rejected += 1
             return []
-        if msg.step is not None and msg.step >= self.k_act:  # delta* is fixed: take the plant's
-            self.delta_star = np.array(msg.body["delta_star"])
+        if msg.step is not None and self.law.active(msg.step):  # delta* is fixed: take the plant's
+            self.law.delta_star = np.array(msg.body["delta_star"])
         if version == self.version:
             return []  # e.g. the answer to get grid at a normal start
         try:
-            coupling = self.model.coupling(Topology(tripped, faults))
+            self.law.couple(Topology(tripped, faults))
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # a breaker state the network cannot take
             self.rejected += 1
             return []
         self.version = version
-        self.c_mat, self.s_mat = coupling
         if self.waiting_topo is not None and self.version >= self.waiting_topo:
             return self._label_block() if self.block is not None else self._compute()
         return []
@@ -187,13 +179,12 @@ class CenterRole(Role):
         return self.deadline
 
     def _compute(self) -> list[Out]:
-        k = self.k
+        k, law = self.k, self.law
         self.waiting_topo = self.deadline = None
-        if k == self.k_act and self.setpoint == "activation":
-            self.delta_star = self.delta.copy()
-        p_a = control.accelerating_power(self.delta, self.c_mat, self.s_mat, self.p_mech)
-        if k >= self.k_act:
-            p_u = control.feedback_linearizing(p_a, self.omega, self.delta - self.delta_star, self.alpha, self.beta)
+        law.at_step(k, self.delta)
+        p_a = law.labels(self.delta)
+        if law.active(k):
+            p_u = law.setpoints(p_a, self.omega, self.delta)
         else:
             p_u = np.zeros(self.n_gen)
         age = k - self.measured_step
