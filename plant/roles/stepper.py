@@ -21,6 +21,8 @@ faults as bus ids, delta* and the version.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, state_problem
@@ -30,6 +32,8 @@ from fedgrid.plant.simulator import Plant
 from fedgrid.plant.trajectory import Trajectory
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.scenario import Scenario
+
+OMEGA_LIMIT_SQ = OMEGA_LIMIT_RAD_S * OMEGA_LIMIT_RAD_S
 
 
 class GridStepper:
@@ -80,12 +84,17 @@ class GridStepper:
             self.events.append(self.event("end", "horizon reached"))
             return False
         plant.step(p_u)
-        problem = state_problem(plant.delta, plant.omega, self.scenario.generators, plant.t)
+        omega = plant.omega
+        # one look at both bounds: every speed within the model's sense and every angle finite
+        # (sum |omega_i|^2 <= limit^2 implies each |omega_i| <= limit; NaN fails both tests)
+        if float(omega @ omega) <= OMEGA_LIMIT_SQ and math.isfinite(float(plant.delta @ plant.delta)):
+            return True
+        problem = state_problem(plant.delta, omega, self.scenario.generators, plant.t)
         if problem is not None:
             self._end_early(problem)
             return False
-        for i in beyond_bound(plant.omega):
-            self._beyond(self.scenario.generators[i], float(plant.omega[i]))
+        for i in beyond_bound(omega):
+            self._beyond(self.scenario.generators[i], float(omega[i]))
         return True
 
     def _end_early(self, problem: str) -> None:
