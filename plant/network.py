@@ -301,3 +301,23 @@ def bus_admittance(case: Case, branch_on: np.ndarray | None = None) -> np.ndarra
     np.add.at(y, (tb, f), ytf[on])
     y[np.diag_indices(case.n_bus)] += complex_array(case.g_shunt, case.b_shunt)
     return y
+
+
+def islands(buses: list[int], edges: list[tuple[int, int]]) -> list[list[int]]:
+    """The connected parts of the network of ``buses`` joined by ``edges`` (bus pairs, each
+    bus one of ``buses``), each in the order of ``buses`` (a union-find; no networkx, whose
+    import costs a process's start-up 0.2 s or more, and every process parses a scenario)."""
+    parent = {b: b for b in buses}
+
+    def root(b):
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        return b
+
+    for f, t in edges:
+        parent[root(f)] = root(t)
+    groups: dict[int, list[int]] = {}
+    for b in buses:
+        groups.setdefault(root(b), []).append(b)
+    return list(groups.values())

@@ -40,7 +40,7 @@ from fedgrid.plant.importers.parsed import (
 )
 from fedgrid.plant.importers.psse_dyr import read_dyr
 from fedgrid.plant.importers.psse_raw import read_raw
-from fedgrid.plant.network import CaseError
+from fedgrid.plant.network import CaseError, islands
 
 GEN_DYNAMICS_COLUMNS = ("gen", "bus", "H_s", "xd_prime_pu", "mbase_mva", "units")
 MACHINE_COLUMNS = ("gen", "bus", "id", "model", "mbase_mva", "H_mbase_s", "xd_prime_mbase_pu", "xd_prime_from",
@@ -110,23 +110,6 @@ class CaseTables:
         return {"baseMVA.txt": (base[:-2] if base.endswith(".0") else base) + "\n", "bus.csv": self.bus.csv(),
                 "branch.csv": self.branch.csv(), "gen.csv": self.gen.csv(),
                 "gen_dynamics.csv": self.gen_dynamics.csv(), "machines.csv": self.machines.csv()}
-
-
-def _islands(buses: list[int], edges: list[tuple[int, int]]) -> list[list[int]]:
-    parent = {b: b for b in buses}
-
-    def root(b):
-        while parent[b] != b:
-            parent[b] = parent[parent[b]]
-            b = parent[b]
-        return b
-
-    for f, t in edges:
-        parent[root(f)] = root(t)
-    groups: dict[int, list[int]] = {}
-    for b in buses:
-        groups.setdefault(root(b), []).append(b)
-    return list(groups.values())
 
 
 def _listed(items, limit: int = 10) -> str:
@@ -256,7 +239,7 @@ def build_tables(network: PowerFlowData, machines: list[MachineRecord], dynamics
                             f"{_listed(pv_alone)}")
 
     kept = [n for n in rows if n not in isolated]
-    for island in _islands(kept, [(int(b.row[0]), int(b.row[1])) for b in branches]):
+    for island in islands(kept, [(int(b.row[0]), int(b.row[1])) for b in branches]):
         where_first = where[island[0]]
         if not any(rows[n][1] == 3 for n in island):
             raise CaseError(f"{where_first}: the island of buses {_listed(island)} ({len(island)} buses) has no slack "

@@ -20,7 +20,16 @@ from fedgrid.plant.faults import GridEvent
 from fedgrid.plant.importers.fault_library import write_fault_library
 from fedgrid.plant.importers.folder import convert
 from fedgrid.plant.model import GridModel
-from fedgrid.plant.network import CASE_FILES, DEFAULT_CASE, SHIPPED_CASES, Case, CaseError, case_files, load_case
+from fedgrid.plant.network import (
+    CASE_FILES,
+    DEFAULT_CASE,
+    SHIPPED_CASES,
+    Case,
+    CaseError,
+    case_files,
+    islands,
+    load_case,
+)
 from fedgrid.plant.powerflow import PowerFlowError
 from fedgrid.plant.reduction import Topology
 from fedgrid.testbed.contracts.scenario.fields import Problem, describe
@@ -170,35 +179,11 @@ def check_timeline(plant: PlantSettings, events: list[tuple[GridEvent, str]], ca
                     problems.append(Problem(path + ".lines", "lines that are still closed", f"[{a}, {b}] tripped twice"))
                 else:
                     circuits[_pair(a, b)] -= 1  # parallel circuits count apart: a trip opens one of them
-            islands = count_islands(buses, [p for p, n in circuits.items() if n])
-            if islands > 1:
+            parts = len(islands(buses, [p for p, n in circuits.items() if n]))
+            if parts > 1:
                 problems.append(Problem(path + ".lines", "a network that stays connected (islanding is not modelled)",
-                                        f"{islands} islands after the trip"))
+                                        f"{parts} islands after the trip"))
 
 
 def _pair(a: int, b: int) -> tuple[int, int]:
     return (a, b) if a <= b else (b, a)
-
-
-def count_islands(buses: list[int], branches: list[tuple[int, int]]) -> int:
-    """The connected parts of the network of ``buses`` joined by ``branches`` (bus pairs)
-    (a search by hand: every process parses its scenario, and networkx costs a process's
-    start-up 0.2 s or more)."""
-    near: dict[int, list[int]] = {b: [] for b in buses}
-    for a, b in branches:
-        near.setdefault(a, []).append(b)
-        near.setdefault(b, []).append(a)
-    seen: set[int] = set()
-    islands = 0
-    for start in near:
-        if start in seen:
-            continue
-        islands += 1
-        seen.add(start)
-        stack = [start]
-        while stack:
-            for b in near[stack.pop()]:
-                if b not in seen:
-                    seen.add(b)
-                    stack.append(b)
-    return islands
