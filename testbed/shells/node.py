@@ -10,8 +10,9 @@ and named, ``role.flooded``, and the others are served as before; a sample large
 topic's kinds may be, ``wire.MAX_BYTES``, is refused there, before it is copied); the main
 thread decodes and validates each one (a bad one is dropped, counted by reason, and logged)
 and hands it to the role through the delivery rules both shells share (``shells.delivery``:
-sender binding, peers, work, floods); what the role returns is encoded and published. Queries (``get``) and their replies, and queries
-to a role's queryable, go through the same queue. Control-loop topics use congestion
+sender binding, peers, work, floods); what the role returns is encoded and published.
+Queries (``get``) and their replies, and queries to a role's queryable, go through the same
+queue. Control-loop topics use congestion
 control BLOCK, telemetry and events DROP. Every put and query on a key the router caps waits,
 if it must, until ``PACE_FACTOR`` / ``max_hz`` has passed since the last one there
 (``shells.pacing``: the router drops only what a liar sends). Every wait has a deadline. The telemetry (every 0.5 s, with
