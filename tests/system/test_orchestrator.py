@@ -2,7 +2,6 @@
 
 import signal
 import sys
-import time
 
 import pytest
 
@@ -15,6 +14,27 @@ from fedgrid.testbed.shells.procutil import reap, signal_process
 from tests.support import pid_alive, wait_for
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(60)"]
+HANG_S = 60.0  # s a stand-in plant waits for its cue before it gives up (exit 1: the test fails, it does not hang)
+
+
+def plant_until(marker) -> list[str]:
+    """A stand-in plant that finishes (exit 0) once ``marker`` exists: no sleep to outlast a rule."""
+    return [sys.executable, "-c", f"import os, sys, time\nend = time.monotonic() + {HANG_S}\n"
+            f"while not os.path.exists({str(marker)!r}):\n    if time.monotonic() > end: sys.exit(1)\n"
+            "    time.sleep(0.05)"]
+
+
+def cue_plant_when(run, marker, done) -> None:
+    """Touch ``marker`` (the stand-in plant's cue) once ``done(kinds, events)`` holds for the
+    events the run has recorded: the phase ends only after what the test waits for happened."""
+    record = run.event
+
+    def event(ev, record_it=True):
+        record(ev, record_it)
+        if done([e["kind"] for e in run.events], run.events):
+            marker.touch()
+
+    run.event = event
 
 
 def run_of(tmp_path):
@@ -44,11 +64,11 @@ def sleeper_run(tmp_path, seconds: float = 60):
 
 def test_a_killed_agent_is_restarted_and_the_phase_goes_on(tmp_path):
     group = Group(tmp_path / "logs")
-    group.start("plant", [sys.executable, "-c", "import time; time.sleep(2.0)"])
+    group.start("plant", plant_until(tmp_path / "cue"))
     victim = group.start("agent/G4", SLEEPER)
-    time.sleep(0.3)
     victim.send_signal(signal.SIGKILL)
     run = sleeper_run(tmp_path)
+    cue_plant_when(run, tmp_path / "cue", lambda kinds, _: "process_restarted" in kinds)
     _supervise(run, group, "execute", "plant")  # returns: the plant finished, a success
     events = run.events
     assert [e["kind"] for e in events] == ["process_exit", "process_restarted"]
@@ -59,9 +79,10 @@ def test_a_killed_agent_is_restarted_and_the_phase_goes_on(tmp_path):
 
 def test_a_node_stopped_by_sigterm_counts_as_killed_not_as_a_crash(tmp_path):
     group = Group(tmp_path / "logs")
-    group.start("plant", [sys.executable, "-c", "import time; time.sleep(1.5)"])
+    group.start("plant", plant_until(tmp_path / "cue"))
     group.start("center", [sys.executable, "-c", "import sys; sys.exit(143)"])  # 128 + SIGTERM, as a node leaves
     run = sleeper_run(tmp_path)
+    cue_plant_when(run, tmp_path / "cue", lambda kinds, _: "process_restarted" in kinds)
     _supervise(run, group, "execute", "plant")
     assert [e["kind"] for e in run.events] == ["process_exit", "process_restarted"]
     assert "stopped by SIGTERM" in run.events[0]["what"]
@@ -72,11 +93,12 @@ def test_restarts_are_bounded_then_the_run_goes_on_without_the_process(tmp_path)
     from fedgrid.testbed.runs.supervision import MAX_RESTARTS
 
     group = Group(tmp_path / "logs")
-    group.start("plant", [sys.executable, "-c", "import time; time.sleep(4.0)"])
+    group.start("plant", plant_until(tmp_path / "cue"))
     group.start("agent/G7", [sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"])
     run = run_of(tmp_path)
     run.argv = lambda name, phase, resume=False: [sys.executable, "-c",
                                                   "import os, signal, time; time.sleep(0.2); os.kill(os.getpid(), signal.SIGKILL)"]
+    cue_plant_when(run, tmp_path / "cue", lambda _, events: "the run goes on without it" in events[-1]["what"])
     _supervise(run, group, "execute", "plant")
     kinds = [e["kind"] for e in run.events]
     assert kinds.count("process_restarted") == MAX_RESTARTS
@@ -86,11 +108,11 @@ def test_restarts_are_bounded_then_the_run_goes_on_without_the_process(tmp_path)
 
 def test_a_paused_agent_is_killed_as_hung_and_restarted(tmp_path):
     group = Group(tmp_path / "logs")
-    group.start("plant", [sys.executable, "-c", "import time; time.sleep(6.0)"])
+    group.start("plant", plant_until(tmp_path / "cue"))
     victim = group.start("agent/G3", SLEEPER)
-    time.sleep(0.2)
     victim.send_signal(signal.SIGSTOP)
     run = sleeper_run(tmp_path)
+    cue_plant_when(run, tmp_path / "cue", lambda kinds, _: "process_restarted" in kinds)
     _supervise(run, group, "execute", "plant")
     hung = [e for e in run.events if e["kind"] == "process_hung"]
     assert len(hung) == 1 and hung[0]["process"] == "agent/G3" and "stopped (state T" in hung[0]["what"]
