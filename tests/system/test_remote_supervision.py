@@ -3,14 +3,16 @@
 then a new process there), sees a remote agent stopped (SIGSTOP: state ``T`` as the launcher
 reads it on its host) and one deadlocked (SIGUSR1: its heartbeats stop), kills each through
 the launcher and starts it again there; the run goes on to its end and nothing of either host
-is left. One router (``router-config --hosts b``) on loopback, a realtime run."""
+is left. One router (``router-config --hosts b``) on loopback, a realtime run. Each hang is
+caught by its rule after at least the rule's bound, as the watchdog measured it (its event's
+text); that it fires at its first look past the bound is tests/unit/test_watchdog.py's."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
 from contextlib import ExitStack
 
 from fedgrid.testbed.runs.supervision import SILENT_S, STOPPED_S
@@ -23,7 +25,8 @@ ON_B = ("agent/G3", "agent/G4", "agent/G5")
 RAW = {"name": "remote_hangs", "plant": {"horizon": 16.0}, "grid": {"fault": "F2"},
        "deployment": {"default": "cpfl"}, "runtime": {"clock": "realtime"},
        "outages": [{"process": "agent/G3", "action": "kill", "at": 2.0, "back_at": 4.0}]}
-SLACK_S = 6.0
+STOPPED = r"stopped \(state T, e\.g\. SIGSTOP: a hung host\) for (\d+\.\d) s"
+SILENT = r"silent: no heartbeat for (\d+\.\d) s \(bound"
 
 
 def test_remote_agents_killed_stopped_or_deadlocked_are_restarted_through_their_launcher(tmp_path):
@@ -52,23 +55,28 @@ def test_remote_agents_killed_stopped_or_deadlocked_are_restarted_through_their_
         first = processes(out)["remote"]
         for victim, sig in (("agent/G4", signal.SIGSTOP), ("agent/G5", DEADLOCK_SIGNAL)):
             os.kill(first[victim]["pid"], sig)  # on host B: the orchestrator never had these PIDs
-            struck[victim] = (first[victim]["pid"], time.time())
+            struck[victim] = first[victim]["pid"]
         _, stderr = up.communicate(timeout=120)
         assert up.returncode == 0, stderr[-2000:]
         assert host.wait(timeout=30) == 0
     events = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
     hung = {e["process"]: e for e in events if e["kind"] == "process_hung"}
     assert set(hung) == {"agent/G4", "agent/G5"}, hung
-    assert "stopped (state T" in hung["agent/G4"]["what"] and "no heartbeat" in hung["agent/G5"]["what"]
-    assert hung["agent/G4"]["wall_time"] - struck["agent/G4"][1] < STOPPED_S + SLACK_S
-    assert hung["agent/G5"]["wall_time"] - struck["agent/G5"][1] < SILENT_S + SLACK_S
+    # the state-T rule for the stopped one, the heartbeat's for the deadlocked one, each after at least its bound
+    # on the watchdog's own clock (a floor: it fails only if a rule fires early, never on a slow machine)
+    stopped, silent = re.search(STOPPED, hung["agent/G4"]["what"]), re.search(SILENT, hung["agent/G5"]["what"])
+    assert stopped and float(stopped[1]) >= STOPPED_S, hung["agent/G4"]["what"]
+    assert silent and float(silent[1]) >= SILENT_S and not re.search(STOPPED, hung["agent/G5"]["what"]), hung
     restarted = [e["process"] for e in events if e["kind"] == "process_restarted"]
     assert sorted(restarted) == ["agent/G3", "agent/G4", "agent/G5"], restarted
+    for victim in ("agent/G4", "agent/G5"):  # killed as hung (through the launcher), then started again there
+        mine = [e["kind"] for e in events if e.get("process") == victim]
+        assert [k for k in mine if k in ("process_hung", "process_restarted")] == ["process_hung", "process_restarted"]
     assert any(e["kind"] == "process_killed" and e["process"] == "agent/G3" for e in events)
     last = processes(out)["remote"]
     assert all(last[v]["pid"] != first[v]["pid"] for v in ON_B)  # new processes, on B
     assert json.loads((out / "metrics.json").read_text())["trajectory_complete"] is True
     assert "agent/G4 (execute) started as pid" in (tmp_path / "host.log").read_text()
-    gone = {n: r["pid"] for n, r in {**first, **last}.items()} | {f"{v} struck": p for v, (p, _) in struck.items()}
+    gone = {n: r["pid"] for n, r in {**first, **last}.items()} | {f"{v} struck": p for v, p in struck.items()}
     wait_for(lambda: not any(pid_alive(p) for p in gone.values()), 15, "host B's processes to be gone")
     assert_group_gone(processes(out))
