@@ -25,6 +25,7 @@ pytestmark = pytest.mark.system
 
 FLOOD_S = 1.0  # s of flood at least
 STEPS = 20  # lockstep steps of G6 during the flood, at least
+PROBE = b"probe"
 
 
 def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
@@ -44,8 +45,12 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
         act = g6.declare_publisher(key(run, "act/G6"), congestion_control=zenoh.CongestionControl.BLOCK)
         flood = g5.declare_publisher(key(run, "act/G5"))
         stop = threading.Event()
+        probed = {"G5": threading.Event(), "G6": threading.Event()}  # each path through the router in place
 
         def on_act(sample):  # the plant: G5's are counted, G6's answered with the next frame (lockstep)
+            if sample.payload.to_bytes() == PROBE:
+                probed["G5" if str(sample.key_expr).endswith("G5") else "G6"].set()
+                return
             if str(sample.key_expr).endswith("G5"):
                 got["G5"] += 1
                 return
@@ -55,13 +60,24 @@ def test_a_flood_is_dropped_at_the_router_and_the_others_pass_in_time(tmp_path):
                 at_frame[0] = got["G5"]
                 pmu.put(b"frame")
 
-        def on_pmu(sample):  # G6: one action per frame
+        def on_pmu(sample):  # G6: one action per frame (a probe answered with a probe)
+            if sample.payload.to_bytes() == PROBE:
+                act.put(PROBE)
+                return
             sent["G6"] += 1
             act.put(b"action")
 
         plant.declare_subscriber(key(run, "act/*"), on_act)
         g6.declare_subscriber(key(run, "pmu/G6"), on_pmu)
-        time.sleep(0.5)  # the declarations reach the router
+        # the declarations reached the router: a probe went plant -> G6 -> plant, and one of G5's reached the plant
+        def through() -> bool:
+            if not probed["G6"].is_set():
+                pmu.put(PROBE)
+            if not probed["G5"].is_set():
+                flood.put(PROBE)
+            return all(e.is_set() for e in probed.values())
+
+        wait_for(through, 30, "the probes through the router", interval=0.1)
         t0 = time.monotonic()
         pmu.put(b"frame")
         while time.monotonic() - t0 < FLOOD_S or got["G6"] < STEPS:
