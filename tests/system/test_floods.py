@@ -13,6 +13,12 @@ themselves (``shells.pacing``) so that none of theirs is dropped: nobody is call
 round completes with every client, nobody falls back, and the run is bit for bit the clean
 one (the lockstep: the same scenario under ``testbed run``; the training: the suite's shared
 model, ``small_model``, trained by ``testbed run`` from the same scenario).
+
+The flood's premises are counts, not rates: it ran beside the run (a second's worth of the cap
+got through; every round was trained under it) and beyond the cap (at least five times what
+got through was put). The caps' ceilings are the one use of the test's clock: over a window
+that encloses every message counted (from before the first put to after the last count), the
+router lets through at most one per ``1 / max_hz`` s and a link, however slow the machine.
 """
 
 import json
@@ -56,11 +62,14 @@ def _no_one_hung_or_fell_back(out) -> None:
 class Flood:
     """Puts ``payload`` on ``topic`` of the run in ``out`` as G5, as fast as one thread can,
     from when ``start`` holds until ``stop`` does (or the run ends); counts what it sent and
-    what a monitor session (with the read-only credential) received of ``heard`` meanwhile."""
+    what a monitor session (with the read-only credential) received of ``heard`` meanwhile: of
+    the flood's own (``heard``, its payload) and the rest (``others``, the genuine G5's).
+    ``seconds``: from before its first put to when it saw ``stop``; ``window``: to after the
+    last count (``seconds`` and the drain)."""
 
     def __init__(self, out, topic: str, payload: bytes, start, stop, heard: str | None = None):
         self.out, self.topic, self.payload, self.start, self.stop = out, topic, payload, start, stop
-        self.sent, self.seconds, self.heard = 0, 0.0, 0
+        self.sent, self.seconds, self.window, self.heard, self.others = 0, 0.0, 0.0, 0, 0
         self.heard_topic = heard
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.error = None
@@ -70,7 +79,7 @@ class Flood:
             run_id = processes(self.out)["run_id"]
             with session_as(self.out, "agent/G5") as g5, session_as(self.out, "monitor") as monitor:
                 if self.heard_topic:
-                    monitor.declare_subscriber(key(run_id, self.heard_topic), lambda s: self._heard())
+                    monitor.declare_subscriber(key(run_id, self.heard_topic), self._heard)
                 pub = g5.declare_publisher(key(run_id, self.topic))
                 while not self.start():
                     time.sleep(0.05)
@@ -80,12 +89,16 @@ class Flood:
                         pub.put(self.payload)
                     self.sent += 50
                 self.seconds = time.monotonic() - t0
-                time.sleep(0.5)  # what the router let through reaches the monitor
+                time.sleep(0.5)  # what the router let through reaches the monitor (the count ends after it)
+                self.window = time.monotonic() - t0
         except Exception as exc:  # noqa: BLE001 (reported by the test)
             self.error = exc
 
-    def _heard(self):
-        self.heard += 1
+    def _heard(self, sample):
+        if sample.payload.to_bytes() == self.payload:
+            self.heard += 1
+        else:
+            self.others += 1
 
 
 def _telemetry_map() -> bytes:
@@ -120,10 +133,13 @@ def test_a_telemetry_flood_costs_the_others_nothing(clean_lockstep, tmp_path):
         _, stderr = proc.communicate(timeout=240)
         flood.thread.join(30)
     assert proc.returncode == 0, stderr
-    assert flood.error is None and flood.seconds > 1.0, (flood.error, flood.seconds)
-    assert flood.sent / flood.seconds > 5 * TELEMETRY_HZ, (flood.sent, flood.seconds)  # a flood beyond the cap
-    # the router let through at most its cap (one session), and the genuine G5's twice a second
-    assert flood.heard <= TELEMETRY_HZ * (flood.seconds + 1.0) + 2 * (flood.seconds + 1.0), (flood.heard, flood.seconds)
+    assert flood.error is None, flood.error
+    counts = (flood.sent, flood.heard, flood.others, flood.window)
+    assert flood.heard >= TELEMETRY_HZ, counts  # it ran beside the run: a second's worth of the cap got through
+    assert flood.sent >= 5 * flood.heard, counts  # a flood beyond the cap: at least 5 times what passed was put
+    # the router let through at most its cap of the flood's session over the window (a ceiling that holds on any
+    # machine: every pass counted happened in it); the genuine G5's came beside it
+    assert flood.heard <= TELEMETRY_HZ * flood.window + 1 and flood.others > 0, counts
     _no_one_hung_or_fell_back(out)
     _same_trajectory(clean, out)
 
@@ -152,25 +168,37 @@ def test_an_update_flood_during_training_costs_the_others_nothing(small_model, t
     with stopped_at_exit(proc):
         info = wait_for(lambda: (out / "processes.json").exists() and processes(out), 60, "the run's secrets")
         phases: list = []
+        rounds_file, rounds_at = out / "fl_rounds.jsonl", {}
+
+        def rounds_done(when):  # the rounds the run had completed when the flood started and stopped
+            rounds_at[when] = len(rounds_file.read_text().splitlines()) if rounds_file.exists() else 0
+            return True
+
         with session_as(out, "monitor") as monitor:
             sub = _phase(out, info["run_id"], phases, monitor)
-            flood = Flood(out, "fl/update/G5", _update(), start=lambda: "train" in phases[-1:],
-                          stop=lambda: proc.poll() is not None or (phases and phases[-1] != "train"))
+            flood = Flood(out, "fl/update/G5", _update(), start=lambda: "train" in phases[-1:] and rounds_done("start"),
+                          stop=lambda: (proc.poll() is not None or (phases and phases[-1] != "train"))
+                          and rounds_done("stop"))
             flood.thread.start()
             _, stderr = proc.communicate(timeout=300)
             flood.thread.join(30)
             sub.undeclare()
     assert proc.returncode == 0, stderr
-    assert flood.error is None and flood.seconds > 0.5, (flood.error, flood.seconds, phases[-3:])
-    assert flood.sent / flood.seconds > 5 * MODEL_HZ, (flood.sent, flood.seconds)
+    assert flood.error is None, (flood.error, phases[-3:])
     rounds = [json.loads(line) for line in (out / "fl_rounds.jsonl").read_text().splitlines()]
     clean_rounds = [json.loads(line) for line in (small_model.run / "fl_rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == [r["round"] for r in clean_rounds]
     assert all(r["participants"] == c["participants"] for r, c in zip(rounds, clean_rounds)), rounds  # G5 too
-    # the aggregator decoded at most the cap of the flood: the router's, then its own gate's
+    # it ran beside the training: a round at least was completed while it flooded, and it flooded to the last
+    assert rounds_at["start"] < rounds_at["stop"] == len(rounds), (rounds_at, phases[-3:])
     telemetry = json.loads((out / "telemetry.json").read_text())
     agg = next(v for k, v in telemetry.items() if k.endswith("aggregator") and k.startswith("train"))
-    assert agg.get("recv:fl/update/G5", 0) <= MODEL_HZ * (flood.seconds + 2.0) + 2, agg
+    received = agg.get("recv:fl/update/G5", 0)
+    assert flood.sent >= 5 * received, (flood.sent, agg)  # a flood beyond the cap: at least 5 times what got in
+    # the aggregator decoded at most the cap of the flood (the router's, then its own gate's) over its span, which
+    # encloses every receipt (the training's processes are stopped before the orchestrator says the next phase),
+    # and the genuine G5's (one a round and broadcast attempt: two a round at most)
+    assert received <= MODEL_HZ * flood.seconds + 1 + 2 * len(rounds), (received, flood.seconds, agg)
     with np.load(out / "model.npz") as a, np.load(small_model.run / "model.npz") as b:
         assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
     _no_one_hung_or_fell_back(out)
