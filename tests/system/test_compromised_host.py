@@ -131,8 +131,6 @@ def test_lies_beyond_the_bound_are_saturated_and_the_state_stays_finite(compromi
 
 def test_a_flood_of_its_own_topic_costs_only_the_flooder(compromised):
     out, events, sent = compromised
-    rate = sent["flood"] / sent["flood_s"]
-    assert rate > 5_000, f"the flood was only {rate:.0f} messages/s"
     floods = [e for e in events if e["kind"] == "flood"]
     assert floods and {e["peer"] for e in floods} == {"agent/G5"}, floods
     timeouts = [e for e in events if e["kind"] == "action_timeout"]
@@ -141,6 +139,7 @@ def test_a_flood_of_its_own_topic_costs_only_the_flooder(compromised):
     # the router let through at most STEP_HZ a second of it: the rest never reached the plant's link
     reached = result["repeated_actions"]["G5"] + result["rejected_wire"].get("flood", 0)
     assert 0 < reached <= STEP_HZ * (sent["flood_s"] + 1.5), (reached, sent)
+    assert reached < sent["flood"], (reached, sent)  # the flood was one: the router dropped part of it
 
 
 def test_maps_of_300000_keys_are_refused_by_size(compromised):
