@@ -24,6 +24,7 @@ import numpy as np
 
 from fedgrid.agents.policy import load_model
 from fedgrid.testbed.contracts.adversaries import TRAINING, attackers_in_round
+from fedgrid.testbed.contracts.rundir import MODEL_FILE
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs import model_cache
 
@@ -46,7 +47,7 @@ def clean_model(scenario: Scenario, cache: Path) -> Path | None:
     """The cached model of ``scenario`` without its training attacks, or None."""
     clean = replace(scenario, adversaries=tuple(a for a in scenario.adversaries if a.stage != TRAINING))
     found = model_cache.lookup(cache, clean)
-    return None if found is None else found / model_cache.MODEL_FILE
+    return None if found is None else found / MODEL_FILE
 
 
 def model_distance(model: Path, clean: Path) -> float:
@@ -61,7 +62,7 @@ def adversary_metrics(scenario: Scenario, run_dir: Path, metrics: dict, rounds: 
     out: dict = {"attacks": [a.describe() for a in scenario.adversaries]}
     if any(a.stage == TRAINING for a in scenario.adversaries):
         out["detection"] = detection(scenario, rounds or [])
-        model = Path(run_dir) / model_cache.MODEL_FILE
+        model = Path(run_dir) / MODEL_FILE
         clean = clean_model(scenario, cache or model_cache.cache_root(run_dir))
         out["model_distance"] = model_distance(model, clean) if clean is not None and model.exists() else None
     liars = sorted({g for a in scenario.adversaries if a.stage != TRAINING for g in a.gens},
