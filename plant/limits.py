@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from fedgrid.plant.dynamics import OMEGA_S
 
@@ -45,6 +46,21 @@ def setpoint_bound(p_mech: np.ndarray) -> float:
 def saturate(p_u: float, bound: float) -> float:
     """``p_u`` (pu) within ``[-bound, bound]``; ``p_u`` itself (the same float) inside."""
     return p_u if -bound <= p_u <= bound else math.copysign(bound, p_u)
+
+
+@njit(cache=True)
+def _within(delta: np.ndarray, omega: np.ndarray, limit: float) -> bool:
+    for i in range(omega.shape[0]):
+        if not (-limit <= omega[i] <= limit) or not math.isfinite(delta[i]):
+            return False
+    return True
+
+
+def within_bounds(delta: np.ndarray, omega: np.ndarray) -> bool:
+    """Whether every rotor angle (rad) is finite and every speed deviation (rad/s) within
+    ``OMEGA_LIMIT_RAD_S``: the one look a step needs (``state_problem`` and ``beyond_bound``
+    only when it fails; NaN fails it)."""
+    return _within(delta, omega, OMEGA_LIMIT_RAD_S)
 
 
 def state_problem(delta: np.ndarray, omega: np.ndarray, gens, t: float) -> str | None:

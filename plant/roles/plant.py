@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from fedgrid.plant.dynamics import rk4_step
-from fedgrid.plant.limits import saturate, setpoint_bound
+from fedgrid.plant.limits import saturate, setpoint_bound, within_bounds
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import SOURCE_CODE, Source
 from fedgrid.plant.roles.clocks import make_clock
@@ -80,12 +80,12 @@ class PlantRole(Role):
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Run the integrator once on a copy, so that loading its compiled code does not eat
-        into the first step's deadline."""
-
+        """Run the integrator and the bounds' check once on a copy, so that loading their
+        compiled code does not eat into the first step's deadline."""
         p = self.plant
         rk4_step(p.delta.copy(), p.omega.copy(), np.zeros_like(p.omega), p.c_mat, p.s_mat, p.p_mech, p.damping, p.inv_m,
                  p.dt)
+        within_bounds(p.delta, p.omega)
 
     @property
     def plant(self) -> Plant:

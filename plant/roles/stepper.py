@@ -21,19 +21,15 @@ faults as bus ids, delta* and the version.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, state_problem
+from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, state_problem, within_bounds
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import Source
 from fedgrid.plant.simulator import Plant
 from fedgrid.plant.trajectory import Trajectory
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.scenario import Scenario
-
-OMEGA_LIMIT_SQ = OMEGA_LIMIT_RAD_S * OMEGA_LIMIT_RAD_S
 
 
 class GridStepper:
@@ -42,6 +38,8 @@ class GridStepper:
         self.scenario, self.model = scenario, model
         self.plant = Plant(model, ps.dt, scenario.machine_damping, list(scenario.events), scenario.ess_ratings)
         self.k_act = scenario.activation_step
+        self.n_steps = ps.n_steps  # the horizon's step
+        self.gens = scenario.generators
         self.delta_star = model.machines.delta0.copy()  # rad, the set-point angles in force
         self.topo_version = 0  # the steps whose events switched the topology so far
         self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
@@ -80,21 +78,19 @@ class GridStepper:
         tr.source[k] = source
         if plant.ess is not None:  # what the ESS delivers of the set-points (plant.ess), and its charge
             tr.record_ess(k, plant.applied(p_u), plant.soc)
-        if k == self.scenario.plant.n_steps:
+        if k == self.n_steps:
             self.events.append(self.event("end", "horizon reached"))
             return False
         plant.step(p_u)
         omega = plant.omega
-        # one look at both bounds: every speed within the model's sense and every angle finite
-        # (sum |omega_i|^2 <= limit^2 implies each |omega_i| <= limit; NaN fails both tests)
-        if float(omega @ omega) <= OMEGA_LIMIT_SQ and math.isfinite(float(plant.delta @ plant.delta)):
+        if within_bounds(plant.delta, omega):  # one look at both bounds; a closer one when it fails
             return True
-        problem = state_problem(plant.delta, omega, self.scenario.generators, plant.t)
+        problem = state_problem(plant.delta, omega, self.gens, plant.t)
         if problem is not None:
             self._end_early(problem)
             return False
         for i in beyond_bound(omega):
-            self._beyond(self.scenario.generators[i], float(omega[i]))
+            self._beyond(self.gens[i], float(omega[i]))
         return True
 
     def _end_early(self, problem: str) -> None:
