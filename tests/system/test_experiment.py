@@ -2,7 +2,7 @@
 
 import json
 
-from tests.support import run_cli, small_run, write_scenario
+from tests.support import ROOT, run_cli, small_run, write_scenario
 
 
 def test_an_experiment_directory_gives_one_row_per_scenario(tmp_path):
@@ -47,6 +47,19 @@ def test_table4_experiment_reproduces_the_paper_exactly(tmp_path):
     assert all(round(c["here"], 1) == c["paper"] for line in zones["cells"] for c in line)  # the 15 zone weights
     md = (tmp_path / "t4" / "summary.md").read_text()
     assert "| G6 | 4 / 4 | 8 / 8 | 1 / 1 | 7 / 7 | 7 / 7 |" in md and "| W_far | 23.4 / 23.4 |" in md
+    # every figure of the summary (each run's stability times, nadirs, hops and zones) as the
+    # reference has it: a change of the code that moves one fails here (wall times, the file's
+    # path and the provenance aside; the plant's arithmetic is the same on every x86-64 CPU)
+    summary = json.loads((tmp_path / "t4" / "summary.json").read_text())
+    assert _without_timings(summary) == json.loads((ROOT / "tests" / "support" / "table4_summary.json").read_text())
+
+
+def _without_timings(doc):
+    if isinstance(doc, dict):
+        return {k: _without_timings(v) for k, v in doc.items() if k not in ("wall_s", "provenance", "target")}
+    if isinstance(doc, list):
+        return [_without_timings(v) for v in doc]
+    return doc
 
 
 def test_every_shipped_experiment_expands_to_valid_scenarios():
