@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from fedgrid.testbed.tools.monitor import SILENT_S
 from tests.support import (
     assert_group_gone,
     cli_exe,
@@ -177,12 +178,13 @@ def test_the_monitor_says_a_run_killed_under_it_has_ended_or_died_and_leaves_on_
                 pass
         wait_for(lambda: not any(pid_alive(pid) for pid in info["pids"].values()), 10, "the group to die")
         assert_group_gone(info)
-        killed = time.monotonic()
         text = term.read_until(DEAD.search, 30)
-        said_after = time.monotonic() - killed  # the last telemetry came at most a period (0.5 s) before the kill
         frame = text[text.rfind("fedgrid run"):]
         assert DEAD.search(frame), frame  # in the view drawn now, not only in an earlier frame
-        assert said_after <= 5.5, f"said {said_after:.1f} s after the kill"  # within 5 s of the last telemetry + a period
+        # said once the quiet it measured reached SILENT_S, not before (when exactly, on a virtual
+        # clock: tests/unit/test_monitor.py)
+        quiet = int(re.search(r"no telemetry for (\d+) s", text).group(1))
+        assert quiet >= SILENT_S, text[-2000:]
         assert term.proc.poll() is None  # a dead run stays on the screen, said so, until q
         term.type(b"q")
         assert term.wait(15) == 0
