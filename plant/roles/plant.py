@@ -19,9 +19,11 @@ deliver them (``field_links``); a lost set-point is not waited for: that ESS get
 for the step. The plant answers ``get grid`` with the breaker state and delta* in force, for
 a center or agent that (re)starts mid-run.
 
-The role composes its parts: the clock (``clocks``: lockstep or realtime), the links
-(``field_links``: clean or emulated), the step's action intake (``intake``), the peers it
-waits for (``peers``) and the reference machine's own control (``reference``).
+The role composes its parts: the grid stepped from step to step (``stepper.GridStepper``,
+the same code the block collection and the reference loop step it with), the clock
+(``clocks``: lockstep or realtime), the links (``field_links``: clean or emulated), the
+step's action intake (``intake``), the peers it waits for (``peers``) and the reference
+machine's own control (``reference``).
 """
 
 from __future__ import annotations
