@@ -49,9 +49,11 @@ def test_table4_experiment_reproduces_the_paper_exactly(tmp_path):
     assert "| G6 | 4 / 4 | 8 / 8 | 1 / 1 | 7 / 7 | 7 / 7 |" in md and "| W_far | 23.4 / 23.4 |" in md
     # every figure of the summary (each run's stability times, nadirs, hops and zones) as the
     # reference has it: a change of the code that moves one fails here (wall times, the file's
-    # path and the provenance aside; the plant's arithmetic is the same on every x86-64 CPU)
+    # path and the provenance aside; to 12 significant digits: the plant's arithmetic is the same
+    # on every x86-64 CPU, the zones' sums of weights are numpy's, whose order may differ by one ulp)
     summary = json.loads((tmp_path / "t4" / "summary.json").read_text())
-    assert _without_timings(summary) == json.loads((ROOT / "tests" / "support" / "table4_summary.json").read_text())
+    reference = json.loads((ROOT / "tests" / "support" / "table4_summary.json").read_text())
+    assert _without_timings(summary) == _without_timings(reference)
 
 
 def _without_timings(doc):
@@ -59,7 +61,7 @@ def _without_timings(doc):
         return {k: _without_timings(v) for k, v in doc.items() if k not in ("wall_s", "provenance", "target")}
     if isinstance(doc, list):
         return [_without_timings(v) for v in doc]
-    return doc
+    return float(f"{doc:.12g}") if isinstance(doc, float) else doc
 
 
 def test_every_shipped_experiment_expands_to_valid_scenarios():
