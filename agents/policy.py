@@ -192,12 +192,13 @@ def per_client_arrays(models: ModelSet) -> dict[str, np.ndarray]:
 
 
 def read_model_set(f, params: dict[str, np.ndarray]) -> ModelSet:
-    """The ``ModelSet`` of an opened npz (``np.load``) whose global model is ``params``."""
-    if ASSIGN_KEY not in f.files:
+    """The ``ModelSet`` of the arrays ``f`` (an opened npz, ``np.load``, or a dict of its
+    arrays) whose global model is ``params``."""
+    if ASSIGN_KEY not in f:
         return ModelSet(params)
     assign = json.loads(str(f[ASSIGN_KEY]))
     n = 1 + max(assign.values(), default=-1)
-    models = tuple({k[len(f"m/{j}/"):]: f[k] for k in f.files if k.startswith(f"m/{j}/")} for j in range(n))
+    models = tuple({k[len(f"m/{j}/"):]: f[k] for k in f if k.startswith(f"m/{j}/")} for j in range(n))
     return ModelSet(params, models, {str(c): int(j) for c, j in assign.items()})
 
 

@@ -162,7 +162,7 @@ class FederatedRounds:
             params = {k[2:]: v for k, v in ck.items() if k.startswith("p/")}
             if params.keys() != state.global_params.keys():
                 raise ValueError("checkpoint does not match the model")
-            models = read_model_set(_Arrays(ck), params)
+            models = read_model_set(ck, params)
             if any(m.keys() != params.keys() for m in models.models):
                 raise ValueError("checkpoint's per-client models do not match the model")
             state.models = models
@@ -171,10 +171,3 @@ class FederatedRounds:
         store.rewrite([r.__dict__ for r in state.history])
         return state
 
-
-class _Arrays(dict):
-    """A dict of arrays read like an opened npz (``files``)."""
-
-    @property
-    def files(self) -> list[str]:
-        return list(self)

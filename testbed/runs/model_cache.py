@@ -39,7 +39,7 @@ from fedgrid.server.strategies import REGISTRY as STRATEGIES
 from fedgrid.server.strategies import resolve as resolve_strategy
 from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.names import Phase
-from fedgrid.testbed.contracts.rundir import TRAINED_FILES, restore_trained
+from fedgrid.testbed.contracts.rundir import TRAINED_FILES
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs.code_fingerprint import MODEL_ROOTS, changed_modules, code_modules, fingerprint
 from fedgrid.testbed.runs.provenance import provenance
@@ -109,11 +109,6 @@ def lookup(root: Path, scenario: Scenario) -> Path | None:
         return None
     d = Path(root) / model_key(scenario)
     return d if all((d / f).exists() for f in CACHED_FILES) else None
-
-
-def restore(cached: Path, run_dir: Path) -> None:
-    """Copy a cached model into a run directory (``rundir.restore_trained``)."""
-    restore_trained(cached, run_dir)
 
 
 def store(root: Path, run_dir: Path, scenario: Scenario) -> Path:

@@ -31,7 +31,12 @@ from typing import Protocol
 
 from fedgrid.testbed.contracts.events import Event
 from fedgrid.testbed.contracts.names import Phase
-from fedgrid.testbed.contracts.rundir import clear_training_outputs, keep_training_run, merge_training_data
+from fedgrid.testbed.contracts.rundir import (
+    clear_training_outputs,
+    keep_training_run,
+    merge_training_data,
+    restore_trained,
+)
 from fedgrid.testbed.contracts.scenario import Scenario
 from fedgrid.testbed.runs import model_cache
 
@@ -63,7 +68,7 @@ def drive(scenario: Scenario, out: Path, shell: PhaseShell, retrain: bool = Fals
 def _model(scenario, out, shell, retrain, cache, say, event) -> str:
     cached = None if retrain else model_cache.lookup(cache, scenario)
     if cached is not None:
-        model_cache.restore(cached, out)
+        restore_trained(cached, out)
         event(model_event(f"global model from the cache ({cached.name})"))
         say(f"global model from the cache ({cached.name}): collection and training skipped")
         return "cache"
