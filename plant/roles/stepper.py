@@ -47,10 +47,6 @@ class GridStepper:
         self.ended: str | None = None  # why the run ended before its horizon (the state left the model's bounds)
         self.beyond: set[str] = set()  # the machines whose speed left the model's sense (said once each)
 
-    @property
-    def k(self) -> int:
-        return self.plant.k
-
     def event(self, kind: str, what: str, **extra) -> Event:
         """An event at the current step and time."""
         return Event(self.plant.t, self.plant.k, kind, what, **extra)

@@ -95,7 +95,7 @@ class Delivery:
 
     def message(self, topic: str, msg: Message, now: float) -> list[Out]:
         """Deliver ``msg`` on ``topic``, its work done first; what the role answers."""
-        if not sender_ok(topic, msg.src):
+        if not self.admits(topic, msg):
             self.reject(topic, "wrong_src", f"{msg.src!r} does not send on {topic}")
             return []
         self.received += 1
