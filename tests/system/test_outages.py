@@ -98,6 +98,8 @@ def test_link_faults_give_the_same_run_under_up_and_run(runs):
         assert np.all(src[100:600, i] == SRC["nn"])
     la, lb = a.metrics["communication"]["links"], b.metrics["communication"]["links"]
     assert la == lb  # the same messages sent, delivered, dropped, late and duplicated
+    # commands counted from activation on, at every receiver alike (the plant's G1, the agents)
+    assert {row["cmd"]["sent"] for link, row in la.items() if link.startswith("center->")} == {1601 - 75}
     assert la["center->G6"]["cmd"]["dropped"] >= 500 and la["G6->center"]["pmu"]["dropped"] == 500
     assert la["center->G2"]["cmd"]["duplicated"] > 0 and la["G5->plant"]["act"]["dropped"] > 0
     assert a.metrics["communication"]["fallbacks"] == b.metrics["communication"]["fallbacks"]
