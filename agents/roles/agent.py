@@ -202,7 +202,7 @@ class AgentRole(Role):
         if len(msg.body["delta_star"]) != self.pmu.n_gen:  # decoded without the run's generator count
             self.rejected += 1
             return []
-        self.pmu.learn_star(float(msg.body["delta_star"][self.pmu.index]))
+        self.pmu.learn_star(float(msg.body["delta_star"][self.pmu.index]), msg.step)
         return []
 
     def _on_cmd(self, msg) -> list[Out]:
@@ -256,14 +256,14 @@ class AgentRole(Role):
 
     def _p_d(self) -> float:
         pmu = self.pmu
-        return dpfl(pmu.omega, pmu.delta - pmu.delta_star, self.alpha, self.beta)
+        return dpfl(pmu.omega_dev, pmu.dev, self.alpha, self.beta)
 
     def _p_nn(self) -> float:
         """The learned law ``P_u = -(Pa_hat - P_d)`` from the agent's own measurements."""
         pmu = self.pmu
-        dev = pmu.delta - pmu.delta_star
-        p_a_hat = self.model.policy.p_a_hat(pmu.omega, dev, pmu.rocof, pmu.k * pmu.dt)
-        return feedback_linearizing(p_a_hat, pmu.omega, dev, self.alpha, self.beta)
+        omega, dev = pmu.omega_dev, pmu.dev
+        p_a_hat = self.model.policy.p_a_hat(omega, dev, pmu.rocof, pmu.k * pmu.dt)
+        return feedback_linearizing(p_a_hat, omega, dev, self.alpha, self.beta)
 
     def _fallback(self) -> list[Out]:
         self.fallbacks += 1

@@ -22,7 +22,7 @@ class Recording:
         k = pmu.k
         if self.enabled and k >= self.k_act and k > self.recorded:
             self.recorded = k
-            self.rows.append((pmu.omega, pmu.delta - pmu.delta_star, pmu.rocof, k * self.dt, label))
+            self.rows.append((pmu.omega_dev, pmu.dev, pmu.rocof, k * self.dt, label))
 
     def dataset(self) -> LocalData:
         a = np.array(self.rows, dtype=np.float64).reshape(-1, 5)

@@ -301,7 +301,8 @@ class PlantRole(Role):
     def _ref_fallback(self) -> None:
         """The reference's set-point as the plant computes it (its mode, or its fallback)."""
         i, p = self.reference.i, self.plant
-        self.intake.set(i, *self.reference.local(p.k, p.omega[i], p.delta[i] - self.grid.delta_star[i]))
+        ref = self.grid.reference
+        self.intake.set(i, *self.reference.local(p.k, ref.omega_dev(p.omega[i]), p.delta[i] - ref.delta_ref[i]))
 
     def _missing(self, gen: str, kind: str | None, what: str | None) -> None:
         self.intake.missing(self.index[gen])
@@ -342,7 +343,7 @@ class PlantRole(Role):
         out = {}
         for i, g in enumerate(self.scenario.generators):
             out[f"w:{g}"] = float(p.omega[i])
-            out[f"dev:{g}"] = float(p.delta[i] - self.grid.delta_star[i])
+            out[f"dev:{g}"] = float(p.delta[i] - self.grid.reference.delta_ref[i])
             out[f"pu:{g}"] = float(tr.p_u[k, i])
             out[f"src:{g}"] = Source.from_code(int(tr.source[k, i])).value
             out[f"wan:{g}"] = self.network.wan_state(g, p.t)

@@ -47,8 +47,9 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
         if grid.open():
             bodies[k] = grid.grid_body()
         if k >= grid.k_act:
-            p_u = control.deployment_setpoints(codes, plant.delta, plant.omega, grid.delta_star, plant.c_mat,
-                                               plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
+            ref = grid.reference  # omega enters only P_d: its washout's deviation goes in its place
+            p_u = control.deployment_setpoints(codes, plant.delta, ref.omega_dev(plant.omega), ref.delta_ref,
+                                               plant.c_mat, plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
         else:
             p_u = zeros
         if not grid.close(p_u, active_sources if k >= grid.k_act else 0):

@@ -5,8 +5,9 @@ The plant role (execution), the block collection's simulation and the reference 
 differ in what a step is:
 
 - ``open()`` at t_k: the grid events of step k switch the topology (each one an event; the
-  breaker state's version counts the steps that switched), delta* is taken at the
-  activation step (``plant.setpoint: activation``), ``control_on`` there;
+  breaker state's version counts the steps that switched), the laws' references take the
+  state (``reference``: delta* at the activation step under ``plant.setpoint: activation``,
+  a washout's lag after it; ``plant.setpoint_reference``), ``control_on`` there;
 - ``close(p_u, source)``: step k recorded (the state at t_k, the set-points P_u in pu held
   over the step and their sources, what the ESS deliver and their charge), then at the
   horizon the run ends (``end``), otherwise the plant integrates to t_{k+1} with P_u held;
@@ -16,7 +17,7 @@ differ in what a step is:
   (``beyond_model``).
 
 ``grid_body()`` is the breaker state in force (``grid`` messages): the tripped lines and
-faults as bus ids, delta* and the version.
+faults as bus ids, delta_ref (delta*, or the washout's lag of now) and the version.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import numpy as np
 from fedgrid.plant.limits import OMEGA_LIMIT_RAD_S, beyond_bound, state_problem, within_bounds
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import Source
+from fedgrid.plant.setpoint_reference import of_scenario
 from fedgrid.plant.simulator import Plant
 from fedgrid.plant.trajectory import Trajectory
 from fedgrid.testbed.contracts.events import Event
@@ -40,7 +42,7 @@ class GridStepper:
         self.k_act = scenario.activation_step
         self.n_steps = ps.n_steps  # the horizon's step
         self.gens = scenario.generators
-        self.delta_star = model.machines.delta0.copy()  # rad, the set-point angles in force
+        self.reference = of_scenario(scenario, model.machines.delta0)  # the laws' delta_ref (rad), omega_ref (rad/s)
         self.topo_version = 0  # the steps whose events switched the topology so far
         self.trajectory = Trajectory.empty(ps.n_steps, ps.dt, scenario.generators, ess=self.plant.ess is not None)
         self.events = events if events is not None else []  # what the grid did, in order (a role's own list)
@@ -55,8 +57,7 @@ class GridStepper:
         """Begin step k at t_k; whether its events switched the topology."""
         plant, k = self.plant, self.plant.k
         switched = plant.switch()
-        if k == self.k_act and self.scenario.plant.setpoint == "activation":
-            self.delta_star = plant.delta.copy()
+        self.reference.take(k, plant.delta, plant.omega)
         if switched:
             self.topo_version += 1
             self.events += [self.event(ev.kind, ev.describe()) for ev in switched]
@@ -106,11 +107,11 @@ class GridStepper:
 
     def grid_body(self) -> dict:
         """The breaker state in force: its ``version``, the ``tripped`` lines [n, 2] and the
-        ``faults`` [n, 3] (bus id, R, X in pu) as bus ids, ``delta_star`` (rad)."""
+        ``faults`` [n, 3] (bus id, R, X in pu) as bus ids, ``delta_star`` (rad: delta_ref in force)."""
         case = self.model.case
         topo = self.plant.topology
         tripped = np.array([[case.bus_ids[case.f_bus[b]], case.bus_ids[case.t_bus[b]]] for b in sorted(topo.tripped)],
                            dtype=np.int64).reshape(-1, 2)
         faults = np.array([[case.bus_ids[bus], 0.0 if z is None else z.real, 0.0 if z is None else z.imag]
                            for bus, z in topo.faults], dtype=np.float64).reshape(-1, 3)
-        return {"version": self.topo_version, "tripped": tripped, "faults": faults, "delta_star": self.delta_star.copy()}
+        return {"version": self.topo_version, "tripped": tripped, "faults": faults, "delta_star": self.reference.delta_ref.copy()}

@@ -107,7 +107,7 @@ class CenterRole(Role):
         law = self.law
         for j in range(n):
             k = msg.step + j
-            law.at_step(k, delta[j])
+            law.at_step(k, delta[j], omega[j])
             p_a[j] = law.labels(delta[j])
             if law.active(k):
                 p_u[j] = law.setpoints(p_a[j], omega[j], delta[j])
@@ -157,7 +157,7 @@ class CenterRole(Role):
             self.rejected += 1
             return []
         if msg.step is not None and self.law.active(msg.step):  # delta* is fixed: take the plant's
-            self.law.delta_star = np.array(msg.body["delta_star"])
+            self.law.learn(np.array(msg.body["delta_star"]), msg.step)
         if version == self.version:
             return []  # e.g. the answer to get grid at a normal start
         try:
@@ -181,7 +181,7 @@ class CenterRole(Role):
     def _compute(self) -> list[Out]:
         k, law = self.k, self.law
         self.waiting_topo = self.deadline = None
-        law.at_step(k, self.delta)
+        law.at_step(k, self.delta, self.omega)
         p_a = law.labels(self.delta)
         if law.active(k):
             p_u = law.setpoints(p_a, self.omega, self.delta)

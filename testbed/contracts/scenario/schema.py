@@ -195,6 +195,8 @@ PLANT_FIELDS = {
     "beta": Field(number(0.0, what="a gain >= 0"), 0.005, "pu power per rad", "phase gain of P_d"),
     "activation": Field(activation, "clearing", "s", "when control starts: 'clearing' (first fault clearing) or a time"),
     "setpoint": Field(choice("activation", "pre_fault"), "activation", "", "delta*: the rotor angle at activation, or the pre-fault angle"),
+    "washout_s": Field(number(0.0, what="a time constant >= 0 in seconds"), 0.0, "s", "T_w of the angle washout: delta_ref follows delta after activation (0: delta* held, the paper)"),
+    "washout_omega_s": Field(number(0.0, what="a time constant >= 0 in seconds"), 0.0, "s", "the same lag on omega (0: omega_ref = 0, the paper)"),
     "fault_impedance": Field(impedance, None, "pu", "default fault impedance [r, x]; null = bolted"),
     "metrics_window": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 300.0, "s", "metrics use t in [0, min(window, horizon)]"),
     "stability_band": Field(number(0.0, lo_open=True, what="a positive speed deviation in rad/s"), 0.01, "rad/s", "settled when |omega| stays within it"),

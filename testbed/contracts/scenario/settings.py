@@ -93,6 +93,8 @@ class PlantSettings:
     beta: float = PLANT_FIELDS["beta"].default
     activation: str | float = PLANT_FIELDS["activation"].default
     setpoint: str = PLANT_FIELDS["setpoint"].default
+    washout_s: float = PLANT_FIELDS["washout_s"].default
+    washout_omega_s: float = PLANT_FIELDS["washout_omega_s"].default
     fault_impedance: complex | None = PLANT_FIELDS["fault_impedance"].default
     metrics_window: float = PLANT_FIELDS["metrics_window"].default
     stability_band: float = PLANT_FIELDS["stability_band"].default
