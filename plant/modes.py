@@ -7,8 +7,8 @@ the plain strings. ``Source.code`` is the int8 of ``trajectory.npz``'s ``source`
 the mode code of the deployment kernel (``plant.control.deployment_setpoints``); the codes
 never change (recorded runs are read with them).
 
-What each mode needs and where it runs (center, agent) is the table
-``testbed/contracts/controllers.py``; its formula is in ``plant/laws.py``.
+What each law needs, where it runs and its formula are the registry's, ``plant/laws/`` (which
+also registers a user's laws, with codes 8..127, in ``SOURCE_CODE``).
 """
 
 from __future__ import annotations
@@ -23,11 +23,6 @@ class Mode(StrEnum):
     DPFL = "dpfl"  # the decentralized law from the generator's own PMU
     NN = "nn"  # the learned global model, local
     NONE = "none"  # no ESS set-point: P_u = 0
-
-    @property
-    def source(self) -> Source:
-        """The source a set-point computed under this mode is recorded as."""
-        return _SOURCE_OF[self]
 
 
 class Source(StrEnum):
@@ -52,5 +47,5 @@ class Source(StrEnum):
 
 _BY_CODE = tuple(Source)
 SOURCE_CODE: dict[str, int] = {s: i for i, s in enumerate(_BY_CODE)}
-"""``Source.code`` by the source's string (an ``act`` message's ``source``): one dict lookup."""
-_SOURCE_OF = {m: Source(m.value) for m in Mode}
+"""``trajectory.source`` code by the source's string (an ``act`` message's ``source``): one dict
+lookup; the laws registry adds a user's law when it resolves it."""

@@ -23,7 +23,7 @@ of steps; it records them and acknowledges the block to the plant (``ack``).
 
 The role composes its parts: its own PMU (``own_pmu``), the center's commands
 (``commands``), the global model (``model_fetch``) and the recording (``recording``); the
-local control laws are a table by mode (``LAWS``).
+control laws are the registry's (``plant.laws``): the deployed one, the fallback and ``none``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ from fedgrid.agents.roles.commands import CenterCommands
 from fedgrid.agents.roles.model_fetch import ModelFetch
 from fedgrid.agents.roles.own_pmu import OwnPmu
 from fedgrid.agents.roles.recording import Recording
-from fedgrid.plant.laws import dpfl, feedback_linearizing
+from fedgrid.plant import laws
+from fedgrid.plant.laws import ControlLaw, LocalInputs
 from fedgrid.plant.modes import Mode, Source
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT, SETPOINT, of_stage
 from fedgrid.testbed.contracts.names import CENTER, agent_role
@@ -50,18 +51,21 @@ class AgentRole(Role):
         self.gen = gen
         self.name = agent_role(gen)
         ps, rt = scenario.plant, scenario.runtime
-        self.mode = Mode(scenario.deployment[gen])
-        self.fallback = Mode(rt.fallback)
-        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.mode == Mode.CPFL or record
+        self.law = laws.resolve(scenario.deployment[gen])  # the deployed law (plant.laws)
+        self.mode = self.law.name
+        self.fallback = laws.resolve(rt.fallback)
+        self.commanded = self.law.computed_by == "center"  # its set-point is the center's command
+        self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.commanded or record
                                                                        else ())
         self.alpha, self.beta = ps.alpha, ps.beta
-        self.needs_model = self.mode == Mode.NN or (self.mode == Mode.CPFL and self.fallback == Mode.NN)
+        self.needs_model = self.law.needs_model or (self.commanded and self.fallback.needs_model)
         self.model = ModelFetch(scenario, gen)
         self.pmu = OwnPmu(gen, scenario)
         self.commands = CenterCommands(gen, scenario)
         self.recording = Recording(record, scenario.activation_step, ps.dt)
         self.act_topic = f"act/{gen}"
-        self.steps_by_source: dict[Source, int] = {s: 0 for s in (Source.NONE, Source.DPFL, Source.CPFL, Source.NN)}
+        self.steps_by_source: dict[str, int] = {s: 0 for s in (Source.NONE, Source.DPFL, Source.CPFL, Source.NN,
+                                                               self.law.name, self.fallback.name)}
         self.fallbacks = 0
         self.grid_query_at: float | None = None
         self.unready_steps = 0  # steps acted none after a restart, before delta* and the model were in
@@ -168,13 +172,13 @@ class AgentRole(Role):
         if c.step == k:
             self.recording.keep(self.pmu, c.label)
         if k < self.pmu.k_act or self.mode == Mode.NONE:
-            return out + [self._act_under(Mode.NONE)]
-        if not self.pmu.setpoint_known or (self.mode == Mode.NN and self.model.policy is None):
+            return out + [self._act_under(NO_CONTROL)]
+        if not self.pmu.setpoint_known or (self.law.needs_model and self.model.policy is None):
             return out + self._unready(now)
-        if self.mode != Mode.CPFL:
-            return out + [self._act_under(self.mode)]
+        if not self.commanded:
+            return out + [self._act_under(self.law)]
         if c.step == k:
-            return out + [self._act(c.p_u, Source.CPFL)]
+            return out + [self._act(c.p_u, self.mode)]
         if not c.center_alive or not c.arrivals(k):
             return out + self._fallback()
         c.waiting = True
@@ -189,7 +193,7 @@ class AgentRole(Role):
         if self.unready_steps == 0 and not self.commands.center_seen:
             self.commands.center_alive = False
         self.unready_steps += 1
-        out = [self._act_under(Mode.NONE)]
+        out = [self._act_under(NO_CONTROL)]
         if not self.pmu.setpoint_known and (self.grid_query_at is None or now >= self.grid_query_at):
             self.grid_query_at = now + GRID_QUERY_RETRY_S
             out.append(Out("grid", "get", {}))
@@ -222,7 +226,7 @@ class AgentRole(Role):
         if msg.step == self.pmu.k:
             self.recording.keep(self.pmu, c.label)
         if c.waiting and msg.step == self.pmu.k:
-            return [self._act(c.p_u, Source.CPFL)]
+            return [self._act(c.p_u, self.mode)]
         return []
 
     def dataset(self) -> LocalData:
@@ -254,27 +258,18 @@ class AgentRole(Role):
 
     # --- control laws -------------------------------------------------------------------------
 
-    def _p_d(self) -> float:
-        pmu = self.pmu
-        return dpfl(pmu.omega_dev, pmu.dev, self.alpha, self.beta)
-
-    def _p_nn(self) -> float:
-        """The learned law ``P_u = -(Pa_hat - P_d)`` from the agent's own measurements."""
-        pmu = self.pmu
-        omega, dev = pmu.omega_dev, pmu.dev
-        p_a_hat = self.model.policy.p_a_hat(omega, dev, pmu.rocof, pmu.k * pmu.dt)
-        return feedback_linearizing(p_a_hat, omega, dev, self.alpha, self.beta)
-
     def _fallback(self) -> list[Out]:
         self.fallbacks += 1
-        usable = self.fallback != Mode.NN or self.model.policy is not None  # nn without a model: none
-        return [self._act_under(self.fallback if usable else Mode.NONE)]
+        usable = not self.fallback.needs_model or self.model.policy is not None  # nn without a model: none
+        return [self._act_under(self.fallback if usable else NO_CONTROL)]
 
-    def _act_under(self, mode: Mode) -> Out:
-        """Act with the local law of ``mode`` (none, dpfl or nn)."""
-        return self._act(LAWS[mode](self), mode.source)
+    def _act_under(self, law: type[ControlLaw]) -> Out:
+        """Act with a local law (``local`` of the agent's own deviations, its model if any)."""
+        pmu = self.pmu
+        x = LocalInputs(pmu.omega_dev, pmu.dev, pmu.rocof, pmu.k * pmu.dt, self.alpha, self.beta, self.model.policy)
+        return self._act(law.local(x), law.name)
 
-    def _act(self, p_u: float, source: Source) -> Out:
+    def _act(self, p_u: float, source: str) -> Out:
         c, k = self.commands, self.pmu.k
         c.waiting = False
         c.deadline = None
@@ -283,7 +278,7 @@ class AgentRole(Role):
 
     def stats(self) -> dict:
         pmu = self.pmu
-        return {"step": pmu.k, "mode": self.mode.value, "fallbacks": self.fallbacks, "rejected": self.rejected,
+        return {"step": pmu.k, "mode": str(self.mode), "fallbacks": self.fallbacks, "rejected": self.rejected,
                 "omega": pmu.omega, "rocof": pmu.rocof, "label_p_a": self.commands.label,
                 "model_round": self.model.round, "model_entry": self.model.entry, "recorded": len(self.recording.rows),
                 "model_problem": self.model.model_problem, "unready_steps": self.unready_steps,
@@ -291,9 +286,4 @@ class AgentRole(Role):
                 **{f"steps_{s}": n for s, n in self.steps_by_source.items()}, **self.commands.links.stats()}
 
 
-def _no_setpoint(agent: AgentRole) -> float:
-    return 0.0
-
-
-LAWS = {Mode.NONE: _no_setpoint, Mode.DPFL: AgentRole._p_d, Mode.NN: AgentRole._p_nn}
-"""The local law of each mode an agent computes itself (cpfl is the center's command)."""
+NO_CONTROL = laws.LAWS[Mode.NONE]

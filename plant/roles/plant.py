@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fedgrid.plant import laws
 from fedgrid.plant.dynamics import rk4_step
 from fedgrid.plant.limits import saturate, setpoint_bound, within_bounds
 from fedgrid.plant.model import GridModel
@@ -187,7 +188,7 @@ class PlantRole(Role):
             if gen != self.reference.gen or not self.reference.commanded:
                 self.rejected += 1
                 return []
-            source = Source.CPFL if msg.step is not None and msg.step >= self.k_act else Source.NONE
+            source = self.reference.law.name if msg.step is not None and msg.step >= self.k_act else Source.NONE
             return self._on_action(gen, msg.step, msg.body["p_u"], source, now)
         if msg.kind == "act" and gen in self.agent_of:  # act/<gen> is its agent's (the delivery checked)
             return self._on_action(gen, msg.step, msg.body["p_u"], msg.body["source"], now)
@@ -345,7 +346,7 @@ class PlantRole(Role):
             out[f"w:{g}"] = float(p.omega[i])
             out[f"dev:{g}"] = float(p.delta[i] - self.grid.reference.delta_ref[i])
             out[f"pu:{g}"] = float(tr.p_u[k, i])
-            out[f"src:{g}"] = Source.from_code(int(tr.source[k, i])).value
+            out[f"src:{g}"] = laws.source_name(tr.source[k, i])
             out[f"wan:{g}"] = self.network.wan_state(g, p.t)
         return out
 

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fedgrid.plant import control
+from fedgrid.plant import control, laws
+from fedgrid.plant.laws import LocalInputs
 from fedgrid.plant.model import GridModel
-from fedgrid.plant.modes import SOURCE_CODE
 from fedgrid.plant.roles.stepper import GridStepper
 from fedgrid.plant.trajectory import Trajectory
 from fedgrid.testbed.contracts.events import Event
@@ -30,6 +30,22 @@ class RunResult:
     grid_bodies: dict[int, dict] = field(default_factory=dict)  # the breaker state after each switching step
 
 
+def _user_setpoints(users, p_u, plant, omega_dev, delta_dev, t: float, ps) -> np.ndarray:
+    """The set-points of the generators under a user's law (``plant.laws``), in place of the
+    kernel's 0: a center's law from the true state, a local one from each machine's own
+    (no RoCoF here: 0)."""
+    p_u = p_u.copy()
+    p_a = None
+    for i, law in users:
+        if law.computed_by == "center":
+            if p_a is None:
+                p_a = control.accelerating_power(plant.delta, plant.c_mat, plant.s_mat, plant.p_mech)
+            p_u[i] = law.central(p_a, omega_dev, delta_dev, ps.alpha, ps.beta)[i]
+        else:
+            p_u[i] = law.local(LocalInputs(float(omega_dev[i]), float(delta_dev[i]), 0.0, t, ps.alpha, ps.beta))
+    return p_u
+
+
 def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
     """Simulate ``scenario`` to its horizon (or until the state leaves the model's bounds)
     with its deployment (cpfl / dpfl / none)."""
@@ -38,7 +54,9 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
     check_model(scenario, model)
     grid = GridStepper(scenario, model)
     plant = grid.plant
-    codes = np.array([SOURCE_CODE[scenario.deployment[g]] for g in gens])  # the kernel's mode codes
+    by_gen = [laws.resolve(scenario.deployment[g]) for g in gens]
+    codes = np.array([law.code for law in by_gen])  # the kernel's mode codes (none, dpfl, cpfl; 0 for the others)
+    users = [(i, law) for i, law in enumerate(by_gen) if law.name not in laws.BUILT_IN]  # a user's law: its own code
     active_sources = codes.astype(np.int8)
     zeros = np.zeros(len(gens))
     bodies: dict[int, dict] = {}
@@ -48,8 +66,11 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
             bodies[k] = grid.grid_body()
         if k >= grid.k_act:
             ref = grid.reference  # omega enters only P_d: its washout's deviation goes in its place
-            p_u = control.deployment_setpoints(codes, plant.delta, ref.omega_dev(plant.omega), ref.delta_ref,
+            omega_dev = ref.omega_dev(plant.omega)
+            p_u = control.deployment_setpoints(codes, plant.delta, omega_dev, ref.delta_ref,
                                                plant.c_mat, plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
+            if users:
+                p_u = _user_setpoints(users, p_u, plant, omega_dev, ref.delta_dev(plant.delta), k * ps.dt, ps)
         else:
             p_u = zeros
         if not grid.close(p_u, active_sources if k >= grid.k_act else 0):

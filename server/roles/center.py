@@ -23,9 +23,8 @@ import numpy as np
 
 from fedgrid.agents.attacks import Measurements
 from fedgrid.plant.model import GridModel
-from fedgrid.plant.modes import Mode
 from fedgrid.plant.reduction import Topology
-from fedgrid.server.roles.cpfl_law import CpflLaw
+from fedgrid.server.roles.center_laws import CenterLaws
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT
 from fedgrid.testbed.contracts.names import CENTER
 from fedgrid.testbed.contracts.protocol import Out, Role
@@ -47,7 +46,7 @@ class CenterRole(Role):
         self.n_gen = n = len(self.gens)
         self.i_ref = scenario.reference_index  # the plant's own machine: no cmd_block in a block collection
         self.cmd_topics = tuple(f"cmd/{g}" for g in self.gens)
-        self.law = CpflLaw(scenario, model)
+        self.law = CenterLaws(scenario, model)
         self.delta = model.machines.delta0.copy()
         self.omega = np.zeros(n)
         self.measured_step = np.full(n, -1)  # step of the last valid measurement per generator
@@ -60,8 +59,8 @@ class CenterRole(Role):
         self.block = None  # a pdc_block waiting for its breaker state
         self.stale_pmus = 0  # generators whose value in the last frame is not of its step
         self.max_pmu_age = 0  # steps: the oldest value used for the last command
-        # commands go only where a controller uses them (nn, dpfl and none agents ignore them)
-        self.cmd_to = [i for i, g in enumerate(self.gens) if scenario.deployment.get(g) == Mode.CPFL]
+        # commands go only where a controller uses them (a law computed by the center: cpfl)
+        self.cmd_to = self.law.commanded
         # false data on the PDC feed (scenario.adversaries, target pdc): the entries as they come in
         self.fdi: dict[int, Measurements] = {}
         for g in self.gens:

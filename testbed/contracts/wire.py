@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import msgpack
 import numpy as np
 
-from fedgrid.plant.modes import Source  # who computed an ESS set-point
+from fedgrid.plant.modes import SOURCE_CODE  # who computed an ESS set-point (the laws registry extends it)
 
 VERSION = 1
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024  # the largest any message may be: a model set (the default ChebyKAN's update is ~30 kB)
@@ -65,8 +65,10 @@ class IntField:
 
 
 class StrField:
-    def __init__(self, choices: tuple[str, ...] | None = None, max_len: int = 64):
-        self.choices = None if choices is None else frozenset(choices)
+    def __init__(self, choices=None, max_len: int = 64):
+        """``choices``: the allowed strings (a dict is kept as is, a live view: the control
+        laws' sources, which a user's law extends when it is resolved)."""
+        self.choices = None if choices is None else choices if isinstance(choices, dict) else frozenset(choices)
         self.max_len = max_len
 
     def check(self, v):
@@ -254,7 +256,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     # center -> agent Gi (and the plant for G1): the CPFL set-point and the label P_a,i
     "cmd": {"gen": GEN, "p_u": FloatField(), "p_a": FloatField(), "stale": IntField()},
     # agent Gi -> plant: the ESS set-point for step k and who computed it
-    "act": {"gen": GEN, "p_u": FloatField(), "source": StrField(tuple(s.value for s in Source))},
+    "act": {"gen": GEN, "p_u": FloatField(), "source": StrField(SOURCE_CODE)},
     # block collection (the training run simulated offline, streamed in blocks of steps
     # step .. step + n - 1, one topology version per block): the plant's PMU blocks, the
     # center's labels for them, and each agent's acknowledgement that it recorded the block

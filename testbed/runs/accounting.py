@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fedgrid.plant import laws
 from fedgrid.plant.modes import Source
 from fedgrid.testbed.contracts.netem import merge_ledgers
 
@@ -31,7 +32,7 @@ def control_steps(source: np.ndarray, gens, k_act: int) -> dict[str, dict[str, i
     out = {}
     for i, g in enumerate(gens):
         counts = np.bincount(tail[:, i].astype(np.int64), minlength=len(Source))
-        out[str(g)] = {s.value: int(n) for s, n in zip(Source, counts) if n}
+        out[str(g)] = {laws.source_name(code): int(n) for code, n in enumerate(counts) if n}
     return out
 
 
@@ -46,7 +47,8 @@ def training_rounds(rows: list[dict] | None, clients) -> dict | None:
 
 
 def fallbacks(control: dict[str, dict[str, int]], deployment: dict[str, str]) -> dict[str, int]:
-    return {g: sum(n for src, n in counts.items() if src not in (deployment.get(g), Source.MISSING))
+    deployed = {g: laws.resolve(spec).name for g, spec in deployment.items()}  # a user's module:Class by its name
+    return {g: sum(n for src, n in counts.items() if src not in (deployed.get(g), Source.MISSING))
             for g, counts in control.items()}
 
 

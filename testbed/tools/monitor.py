@@ -167,7 +167,8 @@ class MonitorState:
         if gen != self.reference and self.phase == Phase.EXECUTE and agent_role(gen) not in self.alive \
                 and self.plant.get("state") != "done":
             return "offline"
-        return SOURCE_LABEL.get(self.plant.get(f"src:{gen}"), "-")
+        src = self.plant.get(f"src:{gen}")
+        return SOURCE_LABEL.get(src) or (src[:8].upper() if isinstance(src, str) and src.isidentifier() else "-")
 
 
     def silence(self, now: float) -> str | None:

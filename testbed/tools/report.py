@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fedgrid.plant import laws
 from fedgrid.plant.modes import Source
 from fedgrid.testbed.contracts.adversaries import TRAINING
 from fedgrid.testbed.contracts.rundir import SCENARIO_FILE, RunDirError, read_rounds, read_run_dir
@@ -50,8 +51,6 @@ DPI = 100
 MAX_POINTS = 4000
 ZOOM_S = 20.0  # the right-hand panels: the first seconds
 REPORT_FILE = "report.md"
-SOURCE_NAMES = tuple(s.value for s in Source)  # in the order of their codes (trajectory.source)
-SOURCE_COLORS = ("#d9d9d9", "#4c72b0", "#55a868", "#c44e52", "#000000")
 FEW_GENERATORS = 10  # up to this many, one line per generator with a legend entry each (IEEE 39's figures)
 HIGHLIGHTED = 6  # with more: the lines coloured and named, the others grey
 CLIP_PERCENTILE = 99.5  # the heat map's colour scale ends at this percentile of |change| over its samples
@@ -184,8 +183,10 @@ def _sources_figure(path: Path, t, source, gens, events: list[dict], attacks=())
     many = len(gens) > FEW_GENERATORS
     plt, fig, (ax,) = _figure(1, len(gens))
     s = _thin(t)
-    ax.imshow(source[s].T, aspect="auto", interpolation="nearest", cmap=ListedColormap(SOURCE_COLORS),
-              vmin=-0.5, vmax=len(SOURCE_NAMES) - 0.5, extent=(t[0], t[-1], len(gens) - 0.5, -0.5))
+    shown = sorted(set(range(len(Source))) | {int(c) for c in np.unique(source)})  # the built-ins', and any user law's
+    colours = [laws.source_colour(c) for c in range(shown[-1] + 1)]  # the registry's (plant.laws), by code
+    ax.imshow(source[s].T, aspect="auto", interpolation="nearest", cmap=ListedColormap(colours),
+              vmin=-0.5, vmax=len(colours) - 0.5, extent=(t[0], t[-1], len(gens) - 0.5, -0.5))
     ax.set_yticks(range(len(gens)), list(gens), **({"fontsize": 6 if len(gens) <= 60 else 4} if many else {}))
     for ev in events:
         color = MARKED.get(ev.get("kind"))
@@ -210,7 +211,7 @@ def _sources_figure(path: Path, t, source, gens, events: list[dict], attacks=())
         shade(what, t0, t[-1])
     for t0, t1 in attacks:
         ax.axvspan(t0, min(t1, t[-1]), facecolor="none", edgecolor="red", hatch="//", lw=0.0)
-    handles = [Patch(color=c, label=n) for n, c in zip(SOURCE_NAMES, SOURCE_COLORS)]
+    handles = [Patch(color=laws.source_colour(c), label=laws.source_name(c)) for c in shown]
     handles += [Patch(facecolor=(1.0, 1.0, 0.0, 0.25), edgecolor="goldenrod", label="link fault (its rows)") if many
                 else Patch(color="yellow", alpha=0.25, label="link fault")]
     if attacks:

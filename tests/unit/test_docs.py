@@ -234,18 +234,18 @@ def test_the_grammar_reads_the_forms_the_table_uses():
 def registries() -> dict[str, dict[str, list[str]]]:
     """Extension point -> {registry: its entries}, read from the registry objects (light
     modules only: none of them imports torch, Zenoh or networkx)."""
+    from fedgrid.plant.laws import BUILT_IN
     from fedgrid.plant.modes import Mode, Source
     from fedgrid.plant.network import SHIPPED_CASES
     from fedgrid.server.strategies import REGISTRY
     from fedgrid.testbed.contracts.adversaries import ATTACKS
-    from fedgrid.testbed.contracts.controllers import CONTROLLERS
     from fedgrid.testbed.contracts.names import Phase
 
     return {
         "Strategies": {"server.strategies.REGISTRY": list(REGISTRY)},
         "Attacks": {"testbed.contracts.adversaries.ATTACKS": list(ATTACKS)},
         "Controllers": {"plant.modes.Mode": [m.value for m in Mode], "plant.modes.Source": [s.value for s in Source],
-                        "testbed.contracts.controllers.CONTROLLERS": [m.value for m in CONTROLLERS]},
+                        "plant.laws.LAWS": [str(m) for m in BUILT_IN]},
         "Network cases": {"plant.network.SHIPPED_CASES": list(SHIPPED_CASES)},
         "Names": {"testbed.contracts.names.Phase": [p.value for p in Phase]},
     }

@@ -12,13 +12,13 @@ from pathlib import Path
 from typing import Any
 
 from fedgrid.agents.balance import Balance
+from fedgrid.plant import laws
 from fedgrid.plant.faults import FaultSpec, GridEvent, contingency_events
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import Case
 from fedgrid.server.strategies import Context, make_strategy
 from fedgrid.server.strategies import resolve as resolve_strategy
 from fedgrid.testbed.contracts.adversaries import ATTACKS, MEASUREMENT, TRAINING, Adversary
-from fedgrid.testbed.contracts.controllers import CONTROLLERS, FALLBACK_MODES, MODEL_FREE_MODES
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT
 from fedgrid.testbed.contracts.netem import FIELD_KINDS, LinkFault, parse_link
 from fedgrid.testbed.contracts.outages import Outage, outage_processes
@@ -37,8 +37,10 @@ from fedgrid.testbed.contracts.scenario.schema import (
     BALANCE_FIELDS,
     ESS_RATING_FIELDS,
     EVENT_KINDS,
+    FALLBACK_MODES,
     FEDERATION_FIELDS,
     GRID_FIELDS,
+    MODEL_FREE_MODES,
     NEEDS_P,
     NEEDS_STEPS,
     NETWORK_FIELDS,
@@ -101,10 +103,10 @@ def parse_scenario(raw: Any, source: str = "scenario", base: Path | None = None)
         check_timeline(plant, events, case, problems)
     if training is None and top["training"] is None and top["federation"] is None:  # not a broken one: its problems are said
         for key, mode in (top["deployment"] if isinstance(top["deployment"], dict) else {}).items():
-            if isinstance(mode, str) and mode in CONTROLLERS and CONTROLLERS[mode].needs_model:
+            if _needs_model(mode):
                 problems.append(Problem(f"deployment.{key}", " | ".join(MODEL_FREE_MODES) + f" ('{mode}' deploys the learned model: add a training section)", describe(mode)))
         fallback = runtime["fallback"] if runtime is not None else None
-        if isinstance(fallback, str) and fallback in CONTROLLERS and CONTROLLERS[fallback].needs_model:
+        if _needs_model(fallback):
             problems.append(Problem("runtime.fallback", " | ".join(m for m in FALLBACK_MODES if m in MODEL_FREE_MODES) + f" ('{fallback}' needs a training section)", describe(fallback)))
     network = _parse_network(top["network"], plant, runtime, federation, gens, agents, problems)
     outages = _parse_outages(top["outages"], plant, federation, agents, problems)
@@ -117,6 +119,14 @@ def parse_scenario(raw: Any, source: str = "scenario", base: Path | None = None)
     return Scenario(top["name"], top["description"], top["seed"], plant, fault, tuple(ev for ev, _ in events),
                     deployment, RuntimeSettings(**runtime), training, federation, network, outages, case_name, gens,
                     reference, ess, adversaries)
+
+
+def _needs_model(mode: Any) -> bool:
+    """Whether ``mode`` names a law that deploys the learned model (False if it names none)."""
+    try:
+        return isinstance(mode, str) and laws.resolve(mode).needs_model
+    except laws.LawError:
+        return False
 
 
 def _parse_ess(raw: Any, gens: tuple[str, ...], problems: list) -> EssSettings | None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from fedgrid.agents.targets import TARGETS
+from fedgrid.plant import laws
 from fedgrid.plant.faults import T_CLEAR_S, T_FAULT_S
 from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import DEFAULT_CASE, Case
@@ -16,7 +17,6 @@ from fedgrid.server.strategies import REGISTRY as STRATEGIES
 from fedgrid.server.strategies import StrategyError
 from fedgrid.server.strategies import resolve as resolve_strategy
 from fedgrid.testbed.contracts.adversaries import ATTACKS, FDI_TARGETS, SIGNALS
-from fedgrid.testbed.contracts.controllers import FALLBACK_MODES, MODES, REFERENCE_MODES
 from fedgrid.testbed.contracts.netem import FAULT_KINDS, FIELD_KINDS
 from fedgrid.testbed.contracts.outages import ACTIONS
 from fedgrid.testbed.contracts.scenario.fields import (
@@ -36,6 +36,39 @@ from fedgrid.testbed.contracts.scenario.fields import (
     number,
     text,
 )
+
+MODES = tuple(laws.BUILT_IN)  # the built-in laws, in the registry's order
+REFERENCE_MODES = tuple(n for n in MODES if laws.LAWS[n].on_reference)
+FALLBACK_MODES = tuple(n for n in MODES if laws.LAWS[n].fallback)
+MODEL_FREE_MODES = tuple(n for n in MODES if not laws.LAWS[n].needs_model)
+
+
+def law_spec(where: str = "deployment") -> Parser:
+    """A control law (``plant.laws``): a registered name or ``module:Class`` (registered on
+    the way); ``where`` ``reference``: one the reference machine can run; ``fallback``: one an
+    agent may fall back to."""
+    shown = {"deployment": MODES, "reference": REFERENCE_MODES, "fallback": FALLBACK_MODES}[where]
+
+    def parse(v, path, problems):
+        expected = "one of " + " | ".join(shown) + ", or module:Class"
+        if not isinstance(v, str):
+            problems.append(Problem(path, expected, describe(v)))
+            return INVALID
+        try:
+            cls = laws.resolve(v)
+        except laws.LawError as exc:
+            problems.append(Problem(path, expected if ":" not in v else str(exc), describe(v)))
+            return INVALID
+        if where == "reference" and not cls.on_reference:
+            problems.append(Problem(path, f"one of {' | '.join(shown)}, or a law the plant can compute (no agent there)",
+                                    describe(v)))
+            return INVALID
+        if where == "fallback" and not cls.fallback:
+            problems.append(Problem(path, expected + " an agent may fall back to", describe(v)))
+            return INVALID
+        return v
+    return parse
+
 
 DEFAULT_REFERENCE = "G1"  # grid.reference: the machine without an agent (IEEE 39's G1, the external system)
 
@@ -210,7 +243,7 @@ RUNTIME_FIELDS = {
     "step_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 2.0, "wall s", "the plant waits at most this long for an agent's action"),
     "command_deadline_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 0.5, "wall s", "an agent waits at most this long for the center's command"),
     "start_timeout_s": Field(number(0.0, lo_open=True, what="a positive wall time in seconds"), 30.0, "wall s", "every process must be ready within this"),
-    "fallback": Field(choice(*FALLBACK_MODES), None, "", "what an agent does without the center's command: " + " | ".join(FALLBACK_MODES) + " (nn: the learned model); default nn when the scenario trains a model, else dpfl"),
+    "fallback": Field(law_spec("fallback"), None, "", "what an agent does without the center's command: " + " | ".join(FALLBACK_MODES) + " (nn: the learned model); default nn when the scenario trains a model, else dpfl"),
 }
 
 
@@ -371,12 +404,12 @@ def ess_fields(generators: tuple[str, ...]) -> dict[str, Field]:
 def deployment_fields(generators: tuple[str, ...], reference: str) -> dict[str, Field]:
     """``default`` and one key per generator of the case: the reference machine first
     (``grid.reference``, G1 on IEEE 39), then the others in the case's order."""
-    modes = choice(*MODES)  # a mode that needs a model needs a training section: see parse_scenario
+    modes = law_spec()  # a mode that needs a model needs a training section: see parse_scenario
     fields = {"default": Field(modes, Mode.CPFL.value, "", "mode of the generators with an agent not listed (G2..G10 on IEEE 39)")}
-    fields["reference"] = Field(choice(*REFERENCE_MODES), Mode.CPFL.value, "",
+    fields["reference"] = Field(law_spec("reference"), Mode.CPFL.value, "",
                                 "the reference machine's mode, whichever machine it is (experiments over several cases); "
                                 "it keeps CPFL ('conventional') unless set; it has no agent, so no 'nn'")
-    fields[reference] = Field(choice(*REFERENCE_MODES), None, "", "the reference machine by its name (wins over deployment.reference)")
+    fields[reference] = Field(law_spec("reference"), None, "", "the reference machine by its name (wins over deployment.reference)")
     for g in (g for g in generators if g != reference):
         fields[g] = Field(modes, None, "", "default: deployment.default")
     return fields

@@ -1,27 +1,35 @@
-"""The center's law: CPFL from the full state (the center's part; pure numerics, no I/O).
+"""The center's laws: CPFL (or any law ``computed_by`` the center, ``plant.laws``) from the
+full state (the center's part; pure numerics, no I/O).
 
-``CpflLaw`` holds what the law needs besides the measurements: the coupling of the breaker
+``CenterLaws`` holds what the laws need besides the measurements: the generators each law
+commands (``commanded``, the columns of the frame), the coupling of the breaker
 state in force (``couple``), the mechanical powers, the references the damping terms pull to
 (``reference``: delta* taken at activation with ``plant.setpoint: activation``, or the
 plant's; or the washout's lag of the frames) and the gains. ``labels(delta)`` is the
 accelerating power ``P_a = P_m - P_e`` of every machine (pu), ``setpoints(p_a, omega,
-delta)`` the feedback-linearizing set-points ``P_u`` (pu; the caller sends 0 before activation).
+delta)`` the set-points ``P_u`` of every machine (pu; the caller sends 0 before activation):
+each commanded generator's own law's (CPFL's feedback linearization for the paper's).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fedgrid.plant import control
+from fedgrid.plant import control, laws
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.reduction import Topology
 from fedgrid.plant.setpoint_reference import of_scenario
 from fedgrid.testbed.contracts.scenario import Scenario
 
 
-class CpflLaw:
+class CenterLaws:
     def __init__(self, scenario: Scenario, model: GridModel):
         ps = scenario.plant
+        by_gen = {i: laws.resolve(scenario.deployment[g]) for i, g in enumerate(scenario.generators)
+                  if g in scenario.deployment}
+        self.commanded = [i for i, law in by_gen.items() if law.computed_by == "center"]  # the cmd columns
+        own = {by_gen[i] for i in self.commanded} - {laws.LAWS["cpfl"]}  # other center laws than CPFL
+        self.others = [(law, [i for i in self.commanded if by_gen[i] is law]) for law in sorted(own, key=lambda c: c.name)]
         self.model = model
         self.alpha, self.beta = ps.alpha, ps.beta
         self.k_act = scenario.activation_step
@@ -53,4 +61,8 @@ class CpflLaw:
 
     def setpoints(self, p_a: np.ndarray, omega: np.ndarray, delta: np.ndarray) -> np.ndarray:
         ref = self.reference
-        return control.feedback_linearizing(p_a, ref.omega_dev(omega), ref.delta_dev(delta), self.alpha, self.beta)
+        omega_dev, delta_dev = ref.omega_dev(omega), ref.delta_dev(delta)
+        p_u = control.feedback_linearizing(p_a, omega_dev, delta_dev, self.alpha, self.beta)
+        for law, cols in self.others:  # a user's center law: its own set-points for its generators
+            p_u[cols] = np.asarray(law.central(p_a, omega_dev, delta_dev, self.alpha, self.beta), dtype=np.float64)[cols]
+        return p_u
