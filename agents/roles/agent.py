@@ -35,6 +35,7 @@ from fedgrid.agents.roles.model_fetch import ModelFetch
 from fedgrid.agents.roles.own_pmu import OwnPmu
 from fedgrid.agents.roles.recording import Recording
 from fedgrid.plant import laws
+from fedgrid.plant.energy_filter import filtered
 from fedgrid.plant.laws import ControlLaw, LocalInputs
 from fedgrid.plant.modes import Mode, Source
 from fedgrid.testbed.contracts.adversaries import MEASUREMENT, SETPOINT, of_stage
@@ -58,6 +59,8 @@ class AgentRole(Role):
         self.subscriptions = ("ctl/sync", "ctl/end", f"pmu/{gen}") + ((f"cmd/{gen}",) if self.commanded or record
                                                                        else ())
         self.alpha, self.beta = ps.alpha, ps.beta
+        self.energy_filter = ps.energy_filter  # plant.energy_filter: no set-point that pumps energy into the swing
+        self.filtered = 0  # steps whose set-point the filter replaced
         self.needs_model = self.law.needs_model or (self.commanded and self.fallback.needs_model)
         self.model = ModelFetch(scenario, gen)
         self.pmu = OwnPmu(gen, scenario)
@@ -274,6 +277,9 @@ class AgentRole(Role):
         c.waiting = False
         c.deadline = None
         self.steps_by_source[source] += 1
+        if self.energy_filter and k >= self.pmu.k_act:
+            kept, p_u = p_u, filtered(p_u, self.pmu.omega, self.alpha)
+            self.filtered += p_u != kept
         return Out(self.act_topic, "act", {"gen": self.gen, "p_u": p_u, "source": source}, k, k * self.pmu.dt)
 
     def stats(self) -> dict:
@@ -282,7 +288,7 @@ class AgentRole(Role):
                 "omega": pmu.omega, "rocof": pmu.rocof, "label_p_a": self.commands.label,
                 "model_round": self.model.round, "model_entry": self.model.entry, "recorded": len(self.recording.rows),
                 "model_problem": self.model.model_problem, "unready_steps": self.unready_steps,
-                "lies": self.lies, "false_frames": self.fdi.lied if self.fdi is not None else 0,
+                "lies": self.lies, "filtered": self.filtered, "false_frames": self.fdi.lied if self.fdi is not None else 0,
                 **{f"steps_{s}": n for s, n in self.steps_by_source.items()}, **self.commands.links.stats()}
 
 

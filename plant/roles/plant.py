@@ -32,6 +32,7 @@ import numpy as np
 
 from fedgrid.plant import laws
 from fedgrid.plant.dynamics import rk4_step
+from fedgrid.plant.energy_filter import filtered
 from fedgrid.plant.limits import saturate, setpoint_bound, within_bounds
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.modes import SOURCE_CODE, Source
@@ -67,6 +68,7 @@ class PlantRole(Role):
         self.agent_cols = np.array([self.index[g] for g in scenario.agents])
         self.reference = ReferenceMachine(scenario)  # no agent: the plant actuates it
         self.k_act = scenario.activation_step
+        self.energy_filter = scenario.plant.energy_filter  # the reference machine's set-point filtered here
         self.subscriptions = ("ctl/ready/**", "act/*") + ((f"cmd/{self.reference.gen}",) if self.reference.commanded
                                                           else ())
         self.peers = Peers(set(peers) if peers is not None else {CENTER, AGGREGATOR, *self.agent_of.values()})
@@ -320,6 +322,9 @@ class PlantRole(Role):
             ref_held = ref.commanded and CENTER in self.alive and k >= self.k_act
             self.clock.settle(intake, self.agent_cols, ref.i if ref_held else None)
             intake.pending = set()
+            if self.energy_filter and k >= self.k_act:  # the reference machine's set-point, at the plant (agents filter theirs)
+                i = ref.i
+                intake.p_u[i] = filtered(float(intake.p_u[i]), float(self.plant.omega[i]), self.scenario.plant.alpha)
             if not self.grid.close(intake.p_u, intake.src):  # the horizon, or the state left the model's bounds
                 self.done, self.state, self.deadline = True, "done", None
                 reason = "horizon reached" if self.grid.ended is None else f"diverged: {self.grid.ended}"[:200]

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fedgrid.plant import control, laws
+from fedgrid.plant.energy_filter import filtered_array
 from fedgrid.plant.laws import LocalInputs
 from fedgrid.plant.model import GridModel
 from fedgrid.plant.roles.stepper import GridStepper
@@ -71,6 +72,8 @@ def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResul
                                                plant.c_mat, plant.s_mat, plant.p_mech, ps.alpha, ps.beta)
             if users:
                 p_u = _user_setpoints(users, p_u, plant, omega_dev, ref.delta_dev(plant.delta), k * ps.dt, ps)
+            if ps.energy_filter:  # as every agent and the plant filter their own (plant.energy_filter)
+                p_u = filtered_array(p_u, plant.omega, ps.alpha)
         else:
             p_u = zeros
         if not grid.close(p_u, active_sources if k >= grid.k_act else 0):

@@ -52,7 +52,7 @@ PROVENANCE_FILE = "provenance.json"  # the training run's provenance, with "scen
 def key_material(scenario: Scenario) -> dict:
     td = scenario.to_dict()
     plant = {k: td["plant"][k] for k in ("dt", "damping", "alpha", "beta", "activation", "setpoint", "fault_impedance")}
-    plant.update({k: td["plant"][k] for k in ("washout_s", "washout_omega_s") if td["plant"][k]})  # the teacher's lags
+    plant.update({k: td["plant"][k] for k in ("washout_s", "washout_omega_s", "energy_filter") if td["plant"][k]})  # the teacher's options
     data = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in case_files(scenario.case)}
     out = {"seed": scenario.seed, "training": td["training"], "federation": td["federation"], "plant": plant,
            "data": data, "code": code_modules(MODEL_ROOTS)}

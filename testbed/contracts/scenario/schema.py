@@ -230,6 +230,7 @@ PLANT_FIELDS = {
     "setpoint": Field(choice("activation", "pre_fault"), "activation", "", "delta*: the rotor angle at activation, or the pre-fault angle"),
     "washout_s": Field(number(0.0, what="a time constant >= 0 in seconds"), 0.0, "s", "T_w of the angle washout: delta_ref follows delta after activation (0: delta* held, the paper)"),
     "washout_omega_s": Field(number(0.0, what="a time constant >= 0 in seconds"), 0.0, "s", "the same lag on omega (0: omega_ref = 0, the paper)"),
+    "energy_filter": Field(boolean, False, "", "where omega_i P_i > 0 (the ESS would pump energy into the swing) P_i = -alpha omega_i instead, at every law (plant.energy_filter)"),
     "fault_impedance": Field(impedance, None, "pu", "default fault impedance [r, x]; null = bolted"),
     "metrics_window": Field(number(0.0, lo_open=True, what="a positive duration in seconds"), 300.0, "s", "metrics use t in [0, min(window, horizon)]"),
     "stability_band": Field(number(0.0, lo_open=True, what="a positive speed deviation in rad/s"), 0.01, "rad/s", "settled when |omega| stays within it"),

@@ -95,6 +95,7 @@ class PlantSettings:
     setpoint: str = PLANT_FIELDS["setpoint"].default
     washout_s: float = PLANT_FIELDS["washout_s"].default
     washout_omega_s: float = PLANT_FIELDS["washout_omega_s"].default
+    energy_filter: bool = PLANT_FIELDS["energy_filter"].default
     fault_impedance: complex | None = PLANT_FIELDS["fault_impedance"].default
     metrics_window: float = PLANT_FIELDS["metrics_window"].default
     stability_band: float = PLANT_FIELDS["stability_band"].default
