@@ -2,10 +2,11 @@
 # convention) beside the same laws with a washout on the angle term (plant.washout_s: the
 # reference angle follows delta with T_w = 10 s, the conventional washout of a power system
 # stabilizer, slower than every electromechanical swing here: chosen before any run, not on
-# F1..F5), on F1..F5, with the ESS of G2..G10 unlimited (the paper's plant) or rated at 2 pu.
-# Deterministic cells (no training, no link draws): one run each.
-experiment: washout
-description: The paper's laws and the same with an angle washout (T_w = 10 s) on F1..F5, unlimited and 2 pu ESS
+# F1..F5) and with the local energy filter (plant.energy_filter: no set-point with
+# omega_i P_i > 0), on F1..F5, with the ESS of G2..G10 unlimited (the paper's plant) or rated
+# at 2 pu. Deterministic cells (no training, no link draws): one run each.
+experiment: teachers
+description: The paper's laws, with an angle washout (T_w = 10 s) and with the energy filter, on F1..F5, unlimited and 2 pu ESS
 base: ../f2_cpfl.yaml
 variants:
   fault:
@@ -17,8 +18,10 @@ variants:
   controller:
     CPFL: {}
     CPFL_washout: {plant: {washout_s: 10.0}}
+    CPFL_filter: {plant: {energy_filter: true}}
     DPFL: {deployment: {default: dpfl}}
     DPFL_washout: {deployment: {default: dpfl}, plant: {washout_s: 10.0}}
+    DPFL_filter: {deployment: {default: dpfl}, plant: {energy_filter: true}}
   rating:
     unlimited: {}
     P2: {ess: {power_limit_pu: 2.0, G1: {power_limit_pu: null}}}
