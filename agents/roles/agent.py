@@ -103,11 +103,12 @@ class AgentRole(Role):
                 out.append(o)
                 continue
             self.lies += 1
-            gen = attacks.rng(self.seed, self.pmu.index, o.step, adv.attack) if adv.attack == "random" else None
+            cls = attacks.attack_of(adv)
+            gen = attacks.rng(self.seed, self.pmu.index, o.step, adv.attack) if cls.draws else None
             out.append(o._replace(body={**o.body, "p_u": attacks.setpoint(adv, o.body["p_u"], gen)}))
-            if adv.attack == "flood":  # stale copies: the step before, which the plant has closed
-                stale = o._replace(step=max(o.step - 1, 0))
-                out += [stale] * int(adv.param("copies"))
+            copies = cls.copies(dict(adv.params))
+            if copies:  # stale copies (a flood): the step before, which the plant has closed
+                out += [o._replace(step=max(o.step - 1, 0))] * copies
         return out
 
     def _on_model(self, msg) -> list[Out]:

@@ -1,5 +1,5 @@
 """What a Byzantine FL client makes of its honest update (``scenario.adversaries``, stage
-``training``; the maths is ``agents.attacks``'s).
+``training``; each attack's maths is its module's in ``agents.attacks``).
 
 ``TrainingLies`` holds one compromised client's training attacks and what they need: for
 ``alie`` and ``ipm`` its colluders' recorded data (shared with it on a side channel), to
@@ -23,12 +23,11 @@ from fedgrid.agents.training import TrainSettings, fit_arrays, local_update, rou
 from fedgrid.testbed.contracts.adversaries import TRAINING, of_stage
 from fedgrid.testbed.contracts.scenario import Scenario
 
-COLLUDING = ("alie", "ipm")  # the attacks that compute their colluders' honest updates
-
 
 def colluders_of(gen: str, scenario: Scenario) -> set[str]:
     """The other clients whose data ``gen`` shares in a colluding attack."""
-    return {g for a in of_stage(scenario.adversaries, TRAINING, gen) if a.attack in COLLUDING for g in a.gens} - {gen}
+    return {g for a in of_stage(scenario.adversaries, TRAINING, gen) if attacks.attack_of(a).colluding
+            for g in a.gens} - {gen}
 
 
 def training_lies(gen: str, scenario: Scenario, recording: Callable[[str], LocalData]) -> TrainingLies | None:
@@ -60,17 +59,17 @@ class TrainingLies:
     def labels(self, y: np.ndarray, r: int) -> np.ndarray:
         """The labels it trains on in round ``r``."""
         adv = self.attack_in(r)
-        return attacks.flip_labels(y) if adv is not None and adv.attack == "label_flip" else y
+        return attacks.attack_of(adv).labels(y) if adv is not None else y
 
     def lie(self, honest: dict, models: ModelSet, r: int, pulse) -> dict:
         """What it sends in round ``r``: ``honest``, or what its attack makes of it."""
         adv = self.attack_in(r)
-        if any(a.attack == "stale" for a in self.attacks):
+        if any(attacks.attack_of(a).keeps_history for a in self.attacks):
             self.honest_updates[r] = honest
         if adv is None:
             return honest
         group = None
-        if adv.attack in COLLUDING:  # every colluder's honest update of this round, in the attack's order
+        if attacks.attack_of(adv).colluding:  # every colluder's honest update of this round, in the attack's order
             group = []
             for g in adv.gens:
                 if g == self.gen:

@@ -2,7 +2,8 @@
 
 An ``Adversary`` is one compromised host's attack, or several colluding hosts' one attack
 (``gens``). The attack is carried out inside the attacker's own role, by the process that
-lies, never by the plant rewriting traffic (``agents.attacks`` holds the maths):
+lies, never by the plant rewriting traffic (``agents.attacks`` is the registry: one module
+per attack, with its maths and the hook its role calls):
 
 - **training** (the FL client of each of ``gens``, in rounds ``rounds``): what it sends as
   its update ``theta`` after honest local training from the global model ``theta_G``
@@ -37,32 +38,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-TRAINING, MEASUREMENT, SETPOINT = "training", "measurement", "setpoint"
+from fedgrid.agents import attacks
+from fedgrid.agents.attacks.base import MEASUREMENT, SETPOINT, TRAINING
 
-# attack -> (stage, {parameter: default}); None: required (or, for alie's z, computed)
+__all__ = ["ATTACKS", "FDI_TARGETS", "MEASUREMENT", "SETPOINT", "SIGNALS", "TRAINING", "WHOLE", "Adversary",
+           "attackers_in_round", "of_stage"]
+
 ATTACKS: dict[str, tuple[str, dict[str, float | None]]] = {
-    "sign_flip": (TRAINING, {}),
-    "scale": (TRAINING, {"factor": 10.0}),
-    "gaussian": (TRAINING, {"sigma": 1.0}),
-    "zero": (TRAINING, {}),
-    "alie": (TRAINING, {"z": None}),
-    "ipm": (TRAINING, {"epsilon": 0.5}),
-    "label_flip": (TRAINING, {}),
-    "stale": (TRAINING, {"lag": 1.0}),
-    "free_ride": (TRAINING, {}),
-    "bias": (MEASUREMENT, {"value": 0.1}),
-    "ramp": (MEASUREMENT, {"rate": 0.05}),
-    "step": (MEASUREMENT, {"factor": 2.0}),
-    "noise": (MEASUREMENT, {"sigma": 0.05}),
-    "replay": (MEASUREMENT, {}),
-    "freeze": (MEASUREMENT, {}),
-    "delay": (MEASUREMENT, {"lag": 10.0}),
-    "invert": (SETPOINT, {}),
-    "saturate": (SETPOINT, {"value": 4.0}),
-    "random": (SETPOINT, {"value": 4.0}),
-    "flood": (SETPOINT, {"copies": 100.0}),
-}
-WHOLE = ("lag", "copies")  # parameters that count
+    name: (cls.stage, dict(cls.params)) for name, cls in attacks.REGISTRY.items() if name in attacks.BUILT_IN}
+"""The built-in attacks: name -> (stage, {parameter: default}); None: required (or, for alie's
+z, computed). A user's attack (``module:Class``) is the registry's once resolved."""
+WHOLE = tuple(sorted({p for cls in attacks.REGISTRY.values() for p in cls.whole}))  # parameters that count
 FDI_TARGETS = ("local_pmu", "pdc")  # where a measurement attack lies
 SIGNALS = ("omega", "delta")
 
@@ -70,7 +56,7 @@ SIGNALS = ("omega", "delta")
 @dataclass(frozen=True)
 class Adversary:
     gens: tuple[str, ...]  # the compromised generators' hosts (more than one: they collude)
-    attack: str  # a key of ATTACKS
+    attack: str  # the registry's name of the attack, or a user's module:Class (agents.attacks.resolve)
     rounds: tuple[int, int] | None = None  # training: rounds r0..r1 (None: every round)
     window: tuple[float, float] | None = None  # execution: simulated s, t0 <= t < t1 (None: the whole run)
     target: str = "local_pmu"  # measurement: local_pmu | pdc
@@ -80,7 +66,7 @@ class Adversary:
 
     @property
     def stage(self) -> str:
-        return ATTACKS[self.attack][0]
+        return attacks.resolve(self.attack).stage
 
     def param(self, name: str) -> float | None:
         return dict(self.params).get(name)
@@ -106,7 +92,12 @@ class Adversary:
                 out[key] = list(getattr(self, key))
         if self.stage == MEASUREMENT:
             out.update(target=self.target, signal=self.signal)
-        out.update({k: (int(v) if k in WHOLE else v) for k, v in self.params})
+        whole = attacks.resolve(self.attack).whole
+        params = {k: (int(v) if k in whole else v) for k, v in self.params}
+        if self.attack in attacks.BUILT_IN:
+            out.update(params)
+        elif params:
+            out["params"] = params
         return out
 
 

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from fedgrid.agents import attacks
 from fedgrid.agents.balance import Balance
 from fedgrid.plant import laws
 from fedgrid.plant.faults import FaultSpec, GridEvent, contingency_events
@@ -18,7 +19,7 @@ from fedgrid.plant.modes import Mode
 from fedgrid.plant.network import Case
 from fedgrid.server.strategies import Context, make_strategy
 from fedgrid.server.strategies import resolve as resolve_strategy
-from fedgrid.testbed.contracts.adversaries import ATTACKS, MEASUREMENT, TRAINING, Adversary
+from fedgrid.testbed.contracts.adversaries import MEASUREMENT, TRAINING, Adversary
 from fedgrid.testbed.contracts.names import AGGREGATOR, CENTER, PLANT
 from fedgrid.testbed.contracts.netem import FIELD_KINDS, LinkFault, parse_link
 from fedgrid.testbed.contracts.outages import Outage, outage_processes
@@ -253,7 +254,8 @@ def _parse_adversaries(raw: Any, plant: PlantSettings | None, fed: FederationSet
     out: list[Adversary] = []
     for path, a in list_entries(raw, "adversaries", ADVERSARY_FIELDS, problems):
         n = len(problems)
-        stage, defaults = ATTACKS[a["attack"]]
+        cls = attacks.resolve(a["attack"])
+        stage, defaults, builtin = cls.stage, dict(cls.params), a["attack"] in attacks.BUILT_IN
         hosts = fed.clients if stage == TRAINING and fed is not None else agents
         for g in a["gen"]:
             if g not in hosts:
@@ -275,7 +277,7 @@ def _parse_adversaries(raw: Any, plant: PlantSettings | None, fed: FederationSet
             for key in ("target", "signal"):
                 if a[key] != ADVERSARY_FIELDS[key].default:
                     problems.append(Problem(f"{path}.{key}", f"nothing ({a['attack']} is not a measurement attack)", describe(a[key])))
-        if a["attack"] == "replay":
+        if cls.needs_record:  # replay: the frames it plays back
             if a["record"] is None:
                 problems.append(Problem(f"{path}.record", "the window of frames to play back ([r0, r1] s)", "nothing"))
             elif a["window"] is None or a["record"][1] > a["window"][0] + 1e-9:
@@ -283,13 +285,22 @@ def _parse_adversaries(raw: Any, plant: PlantSettings | None, fed: FederationSet
                                         describe(list(a["record"]))))
         elif a["record"] is not None:
             problems.append(Problem(f"{path}.record", "nothing (record is replay's)", describe(list(a["record"]))))
-        for key in ADVERSARY_PARAMS:
-            if a[key] is not None and key not in defaults:
+        given = {k: a[k] for k in ADVERSARY_PARAMS if a[k] is not None}
+        if not builtin:  # a user's attack: its parameters under params (the top-level keys are the built-ins')
+            for key in given:
+                problems.append(Problem(f"{path}.{key}", f"nothing ({a['attack']}'s parameters go under params)", describe(a[key])))
+            given = dict(a["params"] or {})
+        elif a["params"] is not None:
+            problems.append(Problem(f"{path}.params", f"nothing ({a['attack']}'s parameters are keys of their own)",
+                                    describe(a["params"])))
+        for key in given:
+            if key not in defaults:
                 allowed = ", ".join(defaults) or "none"
-                problems.append(Problem(f"{path}.{key}", f"nothing ({a['attack']} takes {allowed})", describe(a[key])))
+                where = f"{path}.{key}" if builtin else f"{path}.params.{key}"
+                problems.append(Problem(where, f"nothing ({a['attack']} takes {allowed})", describe(given[key])))
         if len(problems) == n:
-            params = tuple((k, float(a[k] if a[k] is not None else d)) for k, d in defaults.items()
-                           if a[k] is not None or d is not None)
+            params = tuple((k, float(given[k] if k in given else d)) for k, d in defaults.items()
+                           if k in given or d is not None)
             adv = Adversary(tuple(a["gen"]), a["attack"], a["rounds"], a["window"], a["target"], a["signal"], a["record"],
                             params)
             clash = next((o for o in out if o.stage == adv.stage and o.target == adv.target and set(o.gens) & set(adv.gens)

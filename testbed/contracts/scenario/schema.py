@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from fedgrid.agents import attacks
 from fedgrid.agents.targets import TARGETS
 from fedgrid.plant import laws
 from fedgrid.plant.faults import T_CLEAR_S, T_FAULT_S
@@ -352,10 +353,33 @@ def _by_stage(stage: str) -> str:
     return " | ".join(a for a, (s, _) in ATTACKS.items() if s == stage)
 
 
+def attack_spec(v, path, problems):
+    """An attack of the registry (``agents.attacks``) by name, or a user's ``module:Class``."""
+    expected = "one of " + " | ".join(ATTACKS) + ", or module:Class"
+    if not isinstance(v, str):
+        problems.append(Problem(path, expected, describe(v)))
+        return INVALID
+    try:
+        attacks.resolve(v)
+    except attacks.AttackError as exc:
+        problems.append(Problem(path, expected if ":" not in v else str(exc), describe(v)))
+        return INVALID
+    return v
+
+
+def finite_numbers(v, path, problems):
+    """A mapping of names to finite numbers (a user's attack's parameters)."""
+    if not isinstance(v, dict) or not all(isinstance(k, str) and isinstance(x, (int, float)) and not isinstance(x, bool)
+                                          and math.isfinite(x) for k, x in v.items()):
+        problems.append(Problem(path, "a mapping of names to finite numbers", describe(v)))
+        return INVALID
+    return {k: float(x) for k, x in v.items()}
+
+
 _FINITE = number(what="a finite number")
 ADVERSARY_FIELDS = {
     "gen": Field(gen_or_gens, REQUIRED, "", "the compromised generator's host (an agent, G2..G10 on IEEE 39), or a list of colluders"),
-    "attack": Field(choice(*ATTACKS), REQUIRED, "", f"training: {_by_stage('training')}; measurement: {_by_stage('measurement')}; set-point: {_by_stage('setpoint')}"),
+    "attack": Field(attack_spec, REQUIRED, "", f"training: {_by_stage('training')}; measurement: {_by_stage('measurement')}; set-point: {_by_stage('setpoint')}"),
     "rounds": Field(interval(1, "[r0, r1], whole rounds, 1 <= r0 <= r1", integral=True), None, "rounds", "training attacks: active in rounds r0..r1 (absent: every round)"),
     "window": Field(interval(0.0, "[t0, t1] in simulated seconds, 0 <= t0 < t1"), None, "s", "measurement and set-point attacks: active for t0 <= t < t1 of the execution (absent: the whole run)"),
     "target": Field(choice(*FDI_TARGETS), "local_pmu", "", "measurement attacks: the agent's own PMU, or the generator's entry of the center's PDC feed"),
@@ -369,6 +393,7 @@ ADVERSARY_FIELDS = {
     "value": Field(_FINITE, None, "", "bias: added to the signal (default 0.1, rad/s or rad); saturate: the set-point (pu, default 4); random: the amplitude (pu, default 4)"),
     "rate": Field(_FINITE, None, "per s", "ramp: the signal's drift per simulated second (default 0.05)"),
     "copies": Field(integer(1, "a whole number >= 1"), None, "messages", "flood: stale copies sent per step beside the action (default 100)"),
+    "params": Field(finite_numbers, None, "", "a user's attack (module:Class): its parameters, {name: value} (defaults: the class's params)"),
 }
 ADVERSARY_PARAMS = ("factor", "sigma", "z", "epsilon", "lag", "value", "rate", "copies")
 
