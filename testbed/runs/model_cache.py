@@ -33,6 +33,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from fedgrid.agents.attacks import BUILT_IN as BUILT_IN_ATTACKS
+from fedgrid.agents.attacks import resolve as resolve_attack
 from fedgrid.plant.atomic_file import atomic_path
 from fedgrid.plant.network import case_files
 from fedgrid.server.strategies import REGISTRY as STRATEGIES
@@ -62,6 +64,10 @@ def key_material(scenario: Scenario) -> dict:
     liars = [raw for a, raw in zip(scenario.adversaries, td.get("adversaries", [])) if a.stage == TRAINING]
     if liars:  # a Byzantine client decides the model too
         out["adversaries"] = liars
+        users = sorted({a.attack for a in scenario.adversaries if a.stage == TRAINING and a.attack not in BUILT_IN_ATTACKS})
+        if users:  # a user's attack: its code decides the model too
+            out["attack_source_sha256"] = {spec: hashlib.sha256(inspect.getsource(sys.modules[
+                resolve_attack(spec).__module__]).encode()).hexdigest() for spec in users}
     if scenario.federation.strategy not in STRATEGIES:  # a user's class: its code decides the model too
         source = inspect.getsource(sys.modules[resolve_strategy(scenario.federation.strategy).__module__])
         out["strategy_source_sha256"] = hashlib.sha256(source.encode()).hexdigest()
