@@ -83,7 +83,8 @@ def test_loss_drops_exactly_the_messages_its_hash_picks(model):
     src = roles["plant"].trajectory.source[:, G4]
     assert {k for k in range(75, 301) if src[k] == SRC["dpfl"]} == lost
     st = roles["agent/G4"].stats()
-    assert st["link:center->G4:cmd:dropped"] == len(lost) and st["link:center->G4:cmd:sent"] == 301
+    # the ledger counts the commands from activation on (step 75), the ones the agent waits for
+    assert st["link:center->G4:cmd:dropped"] == len(lost) and st["link:center->G4:cmd:sent"] == 301 - 75
     assert st["fallbacks"] == len(lost)
 
 
@@ -118,7 +119,8 @@ def test_duplicates_arrive_twice_and_the_second_copy_is_rejected(model, clean):
     dup = {k for k, f in fates(sc, "center", "G4", "cmd", range(301)).items() if f == [0, 0]}
     assert 100 < len(dup) < 200
     agent = roles["agent/G4"]
-    assert agent.rejected == len(dup) and agent.stats()["link:center->G4:cmd:duplicated"] == len(dup)
+    assert agent.rejected == len(dup)  # every second copy, before activation too
+    assert agent.stats()["link:center->G4:cmd:duplicated"] == len({k for k in dup if k >= 75})  # counted from activation
     for key in ("delta", "omega", "p_u", "source"):  # harmless: the same run as without
         assert np.array_equal(getattr(roles["plant"].trajectory, key), getattr(clean[1]["plant"].trajectory, key))
 
