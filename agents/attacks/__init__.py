@@ -12,7 +12,6 @@ contract, read here by its attributes, not imported into this lower layer).
 
 from __future__ import annotations
 
-import importlib
 from collections import deque
 
 import numpy as np
@@ -38,6 +37,7 @@ from fedgrid.agents.attacks.sign_flip import SignFlip
 from fedgrid.agents.attacks.stale import Stale
 from fedgrid.agents.attacks.step import Step
 from fedgrid.agents.attacks.zero import Zero
+from fedgrid.plant.user_classes import import_class
 
 __all__ = ["BUILT_IN", "MEASUREMENT", "REGISTRY", "SETPOINT", "STAGES", "TRAINING", "Attack", "AttackError",
            "Measurements", "PoisonContext", "alie_z", "attack_of", "poison", "resolve", "rng", "setpoint"]
@@ -60,15 +60,10 @@ def resolve(spec: str) -> type[Attack]:
     cls = REGISTRY.get(spec) or _BY_SPEC.get(spec)
     if cls is not None:
         return cls
-    if ":" not in spec:
-        raise AttackError(f"one of {' | '.join(REGISTRY)}, or module:Class")
-    module, _, attr = spec.partition(":")
     try:
-        cls = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise AttackError(f"an importable module:Class ({type(exc).__name__}: {exc})") from None
-    if not (isinstance(cls, type) and issubclass(cls, Attack)):
-        raise AttackError(f"a subclass of fedgrid.agents.attacks.Attack ({spec} is {cls!r})")
+        cls = import_class(spec, Attack, REGISTRY, "fedgrid.agents.attacks.Attack")
+    except ValueError as exc:
+        raise AttackError(str(exc)) from None
     name = getattr(cls, "name", None)
     if REGISTRY.get(name) is not cls:
         problems = []

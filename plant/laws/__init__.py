@@ -10,8 +10,6 @@ are in ``formulas``; the references they pull to in ``plant.setpoint_reference``
 
 from __future__ import annotations
 
-import importlib
-
 from fedgrid.plant.laws.base import USER_CODES, ControlLaw, LocalInputs
 from fedgrid.plant.laws.cpfl import Cpfl
 from fedgrid.plant.laws.dpfl import Dpfl
@@ -19,6 +17,7 @@ from fedgrid.plant.laws.formulas import dpfl, feedback_linearizing
 from fedgrid.plant.laws.nn import Learned
 from fedgrid.plant.laws.none import NoControl
 from fedgrid.plant.modes import SOURCE_CODE, Source
+from fedgrid.plant.user_classes import import_class
 
 __all__ = ["BUILT_IN", "LAWS", "USER_CODES", "ControlLaw", "LawError", "LocalInputs", "dpfl", "feedback_linearizing",
            "resolve", "source_codes", "source_colour", "source_name", "table"]
@@ -41,15 +40,10 @@ def resolve(spec: str) -> type[ControlLaw]:
     cls = LAWS.get(spec) or _BY_SPEC.get(spec)
     if cls is not None:
         return cls
-    if ":" not in spec:
-        raise LawError(f"one of {', '.join(LAWS)}, or module:Class")
-    module, _, attr = spec.partition(":")
     try:
-        cls = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise LawError(f"an importable module:Class ({type(exc).__name__}: {exc})") from None
-    if not (isinstance(cls, type) and issubclass(cls, ControlLaw)):
-        raise LawError(f"a subclass of fedgrid.plant.laws.ControlLaw ({spec} is {cls!r})")
+        cls = import_class(spec, ControlLaw, LAWS, "fedgrid.plant.laws.ControlLaw")
+    except ValueError as exc:
+        raise LawError(str(exc)) from None
     if LAWS.get(getattr(cls, "name", None)) is cls:  # a registered law by its module:Class
         _BY_SPEC[spec] = cls
         return cls

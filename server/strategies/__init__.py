@@ -10,8 +10,7 @@ A scenario may also name its own class as ``federation.strategy: package.module:
 
 from __future__ import annotations
 
-import importlib
-
+from fedgrid.plant.user_classes import import_class
 from fedgrid.server.strategies.base import ClientUpdate, Context, LocalPlan, Param, Strategy
 from fedgrid.server.strategies.bulyan import Bulyan
 from fedgrid.server.strategies.closeness import ClosenessWeighted
@@ -49,16 +48,10 @@ def resolve(name: str) -> type[Strategy]:
     """The class a scenario names: a registry name, or ``module:Class`` (a Strategy subclass)."""
     if name in REGISTRY:
         return REGISTRY[name]
-    if ":" not in name:
-        raise StrategyError(f"one of {', '.join(REGISTRY)}, or module:Class")
-    module, _, attr = name.partition(":")
     try:
-        cls = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise StrategyError(f"an importable module:Class ({type(exc).__name__}: {exc})") from None
-    if not (isinstance(cls, type) and issubclass(cls, Strategy)):
-        raise StrategyError(f"a subclass of fedgrid.server.strategies.Strategy ({name} is {cls!r})")
-    return cls
+        return import_class(name, Strategy, REGISTRY, "fedgrid.server.strategies.Strategy")
+    except ValueError as exc:
+        raise StrategyError(str(exc)) from None
 
 
 def parameter_values(name: str, params: dict[str, float] | None = None) -> dict[str, float]:

@@ -44,6 +44,20 @@ FALLBACK_MODES = tuple(n for n in MODES if laws.LAWS[n].fallback)
 MODEL_FREE_MODES = tuple(n for n in MODES if not laws.LAWS[n].needs_model)
 
 
+def resolved(v, path, problems, resolve, error: type[Exception], expected: str):
+    """The class a registry's ``resolve`` gives for ``v`` (a name or ``module:Class``), or
+    INVALID with the problem: ``expected`` for a name it does not know, the importer's
+    reason for a ``module:Class`` it cannot take."""
+    if not isinstance(v, str):
+        problems.append(Problem(path, expected, describe(v)))
+        return INVALID
+    try:
+        return resolve(v)
+    except error as exc:
+        problems.append(Problem(path, expected if ":" not in v else str(exc), describe(v)))
+        return INVALID
+
+
 def law_spec(where: str = "deployment") -> Parser:
     """A control law (``plant.laws``): a registered name or ``module:Class`` (registered on
     the way); ``where`` ``reference``: one the reference machine can run; ``fallback``: one an
@@ -52,13 +66,8 @@ def law_spec(where: str = "deployment") -> Parser:
 
     def parse(v, path, problems):
         expected = "one of " + " | ".join(shown) + ", or module:Class"
-        if not isinstance(v, str):
-            problems.append(Problem(path, expected, describe(v)))
-            return INVALID
-        try:
-            cls = laws.resolve(v)
-        except laws.LawError as exc:
-            problems.append(Problem(path, expected if ":" not in v else str(exc), describe(v)))
+        cls = resolved(v, path, problems, laws.resolve, laws.LawError, expected)
+        if cls is INVALID:
             return INVALID
         if where == "reference" and not cls.on_reference:
             problems.append(Problem(path, f"one of {' | '.join(shown)}, or a law the plant can compute (no agent there)",
@@ -356,15 +365,7 @@ def _by_stage(stage: str) -> str:
 def attack_spec(v, path, problems):
     """An attack of the registry (``agents.attacks``) by name, or a user's ``module:Class``."""
     expected = "one of " + " | ".join(ATTACKS) + ", or module:Class"
-    if not isinstance(v, str):
-        problems.append(Problem(path, expected, describe(v)))
-        return INVALID
-    try:
-        attacks.resolve(v)
-    except attacks.AttackError as exc:
-        problems.append(Problem(path, expected if ":" not in v else str(exc), describe(v)))
-        return INVALID
-    return v
+    return INVALID if resolved(v, path, problems, attacks.resolve, attacks.AttackError, expected) is INVALID else v
 
 
 def finite_numbers(v, path, problems):
