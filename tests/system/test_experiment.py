@@ -70,7 +70,8 @@ def test_every_shipped_experiment_expands_to_valid_scenarios():
 
     sizes = {f.stem: len(load_experiment(f).cells) for f in sorted((SCENARIOS / "experiments").glob("*.yaml"))}
     assert sizes == {"ess": 10, "resilience": 15, "strategies": 36, "table3": 48, "table4": 5, "table5": 15,
-                     "table5_activation0": 5, "open_problem": 280, "byzantine": 300, "fdi": 48, "cases": 45}
+                     "table5_activation0": 5, "open_problem": 280, "byzantine": 300, "fdi": 48, "cases": 45,
+                     "teachers": 60}
     resilience = load_experiment(SCENARIOS / "experiments" / "resilience.yaml")
     engines = {labels["scenario"]: "up" if sc.outages else "run" for labels, sc in resilience.cells}
     assert engines == {"a": "run", "b": "up", "c": "run", "d": "up", "e": "up"}
