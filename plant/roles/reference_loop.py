@@ -49,7 +49,9 @@ def _user_setpoints(users, p_u, plant, omega_dev, delta_dev, t: float, ps) -> np
 
 def run_scenario(scenario: Scenario, model: GridModel | None = None) -> RunResult:
     """Simulate ``scenario`` to its horizon (or until the state leaves the model's bounds)
-    with its deployment (cpfl / dpfl / none)."""
+    with its deployment: cpfl, dpfl, none (the kernel) and a user's laws that need no model
+    (``plant.laws``), with the references (``plant.setpoint_reference``) and the energy
+    filter of the scenario."""
     model = model or grid_model(scenario)
     ps, gens = scenario.plant, scenario.generators
     check_model(scenario, model)
