@@ -8,8 +8,8 @@ that is already fast (or brakes a slow one), so the filter gives ``P_i = -alpha 
 there, the damping term of the law's own ``P_d`` (``omega P = -alpha omega^2 <= 0``: it only
 takes energy out of the swing; no new constant). Elsewhere the law's set-point passes as it
 is. A passivity-style guard in the spirit of Lyapunov-constrained frequency control (Cui,
-Zhang, Low, "Reinforcement learning for optimal primary frequency control: a Lyapunov
-approach", IEEE Trans. Power Systems 38(2), 2023; Cui, Jiang, Shi, Low, Zhang, "Structured
+Jiang, Zhang, "Reinforcement learning for optimal primary frequency control: a Lyapunov
+approach", IEEE Trans. Power Systems 38(2), 2023; Cui, Jiang, Zhang, Shi, "Structured
 neural-PI control with end-to-end stability and output tracking guarantees", NeurIPS 2023),
 applied locally to any law. omega in rad/s (deviation from synchronous), powers in pu.
 """
