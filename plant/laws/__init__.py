@@ -20,7 +20,7 @@ from fedgrid.plant.modes import SOURCE_CODE, Source
 from fedgrid.plant.user_classes import import_class
 
 __all__ = ["BUILT_IN", "LAWS", "USER_CODES", "ControlLaw", "LawError", "LocalInputs", "dpfl", "feedback_linearizing",
-           "resolve", "source_codes", "source_colour", "source_name", "table"]
+           "resolve", "source_colour", "source_name", "table"]
 
 LAWS: dict[str, type[ControlLaw]] = {cls.name: cls for cls in (Cpfl, Dpfl, Learned, NoControl)}
 """Every law known in this process by name: the built-ins, then the users' as they are resolved."""
@@ -82,10 +82,6 @@ def source_name(code: int) -> str:
 def source_colour(code: int) -> str:
     return _COLOURS.get(int(code), "#8172b2")
 
-
-def source_codes() -> list[int]:
-    """Every code known here, in order: the built-ins', missing's, the users' resolved so far."""
-    return sorted(_NAMES_BY_CODE)
 
 
 TABLE_HEADER = ("| law | code | computed by | needs a model | on the reference | a fallback | what |",

@@ -41,14 +41,13 @@ from dataclasses import dataclass
 from fedgrid.agents import attacks
 from fedgrid.agents.attacks.base import MEASUREMENT, SETPOINT, TRAINING
 
-__all__ = ["ATTACKS", "FDI_TARGETS", "MEASUREMENT", "SETPOINT", "SIGNALS", "TRAINING", "WHOLE", "Adversary",
+__all__ = ["ATTACKS", "FDI_TARGETS", "MEASUREMENT", "SETPOINT", "SIGNALS", "TRAINING", "Adversary",
            "attackers_in_round", "of_stage"]
 
 ATTACKS: dict[str, tuple[str, dict[str, float | None]]] = {
     name: (cls.stage, dict(cls.params)) for name, cls in attacks.REGISTRY.items() if name in attacks.BUILT_IN}
 """The built-in attacks: name -> (stage, {parameter: default}); None: required (or, for alie's
 z, computed). A user's attack (``module:Class``) is the registry's once resolved."""
-WHOLE = tuple(sorted({p for cls in attacks.REGISTRY.values() for p in cls.whole}))  # parameters that count
 FDI_TARGETS = ("local_pmu", "pdc")  # where a measurement attack lies
 SIGNALS = ("omega", "delta")
 
@@ -67,9 +66,6 @@ class Adversary:
     @property
     def stage(self) -> str:
         return attacks.resolve(self.attack).stage
-
-    def param(self, name: str) -> float | None:
-        return dict(self.params).get(name)
 
     def active_round(self, r: int) -> bool:
         return self.rounds is None or self.rounds[0] <= r <= self.rounds[1]
